@@ -1,0 +1,49 @@
+# SAC (Haarnoja et al. 2018) with the usual Hopper settings: 256x256 MLPs, batch 256, Adam 3e-4,
+# tau 0.005, gamma 0.99, automatic entropy tuning (target entropy -|A|). Budgets come from the profile.
+defaults:
+  - sac_schema
+  - _self_
+
+name: sac
+total_frames: ${profile.budget.sac.total_frames}
+frames_per_batch: ${profile.budget.sac.frames_per_batch}
+init_random_frames: ${profile.budget.sac.init_random_frames}
+utd_ratio: 1.0          # gradient updates per collected frame
+gamma: 0.99
+hidden_sizes: [256, 256]
+batch_size: 256
+buffer_size: 1000000
+max_grad_norm: null
+
+loss:
+  _target_: torchrl.objectives.SACLoss
+  _partial_: true         # actor, critic and action spec are built at run time
+  num_qvalue_nets: 2
+  loss_function: l2
+  alpha_init: 1.0
+  target_entropy: auto
+  delay_actor: false
+  delay_qvalue: true
+target_update:
+  _target_: torchrl.objectives.SoftUpdate
+  _partial_: true
+  tau: 0.005
+optim:
+  _target_: torch.optim.Adam
+  _partial_: true
+  lr: 3.0e-4
+replay_buffer:
+  _target_: torchrl.data.TensorDictReplayBuffer
+  storage:
+    _target_: torchrl.data.LazyTensorStorage
+    max_size: ${algo.buffer_size}
+  sampler:
+    _target_: torchrl.data.RandomSampler
+  batch_size: ${algo.batch_size}
+collector:
+  _target_: torchrl.collectors.Collector
+  _partial_: true         # env and policy come at run time
+  frames_per_batch: ${algo.frames_per_batch}
+  total_frames: ${algo.total_frames}
+  init_random_frames: ${algo.init_random_frames}
+  auto_register_policy_transforms: false

@@ -1,0 +1,8 @@
+# Style discriminator: fitted in the discriminator stage (its issue brings the estimator).
+defaults:
+  - discriminator_schema
+  - _self_
+
+name: granular_ball
+window: 40
+params: {}

@@ -1,0 +1,15 @@
+# The paper's budgets (1M SAC steps for a Hopper base policy).
+defaults:
+  - profile_schema
+  - _self_
+
+name: paper
+budget:
+  sac: {total_frames: 1000000, frames_per_batch: 1000, init_random_frames: 5000}
+  ppo: {total_frames: 1000000, frames_per_batch: 2048}
+eval_episodes: 10
+eval_every_frames: 50000
+checkpoint_every_batches: 20
+max_episode_steps: null
+terminate_when_unhealthy: true
+progress: true

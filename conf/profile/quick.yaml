@@ -1,0 +1,15 @@
+# A laptop: the whole chain in about 30 minutes on 2 CPU cores (pretrain ~100k SAC steps).
+defaults:
+  - profile_schema
+  - _self_
+
+name: quick
+budget:
+  sac: {total_frames: 100000, frames_per_batch: 1000, init_random_frames: 5000}
+  ppo: {total_frames: 200000, frames_per_batch: 2048}
+eval_episodes: 5
+eval_every_frames: 10000
+checkpoint_every_batches: 10
+max_episode_steps: null
+terminate_when_unhealthy: true
+progress: true

@@ -1,0 +1,15 @@
+# Seconds: tests and CI. Early termination off and short episodes, so 40-step windows always exist.
+defaults:
+  - profile_schema
+  - _self_
+
+name: smoke
+budget:
+  sac: {total_frames: 600, frames_per_batch: 100, init_random_frames: 200}
+  ppo: {total_frames: 1024, frames_per_batch: 256}
+eval_episodes: 2
+eval_every_frames: 0
+checkpoint_every_batches: 2
+max_episode_steps: 60
+terminate_when_unhealthy: false
+progress: false

@@ -1,0 +1,8 @@
+# A single style: 0.95 on the target, 0.05 elsewhere (paper App. D). L2-normalised before use.
+defaults:
+  - style_schema
+  - _self_
+
+name: mix_0001
+kind: mix
+vector: [0.05, 0.05, 0.05, 0.95]

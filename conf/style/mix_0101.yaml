@@ -1,0 +1,8 @@
+# A pair: the sum of two one-hots (paper 4.4). L2-normalised before use.
+defaults:
+  - style_schema
+  - _self_
+
+name: mix_0101
+kind: mix
+vector: [0, 1, 0, 1]

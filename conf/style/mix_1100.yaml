@@ -1,0 +1,8 @@
+# A pair: the sum of two one-hots (paper 4.4). L2-normalised before use.
+defaults:
+  - style_schema
+  - _self_
+
+name: mix_1100
+kind: mix
+vector: [1, 1, 0, 0]

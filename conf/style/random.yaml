@@ -1,0 +1,9 @@
+# One of the unseen random target vectors of paper 4.4, by index (and pipeline seed).
+defaults:
+  - style_schema
+  - _self_
+
+name: random
+kind: random
+index: 0
+count: 200

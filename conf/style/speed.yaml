@@ -1,0 +1,8 @@
+# A named style, resolved against the env's `styles`: 0.95 on it, 0.05 elsewhere (App. D).
+defaults:
+  - style_schema
+  - _self_
+
+name: speed
+kind: named
+vector: ${named_style_vector:speed,${env.styles}}

@@ -1,0 +1,11 @@
+# Embedded MLflow store: an sqlite database and artifacts under mlruns/ of the launch directory.
+# Any MLflow URI works instead: tracking.uri=http://host:5000, tracking.uri=postgresql://...
+defaults:
+  - tracking_schema
+  - _self_
+
+name: mlflow
+enabled: true
+uri: sqlite:///${launch_dir:}/mlruns/mlflow.db
+artifact_location: ${launch_dir:}/mlruns/artifacts
+experiment_prefix: styleshot

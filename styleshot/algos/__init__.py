@@ -1,0 +1,1 @@
+"""Training algorithms: one module each with `make_*` factories and one explicit loop."""

@@ -1,0 +1,84 @@
+"""What SAC and PPO share: seeding, evaluation, episode metrics, atomic checkpoints, progress."""
+
+from __future__ import annotations
+
+import os
+import random
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from tqdm import tqdm
+
+from styleshot import StyleshotError
+
+
+def seed_everything(seed: int) -> None:
+    """Seed python, numpy and torch so a CPU smoke run repeats to the same numbers."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def episode_metrics(batch: TensorDictBase, prefix: str = "train") -> dict:
+    """Mean return and length of the episodes that ended inside a collected batch."""
+    done = batch["next", "done"].squeeze(-1)
+    if not done.any():
+        return {}
+    returns = batch["next", "episode_reward"].squeeze(-1)[done]
+    lengths = batch["next", "step_count"].squeeze(-1)[done].float()
+    return {f"{prefix}/episode_return": returns.mean().item(), f"{prefix}/episode_length": lengths.mean().item()}
+
+
+@torch.no_grad()
+def evaluate_policy(actor, env, episodes: int, max_steps: int) -> dict:
+    """Deterministic rollouts: mean/std of the return and the mean episode length."""
+    returns, lengths = [], []
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        for _ in range(episodes):
+            td = env.rollout(max_steps, actor, break_when_any_done=True, auto_cast_to_device=True)
+            returns.append(td["next", "reward"].sum().item())
+            lengths.append(td.shape[-1])
+    return {
+        "eval/return": float(np.mean(returns)),
+        "eval/return_std": float(np.std(returns)),
+        "eval/episode_length": float(np.mean(lengths)),
+    }
+
+
+def atomic_torch_save(obj, path: str | os.PathLike) -> Path:
+    """torch.save to a temp file beside `path`, then rename: a killed run never leaves half a file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    os.close(fd)
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    return path
+
+
+def load_checkpoint(path: str | os.PathLike, algo: str | None = None) -> dict:
+    """Load a checkpoint without pickle (weights_only), with one-sentence errors."""
+    path = Path(path)
+    if not path.is_file():
+        raise StyleshotError(f"Checkpoint '{path}' does not exist: expected a .pt file written by styleshot.")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is the same user error
+        raise StyleshotError(f"Checkpoint '{path}' could not be read ({type(exc).__name__}): expected a styleshot .pt file.") from None
+    if not isinstance(state, dict) or "kind" not in state:
+        raise StyleshotError(f"Checkpoint '{path}' is not a styleshot checkpoint.")
+    if algo is not None and state.get("algo") != algo:
+        raise StyleshotError(f"Checkpoint '{path}' was written by algo={state.get('algo')}, not algo={algo}.")
+    return state
+
+
+def progress_bar(total: int, initial: int, enabled: bool, desc: str):
+    return tqdm(total=total, initial=initial, disable=not enabled, desc=desc, unit="frame", dynamic_ncols=True)

@@ -1,0 +1,138 @@
+"""PPO from TorchRL parts: `Collector`, `GAE`, `ClipPPOLoss`; one explicit loop.
+
+Every part is a `_target_` node of `conf/algo/ppo.yaml`, built with `hydra.utils.instantiate`.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import torch
+from hydra.utils import instantiate
+from tensordict.nn import NormalParamExtractor, TensorDictModule
+from torch import nn
+from torchrl.envs.utils import ExplorationType
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+
+from styleshot.algos.common import atomic_torch_save, episode_metrics, evaluate_policy, progress_bar
+from styleshot.envs.hopper import max_episode_steps
+
+
+def make_ppo_actor(obs_dim: int, action_spec, hidden_sizes) -> ProbabilisticActor:
+    """Tanh-squashed Gaussian policy that records its log-probability for the PPO ratio."""
+    act_dim = action_spec.shape[-1]
+    net = nn.Sequential(
+        MLP(in_features=obs_dim, out_features=2 * act_dim, num_cells=list(hidden_sizes), activation_class=nn.Tanh),
+        NormalParamExtractor(scale_mapping="biased_softplus_1.0"),
+    )
+    module = TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"])
+    return ProbabilisticActor(
+        module,
+        in_keys=["loc", "scale"],
+        spec=action_spec,
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
+        return_log_prob=True,
+        default_interaction_type=ExplorationType.RANDOM,
+    )
+
+
+def make_value(obs_dim: int, hidden_sizes) -> ValueOperator:
+    net = MLP(in_features=obs_dim, out_features=1, num_cells=list(hidden_sizes), activation_class=nn.Tanh)
+    return ValueOperator(net, in_keys=["observation"])
+
+
+def make_ppo(algo_cfg, env):
+    """Actor, critic, `ClipPPOLoss`, `GAE` and optimiser for `env`."""
+    obs_dim = env.observation_spec["observation"].shape[-1]
+    action_spec = env.action_spec_unbatched if hasattr(env, "action_spec_unbatched") else env.action_spec
+    actor = make_ppo_actor(obs_dim, action_spec, algo_cfg.hidden_sizes)
+    critic = make_value(obs_dim, algo_cfg.hidden_sizes)
+    loss = instantiate(algo_cfg.loss)(actor_network=actor, critic_network=critic)
+    advantage = instantiate(algo_cfg.value_estimator)(value_network=critic)
+    optim = instantiate(algo_cfg.optim)(loss.parameters())
+    return actor, critic, loss, advantage, optim
+
+
+def ppo_losses(loss_td) -> torch.Tensor:
+    return sum(v for k, v in loss_td.items() if k.startswith("loss_"))
+
+
+def policy_state(actor, algo_cfg, obs_dim, act_dim) -> dict:
+    return {"kind": "policy", "algo": "ppo", "actor": actor.state_dict(), "obs_dim": obs_dim,
+            "act_dim": act_dim, "hidden_sizes": list(algo_cfg.hidden_sizes)}
+
+
+def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | None = None) -> dict:
+    """The PPO loop: collect a batch, GAE, `epochs` passes of shuffled minibatches, log, checkpoint."""
+    algo = cfg.algo
+    actor, critic, loss, advantage, optim = make_ppo(algo, env)
+    frames, batches = 0, 0
+    if resume_state is not None:
+        loss.load_state_dict(resume_state["loss"])
+        optim.load_state_dict(resume_state["optim"])
+        frames, batches = resume_state["frames"], resume_state["batches"]
+        torch.set_rng_state(resume_state["torch_rng"])
+    obs_dim = env.observation_spec["observation"].shape[-1]
+    act_dim = actor.spec["action"].shape[-1]
+    ckpt_path = out_dir / "checkpoint.pt"
+    base_lr = [g["lr"] for g in optim.param_groups]
+    total_batches = max(1, -(-algo.total_frames // algo.frames_per_batch))
+
+    def save_checkpoint():
+        atomic_torch_save({
+            "kind": "train_state", "algo": "ppo", "frames": frames, "batches": batches,
+            "loss": loss.state_dict(), "optim": optim.state_dict(), "torch_rng": torch.get_rng_state(),
+            "run_id": tracker.run_id, "policy": policy_state(actor, algo, obs_dim, act_dim),
+        }, ckpt_path)
+
+    eval_every = cfg.profile.eval_every_frames
+    next_eval = (frames // eval_every + 1) * eval_every if eval_every else None
+    metrics: dict = {}
+    remaining = algo.total_frames - frames
+    if remaining > 0:
+        collector = instantiate(algo.collector, total_frames=remaining)(create_env_fn=env, policy=actor)
+        bar = progress_bar(algo.total_frames, frames, cfg.profile.progress, "ppo")
+        start, start_frames = time.perf_counter(), frames
+        for batch in collector:
+            frames += batch.numel()
+            batches += 1
+            metrics = episode_metrics(batch)
+            if algo.anneal_lr:
+                frac = max(0.0, 1.0 - (batches - 1) / total_batches)
+                for group, lr in zip(optim.param_groups, base_lr):
+                    group["lr"] = lr * frac
+            with torch.no_grad():
+                advantage(batch)
+            data = batch.reshape(-1)
+            logs = []
+            for _ in range(algo.epochs):
+                for idx in torch.randperm(data.numel()).split(algo.minibatch_size):
+                    loss_td = loss(data[idx])
+                    optim.zero_grad(set_to_none=True)
+                    ppo_losses(loss_td).backward()
+                    if algo.max_grad_norm is not None:
+                        torch.nn.utils.clip_grad_norm_(loss.parameters(), algo.max_grad_norm)
+                    optim.step()
+                    logs.append(loss_td.detach().select(*[k for k in loss_td.keys() if k.startswith("loss_")]))
+            mean = torch.stack(logs).mean()
+            metrics.update({f"train/{k}": mean[k].item() for k in mean.keys()})
+            metrics["train/lr"] = optim.param_groups[0]["lr"]
+            collector.update_policy_weights_()
+            metrics["train/fps"] = (frames - start_frames) / (time.perf_counter() - start)
+            if next_eval is not None and frames >= next_eval and frames < algo.total_frames:
+                metrics.update(evaluate_policy(actor, eval_env, cfg.profile.eval_episodes, max_episode_steps(cfg.env)))
+                next_eval += eval_every
+            tracker.log_metrics(metrics, step=frames)
+            bar.update(batch.numel())
+            if batches % cfg.profile.checkpoint_every_batches == 0:
+                save_checkpoint()
+        bar.close()
+        collector.shutdown()
+    save_checkpoint()
+    final = evaluate_policy(actor, eval_env, cfg.profile.eval_episodes, max_episode_steps(cfg.env))
+    tracker.log_metrics(final, step=frames)
+    policy_path = atomic_torch_save(policy_state(actor, algo, obs_dim, act_dim), out_dir / "policy.pt")
+    return {"actor": actor, "frames": frames, "metrics": {**metrics, **final},
+            "checkpoint": ckpt_path, "policy": policy_path}

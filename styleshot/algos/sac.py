@@ -1,0 +1,160 @@
+"""SAC from TorchRL parts: `Collector`, a replay buffer, `SACLoss` + `SoftUpdate`; one explicit loop.
+
+Every part is a `_target_` node of `conf/algo/sac.yaml`, built with `hydra.utils.instantiate`.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import torch
+from hydra.utils import instantiate
+from tensordict import TensorDict
+from tensordict.nn import NormalParamExtractor, TensorDictModule
+from torch import nn
+from torchrl.envs.utils import ExplorationType
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.objectives import ValueEstimators
+
+from styleshot.algos.common import atomic_torch_save, episode_metrics, evaluate_policy, progress_bar
+from styleshot.envs.hopper import max_episode_steps
+
+# Keys the SAC loss reads; everything else a batch carries stays out of the replay buffer.
+BUFFER_KEYS = ["observation", "action", ("next", "observation"), ("next", "reward"),
+               ("next", "done"), ("next", "terminated")]
+
+
+def make_sac_actor(obs_dim: int, action_spec, hidden_sizes) -> ProbabilisticActor:
+    """Gaussian policy squashed by tanh into the action bounds."""
+    act_dim = action_spec.shape[-1]
+    net = nn.Sequential(
+        MLP(in_features=obs_dim, out_features=2 * act_dim, num_cells=list(hidden_sizes), activation_class=nn.ReLU),
+        NormalParamExtractor(scale_mapping="biased_softplus_1.0"),
+    )
+    module = TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"])
+    return ProbabilisticActor(
+        module,
+        in_keys=["loc", "scale"],
+        spec=action_spec,
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
+        default_interaction_type=ExplorationType.RANDOM,
+    )
+
+
+def make_qvalue(obs_dim: int, act_dim: int, hidden_sizes) -> ValueOperator:
+    net = MLP(in_features=obs_dim + act_dim, out_features=1, num_cells=list(hidden_sizes), activation_class=nn.ReLU)
+    return ValueOperator(net, in_keys=["observation", "action"])
+
+
+def make_sac_loss(algo_cfg, actor, qvalue, action_spec):
+    """`SACLoss` (from `algo.loss`) with a TD(0) estimator and its `SoftUpdate` target updater."""
+    loss = instantiate(algo_cfg.loss)(actor_network=actor, qvalue_network=qvalue, action_spec=action_spec)
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=algo_cfg.gamma)
+    target_updater = instantiate(algo_cfg.target_update)(loss)
+    return loss, target_updater
+
+
+def make_sac(algo_cfg, env):
+    """Actor, loss, target updater, optimiser and replay buffer for `env`."""
+    obs_dim = env.observation_spec["observation"].shape[-1]
+    action_spec = env.action_spec_unbatched if hasattr(env, "action_spec_unbatched") else env.action_spec
+    actor = make_sac_actor(obs_dim, action_spec, algo_cfg.hidden_sizes)
+    qvalue = make_qvalue(obs_dim, action_spec.shape[-1], algo_cfg.hidden_sizes)
+    with torch.no_grad():  # materialise lazy shapes
+        td = env.fake_tensordict().reshape(-1)[:1] if env.batch_size.numel() > 1 else env.fake_tensordict()
+        actor(td.clone())
+    loss, target_updater = make_sac_loss(algo_cfg, actor, qvalue, action_spec)
+    optim = instantiate(algo_cfg.optim)(loss.parameters())
+    buffer = instantiate(algo_cfg.replay_buffer)
+    return actor, loss, target_updater, optim, buffer
+
+
+def sac_update(loss, optim, target_updater, sample, max_grad_norm=None) -> TensorDict:
+    """One gradient step on actor, critics and temperature (one summed backward; SACLoss detaches)."""
+    loss_td = loss(sample)
+    total = loss_td["loss_actor"] + loss_td["loss_qvalue"] + loss_td["loss_alpha"]
+    optim.zero_grad(set_to_none=True)
+    total.backward()
+    if max_grad_norm is not None:
+        torch.nn.utils.clip_grad_norm_(loss.parameters(), max_grad_norm)
+    optim.step()
+    target_updater.step()
+    return loss_td.detach()
+
+
+def policy_state(actor, algo_cfg, obs_dim, act_dim) -> dict:
+    return {"kind": "policy", "algo": "sac", "actor": actor.state_dict(), "obs_dim": obs_dim,
+            "act_dim": act_dim, "hidden_sizes": list(algo_cfg.hidden_sizes)}
+
+
+def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | None = None) -> dict:
+    """The SAC loop: collect a batch, extend the buffer, `utd_ratio` updates per frame, log, checkpoint."""
+    algo = cfg.algo
+    actor, loss, target_updater, optim, buffer = make_sac(algo, env)
+    frames, batches = 0, 0
+    if resume_state is not None:
+        loss.load_state_dict(resume_state["loss"])
+        optim.load_state_dict(resume_state["optim"])
+        if resume_state["buffer"]:
+            buffer.extend(TensorDict(resume_state["buffer"], batch_size=[resume_state["buffer_len"]]))
+        frames, batches = resume_state["frames"], resume_state["batches"]
+        torch.set_rng_state(resume_state["torch_rng"])
+
+    obs_dim = env.observation_spec["observation"].shape[-1]
+    act_dim = actor.spec["action"].shape[-1]
+    ckpt_path = out_dir / "checkpoint.pt"
+
+    def save_checkpoint():
+        data = buffer[:len(buffer)] if len(buffer) else None
+        atomic_torch_save({
+            "kind": "train_state", "algo": "sac", "frames": frames, "batches": batches,
+            "loss": loss.state_dict(), "optim": optim.state_dict(), "torch_rng": torch.get_rng_state(),
+            "buffer": data.to_dict() if data is not None else {}, "buffer_len": len(buffer),
+            "run_id": tracker.run_id, "policy": policy_state(actor, algo, obs_dim, act_dim),
+        }, ckpt_path)
+
+    remaining = algo.total_frames - frames
+    eval_every = cfg.profile.eval_every_frames
+    next_eval = (frames // eval_every + 1) * eval_every if eval_every else None
+    metrics: dict = {}
+    if remaining > 0:
+        collector = instantiate(algo.collector, total_frames=remaining,
+                                init_random_frames=max(0, algo.init_random_frames - frames))(
+            create_env_fn=env, policy=actor)
+        bar = progress_bar(algo.total_frames, frames, cfg.profile.progress, "sac")
+        start, start_frames = time.perf_counter(), frames
+        for batch in collector:
+            batch = batch.reshape(-1)
+            frames += batch.numel()
+            batches += 1
+            buffer.extend(batch.select(*BUFFER_KEYS))
+            metrics = episode_metrics(batch)
+            if frames >= algo.init_random_frames:
+                losses = [sac_update(loss, optim, target_updater, buffer.sample(), algo.max_grad_norm)
+                          for _ in range(int(batch.numel() * algo.utd_ratio))]
+                if losses:
+                    mean = torch.stack(losses).mean()
+                    metrics.update({f"train/{k}": mean[k].item() for k in ("loss_actor", "loss_qvalue", "loss_alpha")})
+                    metrics["train/alpha"] = mean["alpha"].item()
+                    metrics["train/entropy"] = mean["entropy"].item()
+            collector.update_policy_weights_()
+            metrics["train/fps"] = (frames - start_frames) / (time.perf_counter() - start)
+            if next_eval is not None and frames >= next_eval and frames < algo.total_frames:
+                metrics.update(evaluate_policy(actor, eval_env, cfg.profile.eval_episodes, max_episode_steps(cfg.env)))
+                next_eval += eval_every
+            tracker.log_metrics(metrics, step=frames)
+            bar.update(batch.numel())
+            bar.set_postfix({k.split("/")[-1]: f"{v:.3g}" for k, v in metrics.items() if "return" in k or k.endswith("qvalue")})
+            if batches % cfg.profile.checkpoint_every_batches == 0:
+                save_checkpoint()
+        bar.close()
+        collector.shutdown()
+    save_checkpoint()
+    final = evaluate_policy(actor, eval_env, cfg.profile.eval_episodes, max_episode_steps(cfg.env))
+    tracker.log_metrics(final, step=frames)
+    policy_path = atomic_torch_save(policy_state(actor, algo, obs_dim, act_dim), out_dir / "policy.pt")
+    return {"actor": actor, "frames": frames, "metrics": {**metrics, **final},
+            "checkpoint": ckpt_path, "policy": policy_path}
+

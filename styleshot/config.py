@@ -1,0 +1,163 @@
+"""Structured-config schemas, registered in Hydra's ConfigStore.
+
+Each YAML option of a group starts with ``defaults: [<schema>, _self_]``, so a typo or a wrong
+type fails at compose time with Hydra's message, before anything runs (the BenchMARL pattern).
+Algorithm parts (`loss`, `optim`, `collector`, ...) are free-form `_target_` nodes.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Optional
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, OmegaConf
+
+HOPPER_STYLES = ["smooth", "energy", "posture", "speed"]
+OVERCOOKED_STYLES = ["selfish", "cooperative", "enjoyable", "efficient"]
+
+
+@dataclass
+class HopperEnvConfig:
+    name: str = "hopper"
+    gym_id: str = "Hopper-v5"
+    styles: List[str] = field(default_factory=lambda: list(HOPPER_STYLES))
+    num_envs: int = 1
+    # None keeps gymnasium's own value (1000 steps, early termination on).
+    max_episode_steps: Optional[int] = None
+    terminate_when_unhealthy: bool = True
+    gym_kwargs: Dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class SACConfig:
+    name: str = "sac"
+    total_frames: int = MISSING
+    frames_per_batch: int = MISSING
+    init_random_frames: int = MISSING
+    utd_ratio: float = 1.0
+    gamma: float = 0.99
+    hidden_sizes: List[int] = field(default_factory=lambda: [256, 256])
+    batch_size: int = 256
+    buffer_size: int = 1_000_000
+    max_grad_norm: Optional[float] = None
+    loss: Any = MISSING
+    target_update: Any = MISSING
+    optim: Any = MISSING
+    replay_buffer: Any = MISSING
+    collector: Any = MISSING
+
+
+@dataclass
+class PPOConfig:
+    name: str = "ppo"
+    total_frames: int = MISSING
+    frames_per_batch: int = MISSING
+    epochs: int = 10
+    minibatch_size: int = 64
+    gamma: float = 0.99
+    hidden_sizes: List[int] = field(default_factory=lambda: [64, 64])
+    max_grad_norm: Optional[float] = 0.5
+    anneal_lr: bool = False
+    loss: Any = MISSING
+    value_estimator: Any = MISSING
+    optim: Any = MISSING
+    collector: Any = MISSING
+
+
+@dataclass
+class StyleConfig:
+    """A target style. ``vector`` is raw; styleshot.styles L2-normalises it before use."""
+
+    name: str = MISSING
+    kind: str = MISSING  # mix | named | vector | demo | random
+    vector: Optional[List[float]] = None
+    demo: Optional[str] = None
+    index: Optional[int] = None
+    count: int = 200
+
+
+@dataclass
+class DiscriminatorConfig:
+    name: str = MISSING
+    window: int = 40
+    params: Dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class ScheduleConfig:
+    name: str = MISSING
+    w: Optional[float] = None
+    w_min: float = 0.1
+    w_max: float = 1.0
+    c_min: int = 40
+    c_max: int = 400
+
+
+@dataclass
+class ProfileConfig:
+    name: str = MISSING
+    # Per-algorithm budgets: {sac: {total_frames, frames_per_batch, init_random_frames}, ppo: {...}}
+    budget: Dict[str, Dict[str, int]] = field(default_factory=dict)
+    eval_episodes: int = 5
+    eval_every_frames: int = 0  # 0: evaluate only at the end
+    checkpoint_every_batches: int = 10
+    max_episode_steps: Optional[int] = None
+    terminate_when_unhealthy: bool = True
+    progress: bool = True
+
+
+@dataclass
+class TrackingConfig:
+    name: str = MISSING
+    enabled: bool = True
+    uri: Optional[str] = None
+    artifact_location: Optional[str] = None
+    experiment_prefix: str = "styleshot"
+
+
+@dataclass
+class PipelineConfig:
+    seed: int = 42  # seed of prerequisite stages (base policy, experts, discriminator)
+
+
+@dataclass
+class Config:
+    env: Any = MISSING
+    algo: Any = MISSING
+    style: StyleConfig = MISSING
+    discriminator: DiscriminatorConfig = MISSING
+    schedule: ScheduleConfig = MISSING
+    profile: ProfileConfig = MISSING
+    tracking: TrackingConfig = MISSING
+    stage: str = "finetune"
+    seed: int = 42
+    pipeline: PipelineConfig = field(default_factory=PipelineConfig)
+    resume: Optional[str] = None  # path to a training checkpoint (.pt) to resume
+    device: str = "cpu"
+    threads: int = 0  # torch intra-op threads; 0 keeps torch's default
+
+
+def launch_dir() -> str:
+    """The directory the user launched from, the same in every job of a sweep."""
+    return os.environ.get("STYLESHOT_LAUNCH_DIR", os.getcwd())
+
+
+def register_configs() -> None:
+    from styleshot.styles import named_style_vector_or_none
+
+    if not OmegaConf.has_resolver("launch_dir"):
+        OmegaConf.register_new_resolver("launch_dir", launch_dir)
+    if not OmegaConf.has_resolver("named_style_vector"):
+        OmegaConf.register_new_resolver("named_style_vector", named_style_vector_or_none)
+    cs = ConfigStore.instance()
+    cs.store(name="config_schema", node=Config)
+    cs.store(group="env", name="hopper_schema", node=HopperEnvConfig)
+    cs.store(group="algo", name="sac_schema", node=SACConfig)
+    cs.store(group="algo", name="ppo_schema", node=PPOConfig)
+    cs.store(group="style", name="style_schema", node=StyleConfig)
+    cs.store(group="discriminator", name="discriminator_schema", node=DiscriminatorConfig)
+    cs.store(group="schedule", name="schedule_schema", node=ScheduleConfig)
+    cs.store(group="profile", name="profile_schema", node=ProfileConfig)
+    cs.store(group="tracking", name="tracking_schema", node=TrackingConfig)

@@ -1,0 +1,136 @@
+"""MLflow runs → tables: `python -m styleshot.report sweep=last [tracking.uri=URI] [--out PATH.md]`.
+
+A sweep's children are grouped by the params that vary across them (the seed excluded), and each
+final metric is shown as mean ± std over the seeds of a group. `--out` writes the markdown table
+and a CSV beside it (small files to commit under experiments/results/).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import statistics
+import sys
+from pathlib import Path
+
+from styleshot import StyleshotError
+
+SEED_PARAMS = ("seed", "pipeline.seed")
+DEFAULT_METRICS = ("eval/return", "eval/return_std", "train/episode_return")
+
+
+def default_uri() -> str:
+    return f"sqlite:///{os.path.abspath('mlruns/mlflow.db')}"
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="python -m styleshot.report", description=__doc__.splitlines()[0])
+    parser.add_argument("items", nargs="*", help="sweep=last|RUN_ID  tracking.uri=URI  metrics=a,b")
+    parser.add_argument("--out", help="write the markdown table here and a CSV beside it")
+    args = parser.parse_args(argv)
+    opts = {"sweep": "last", "tracking.uri": default_uri(), "metrics": None}
+    for item in args.items:
+        key, sep, value = item.partition("=")
+        if not sep or key not in opts:
+            raise StyleshotError(f"Unknown report argument '{item}': expected sweep=last|ID, tracking.uri=URI or metrics=a,b.")
+        opts[key] = value
+    args.opts = opts
+    return args
+
+
+def find_sweep(client, sweep: str):
+    if sweep != "last":
+        try:
+            return client.get_run(sweep)
+        except Exception:  # noqa: BLE001
+            raise StyleshotError(f"No run with id '{sweep}' in this store: pass sweep=last or a sweep's run id.") from None
+    exps = [e.experiment_id for e in client.search_experiments()]
+    runs = client.search_runs(exps, filter_string="tags.`styleshot.sweep` = 'true'",
+                              order_by=["attributes.start_time DESC"], max_results=1) if exps else []
+    if not runs:
+        raise StyleshotError("No sweep in this store yet: run one with `python -m styleshot.run ... -m seed=42,56,73`.")
+    return runs[0]
+
+
+def children_of(client, parent):
+    exps = [e.experiment_id for e in client.search_experiments()]
+    runs = client.search_runs(exps, filter_string=f"tags.`mlflow.parentRunId` = '{parent.info.run_id}'")
+    return sorted(runs, key=lambda r: r.info.start_time)
+
+
+def fmt(values: list[float]) -> str:
+    if not values:
+        return "–"
+    mean = statistics.fmean(values)
+    std = statistics.stdev(values) if len(values) > 1 else 0.0
+    return f"{mean:.4g} ± {std:.2g}"
+
+
+def sweep_table(children, metrics: list[str] | None = None) -> tuple[list[str], list[list], list[dict]]:
+    """(header, markdown rows, csv rows) of children grouped by their varying non-seed params."""
+    keys = sorted({k for r in children for k in r.data.params})
+    varying = [k for k in keys if k not in SEED_PARAMS
+               and len({r.data.params.get(k) for r in children}) > 1]
+    if metrics is None:
+        present = {k for r in children for k in r.data.metrics}
+        metrics = [m for m in DEFAULT_METRICS if m in present] + sorted(
+            m for m in present if m.startswith("eval/") and m not in DEFAULT_METRICS)
+    groups: dict[tuple, list] = {}
+    for r in children:
+        groups.setdefault(tuple(r.data.params.get(k) for k in varying), []).append(r)
+    header = varying + ["seeds", "finished"] + metrics
+    rows, csv_rows = [], []
+    for values, runs in groups.items():
+        seeds = ",".join(sorted({r.data.params.get("seed", "?") for r in runs}, key=str))
+        finished = sum(r.info.status == "FINISHED" for r in runs)
+        cells = [fmt([r.data.metrics[m] for r in runs if m in r.data.metrics]) for m in metrics]
+        rows.append(list(values) + [seeds, f"{finished}/{len(runs)}"] + cells)
+        row = dict(zip(varying, values), seeds=seeds, finished=finished, n=len(runs))
+        for m in metrics:
+            vals = [r.data.metrics[m] for r in runs if m in r.data.metrics]
+            row[f"{m} mean"] = statistics.fmean(vals) if vals else ""
+            row[f"{m} std"] = (statistics.stdev(vals) if len(vals) > 1 else 0.0) if vals else ""
+        csv_rows.append(row)
+    return header, rows, csv_rows
+
+
+def markdown(header: list[str], rows: list[list]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from mlflow.tracking import MlflowClient
+
+    try:
+        args = parse_args(sys.argv[1:] if argv is None else argv)
+        client = MlflowClient(tracking_uri=args.opts["tracking.uri"])
+        parent = find_sweep(client, args.opts["sweep"])
+        children = children_of(client, parent)
+        if not children:
+            raise StyleshotError(f"Sweep {parent.info.run_id} has no child runs.")
+        metrics = args.opts["metrics"].split(",") if args.opts["metrics"] else None
+        header, rows, csv_rows = sweep_table(children, metrics)
+    except StyleshotError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    title = (f"Sweep `{parent.info.run_name}` ({parent.info.run_id}, {parent.info.status}): "
+             f"`{parent.data.tags.get('hydra.overrides', '')}`, {len(children)} runs, mean ± std over seeds")
+    text = f"{title}\n\n{markdown(header, rows)}\n"
+    print(text)
+    if args.out:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text)
+        with open(out.with_suffix(".csv"), "w", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=list(csv_rows[0]))
+            writer.writeheader()
+            writer.writerows(csv_rows)
+        print(f"wrote {out} and {out.with_suffix('.csv')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

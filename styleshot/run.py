@@ -1,0 +1,93 @@
+"""Hydra entry point: `python -m styleshot.run [overrides] [-m sweep overrides]`.
+
+Hydra 1.3.8's argparse stops at `-m` (hydra#3053), so `env=hopper -m seed=42,56,73` would fail
+with "unrecognized arguments"; `main()` moves `-m`/`--multirun` to the front of argv first.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import hydra
+from omegaconf import DictConfig
+
+from styleshot import StyleshotError
+from styleshot.config import register_configs
+
+register_configs()
+
+STAGES = ("pretrain", "finetune")
+
+
+def move_multirun_flag_first(argv: list[str]) -> list[str]:
+    """['prog', 'a=1', '-m', 'b=1,2'] → ['prog', '-m', 'a=1', 'b=1,2']."""
+    flags = [a for a in argv[1:] if a in ("-m", "--multirun")]
+    rest = [a for a in argv[1:] if a not in ("-m", "--multirun")]
+    return argv[:1] + flags[:1] + rest
+
+
+def validate(cfg: DictConfig) -> None:
+    """Checks that need no training, done before any run is created."""
+    from styleshot.styles import resolve_target
+
+    if cfg.stage not in STAGES:
+        raise StyleshotError(f"Unknown stage '{cfg.stage}': expected one of {', '.join(STAGES)}.")
+    if cfg.style.kind in ("mix", "named", "vector"):
+        resolve_target(cfg.style, cfg.env.styles)
+    if cfg.resume and not os.path.isfile(cfg.resume):
+        raise StyleshotError(f"Checkpoint '{cfg.resume}' does not exist: expected a checkpoint.pt written by styleshot.")
+
+
+def dispatch(cfg: DictConfig):
+    validate(cfg)
+    if cfg.stage == "pretrain":
+        from styleshot.stages import pretrain
+
+        return pretrain.run(cfg)
+    raise StyleshotError(
+        "stage=finetune (the default) is not built yet: run `stage=pretrain` for now."
+    )
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="config")
+def hydra_main(cfg: DictConfig):
+    from hydra.core.hydra_config import HydraConfig
+
+    try:
+        dispatch(cfg)
+    except StyleshotError as exc:
+        if str(HydraConfig.get().mode) == "RunMode.MULTIRUN":
+            raise  # Hydra marks this job failed; the other jobs still run
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
+
+
+def print_ui_hint() -> None:
+    from styleshot.config import launch_dir
+
+    db = os.path.join(launch_dir(), "mlruns", "mlflow.db")
+    if os.path.exists(db):
+        print(f"Browse the runs: mlflow ui --backend-store-uri sqlite:///{db}")
+
+
+def main() -> None:
+    from styleshot.tracking import close_open_sweeps
+
+    os.environ.setdefault("STYLESHOT_LAUNCH_DIR", os.getcwd())
+    sys.argv = move_multirun_flag_first(sys.argv)
+    ok = False
+    try:
+        hydra_main()
+        ok = True
+        if not any(a.startswith(("--cfg", "-c", "--help", "-h", "--info", "--shell")) for a in sys.argv[1:]):
+            print_ui_hint()
+    except SystemExit as exc:
+        ok = exc.code in (0, None)
+        raise
+    finally:
+        close_open_sweeps(failed=not ok)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,80 @@
+"""Stage `pretrain`: the base policy π0 (paper §3), SAC or PPO on the task reward alone."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf, open_dict
+
+from styleshot import tracking
+from styleshot.algos.common import load_checkpoint, seed_everything
+from styleshot.envs import make_env
+
+CODE_VERSION = "1"
+
+
+def trainer(algo_name: str):
+    if algo_name == "sac":
+        from styleshot.algos.sac import train_sac
+
+        return train_sac
+    from styleshot.algos.ppo import train_ppo
+
+    return train_ppo
+
+
+def content_key(cfg, seed: int) -> str:
+    """Key of a base policy: env, algo (budgets included), seed, code version and profile."""
+    sub = {"env": OmegaConf.to_container(cfg.env, resolve=True),
+           "algo": OmegaConf.to_container(cfg.algo, resolve=True), "seed": seed}
+    return tracking.content_key("pretrain", sub, [], CODE_VERSION, cfg.profile.name)
+
+
+def train(cfg, run, out_dir: Path, resume_state: dict | None = None) -> dict:
+    """Seed, build the envs, run the chosen algorithm's loop, log the checkpoint and policy."""
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    seed_everything(cfg.seed)
+    env = make_env(cfg.env, seed=cfg.seed)
+    eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1, eval_mode=True)
+    try:
+        result = trainer(cfg.algo.name)(cfg, env, eval_env, run, out_dir, resume_state)
+    finally:
+        env.close()
+        eval_env.close()
+    run.log_artifact(result["checkpoint"])
+    run.log_artifact(result["policy"])
+    return result
+
+
+def output_dir() -> Path:
+    info = tracking.hydra_info()
+    return Path(info["output_dir"]) if info else Path.cwd()
+
+
+def run(cfg) -> dict:
+    """The `stage=pretrain` job: train with the job's `seed`; `resume=PATH` continues a checkpoint."""
+    resume_state = load_checkpoint(cfg.resume, cfg.algo.name) if cfg.resume else None
+    if resume_state is not None and resume_state.get("kind") != "train_state":
+        from styleshot import StyleshotError
+
+        raise StyleshotError(f"Checkpoint '{cfg.resume}' holds a policy, not a training state: resume from checkpoint.pt.")
+    run_id = resume_state.get("run_id") if resume_state else None
+    with tracking.start_run(cfg, "pretrain", content_key=content_key(cfg, cfg.seed), resume_run_id=run_id) as run:
+        result = train(cfg, run, output_dir(), resume_state)
+    print(f"pretrain: {result['frames']} frames, eval/return {result['metrics']['eval/return']:.1f}, "
+          f"policy at {result['policy']}")
+    return result
+
+
+def ensure(cfg) -> Path:
+    """The base policy for `cfg` with `pipeline.seed`: reused by content key, built if missing."""
+    pre = copy.deepcopy(cfg)
+    with open_dict(pre):
+        pre.seed = cfg.pipeline.seed
+        pre.resume = None
+    key = content_key(pre, pre.seed)
+    return tracking.ensure(pre, "pretrain", key, "policy.pt",
+                           lambda run, out_dir: train(pre, run, out_dir)["policy"])

@@ -10,6 +10,7 @@ defaults:
   - tracking: mlflow
   - _self_
   - optional experiment: null
+  - optional hparams_search: null
 
 stage: finetune      # pretrain | finetune (later: experts, collect, discriminator, evaluate)
 seed: 42             # this job's seed
@@ -17,7 +18,7 @@ pipeline:
   seed: 42           # prerequisites' seed; `pipeline.seed=${seed}` gives one chain per seed
 resume: null         # path to a checkpoint .pt written by a previous run
 device: cpu
-threads: 0
+threads: 1            # torch intra-op threads (1: small MLPs gain nothing from more, and oversubscribed cores cost 10x); 0 = torch default
 
 hydra:
   job:

@@ -72,7 +72,7 @@ class StyleConfig:
 
     name: str = MISSING
     kind: str = MISSING  # mix | named | vector | demo | random
-    vector: Optional[List[float]] = None
+    vector: Any = None  # list of floats; `Any` so named styles can hold a lazy resolver
     demo: Optional[str] = None
     index: Optional[int] = None
     count: int = 200
@@ -136,7 +136,7 @@ class Config:
     pipeline: PipelineConfig = field(default_factory=PipelineConfig)
     resume: Optional[str] = None  # path to a training checkpoint (.pt) to resume
     device: str = "cpu"
-    threads: int = 0  # torch intra-op threads; 0 keeps torch's default
+    threads: int = 1  # torch intra-op threads; 0 keeps torch's default
 
 
 def launch_dir() -> str:

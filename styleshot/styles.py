@@ -27,10 +27,10 @@ def single_style_vector(name: str, styles: Sequence[str]) -> list[float]:
     return [SINGLE_ON if s == name else SINGLE_OFF for s in styles]
 
 
-def named_style_vector_or_none(name: str, styles: Sequence[str]) -> Optional[list[float]]:
-    """OmegaConf resolver: the vector if `name` is one of `styles`, else None (checked at run time)."""
+def named_style_vector_or_none(name: str, *, _root_) -> Optional[list[float]]:
+    """OmegaConf resolver: the vector if `name` is one of `env.styles`, else None (checked at run time)."""
     try:
-        return single_style_vector(name, styles)
+        return single_style_vector(name, _root_.env.styles)
     except StyleshotError:
         return None
 

@@ -28,7 +28,6 @@ from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
 from styleshot import StyleshotError
-from styleshot.config import launch_dir
 
 KEY_TAG = "styleshot.content_key"
 STAGE_TAG = "styleshot.stage"
@@ -165,8 +164,10 @@ def flatten(cfg: DictConfig | dict, prefix: str = "") -> dict:
 
 
 def git_commit() -> str | None:
+    """The commit of the styleshot code that runs (its checkout), if it is a git checkout."""
     try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=launch_dir(), capture_output=True, text=True, timeout=5)
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
+                             capture_output=True, text=True, timeout=5)
         return out.stdout.strip() or None
     except (OSError, subprocess.SubprocessError):
         return None

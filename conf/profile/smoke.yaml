@@ -5,7 +5,7 @@ defaults:
 
 name: smoke
 budget:
-  sac: {total_frames: 600, frames_per_batch: 100, init_random_frames: 200}
+  sac: {total_frames: 400, frames_per_batch: 100, init_random_frames: 200}
   ppo: {total_frames: 1024, frames_per_batch: 256}
 eval_episodes: 2
 eval_every_frames: 0

@@ -5,4 +5,4 @@ defaults:
 
 name: cooperative
 kind: named
-vector: ${named_style_vector:cooperative,${env.styles}}
+vector: ${named_style_vector:cooperative}

@@ -5,4 +5,4 @@ defaults:
 
 name: efficient
 kind: named
-vector: ${named_style_vector:efficient,${env.styles}}
+vector: ${named_style_vector:efficient}

@@ -5,4 +5,4 @@ defaults:
 
 name: energy
 kind: named
-vector: ${named_style_vector:energy,${env.styles}}
+vector: ${named_style_vector:energy}

@@ -5,4 +5,4 @@ defaults:
 
 name: enjoyable
 kind: named
-vector: ${named_style_vector:enjoyable,${env.styles}}
+vector: ${named_style_vector:enjoyable}

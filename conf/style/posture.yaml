@@ -5,4 +5,4 @@ defaults:
 
 name: posture
 kind: named
-vector: ${named_style_vector:posture,${env.styles}}
+vector: ${named_style_vector:posture}

@@ -5,4 +5,4 @@ defaults:
 
 name: selfish
 kind: named
-vector: ${named_style_vector:selfish,${env.styles}}
+vector: ${named_style_vector:selfish}

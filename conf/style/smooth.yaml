@@ -5,4 +5,4 @@ defaults:
 
 name: smooth
 kind: named
-vector: ${named_style_vector:smooth,${env.styles}}
+vector: ${named_style_vector:smooth}

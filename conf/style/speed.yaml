@@ -5,4 +5,4 @@ defaults:
 
 name: speed
 kind: named
-vector: ${named_style_vector:speed,${env.styles}}
+vector: ${named_style_vector:speed}

@@ -1,0 +1,55 @@
+"""Shared fixtures: compose configs in-process, run the CLI in a subprocess, read an MLflow store."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+ROOT = Path(__file__).resolve().parents[1]
+CONF = ROOT / "conf"
+SMOKE = ["profile=smoke"]
+
+
+def compose_cfg(overrides: list[str] | None = None):
+    """The composed config for `overrides` (no Hydra job: outputs go to the cwd)."""
+    from styleshot.config import register_configs
+
+    register_configs()
+    with initialize_config_dir(str(CONF), version_base="1.3"):
+        return compose("config", overrides=list(overrides or []))
+
+
+def store_overrides(tmp_path: Path) -> list[str]:
+    return [f"tracking.uri=sqlite:///{tmp_path}/mlruns/mlflow.db",
+            f"tracking.artifact_location={tmp_path}/mlruns/artifacts"]
+
+
+def run_cli(args: list[str], cwd: Path, module: str = "styleshot.run", timeout: int = 600) -> subprocess.CompletedProcess:
+    """`python -m styleshot.run ARGS` launched from `cwd` (so its default store is cwd/mlruns)."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("STYLESHOT_")}
+    env["PYTHONWARNINGS"] = "ignore"
+    return subprocess.run([sys.executable, "-m", module, *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def client_for(tmp_path: Path):
+    from mlflow.tracking import MlflowClient
+
+    return MlflowClient(tracking_uri=f"sqlite:///{tmp_path}/mlruns/mlflow.db")
+
+
+def all_runs(client):
+    exps = [e.experiment_id for e in client.search_experiments()]
+    return client.search_runs(exps) if exps else []
+
+
+@pytest.fixture
+def in_tmp(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("STYLESHOT_LAUNCH_DIR", str(tmp_path))
+    return tmp_path

@@ -1,0 +1,80 @@
+"""Config composition for every option of every group, schema errors and the argv fix."""
+
+from __future__ import annotations
+
+import pytest
+from hydra.errors import ConfigCompositionException
+from omegaconf import OmegaConf
+
+from conftest import CONF, compose_cfg, run_cli
+from styleshot.run import move_multirun_flag_first
+
+GROUPS = ["env", "algo", "style", "discriminator", "schedule", "profile", "tracking"]
+OPTIONS = [(g, p.stem) for g in GROUPS for p in sorted((CONF / g).glob("*.yaml"))]
+
+
+@pytest.mark.parametrize("group,option", OPTIONS, ids=[f"{g}={o}" for g, o in OPTIONS])
+def test_every_option_composes_and_resolves(group, option):
+    extra = {"style=vector": ["style.vector=[1,0,0,0]"], "style=demo": ["style.demo=x.h5"]}.get(f"{group}={option}", [])
+    cfg = compose_cfg([f"{group}={option}", *extra])
+    node = OmegaConf.to_container(cfg, resolve=True)
+    assert node[group]["name"] == option
+    assert cfg.algo.total_frames == cfg.profile.budget[cfg.algo.name]["total_frames"]
+
+
+def test_every_group_has_a_schema():
+    from hydra.core.config_store import ConfigStore
+
+    from styleshot.config import register_configs
+
+    register_configs()
+    repo = ConfigStore.instance().repo
+    for group in GROUPS:
+        for path in (CONF / group).glob("*.yaml"):
+            assert "_schema" in path.read_text().split("_self_")[0], f"{path} does not start from a schema"
+        assert any(name.endswith("_schema.yaml") for name in repo[group]), group
+
+
+@pytest.mark.parametrize("override", ["algo.batch_sz=12", "profile.eval_episods=1", "stag=pretrain"])
+def test_schema_rejects_a_typo(override):
+    with pytest.raises(ConfigCompositionException):
+        compose_cfg([override])
+
+
+@pytest.mark.parametrize("override", ["algo.batch_size=lots", "profile.eval_episodes=[1,2]", "seed=abc"])
+def test_schema_rejects_a_wrong_type(override):
+    with pytest.raises(ConfigCompositionException):
+        compose_cfg([override])
+
+
+def test_algorithm_parts_are_instantiable_target_nodes():
+    from hydra.utils import instantiate
+
+    cfg = compose_cfg(["algo.optim._target_=torch.optim.AdamW"])
+    import torch
+
+    optim = instantiate(cfg.algo.optim)([torch.nn.Parameter(torch.zeros(2))])
+    assert isinstance(optim, torch.optim.AdamW) and optim.defaults["lr"] == pytest.approx(3e-4)
+    rb = instantiate(cfg.algo.replay_buffer)
+    assert type(rb).__name__ == "TensorDictReplayBuffer" and rb._batch_size == 256
+
+
+def test_experiment_is_an_optional_group_after_self():
+    defaults = list(OmegaConf.load(CONF / "config.yaml").defaults)
+    i = defaults.index({"optional experiment": None})
+    assert defaults[i - 1] == "_self_"
+    cfg = compose_cfg(["experiment=pretrain_seeds"])
+    assert cfg.stage == "pretrain"
+
+
+def test_multirun_flag_moves_to_front():
+    argv = ["run", "env=hopper", "style=mix_0011", "-m", "seed=42,56,73"]
+    assert move_multirun_flag_first(argv) == ["run", "-m", "env=hopper", "style=mix_0011", "seed=42,56,73"]
+    assert move_multirun_flag_first(["run", "a=1"]) == ["run", "a=1"]
+
+
+def test_cfg_job_prints_the_target_vector(tmp_path):
+    out = run_cli(["--cfg", "job", "env=hopper", "style=mix_0011"], cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    style = OmegaConf.create(out.stdout).style
+    assert list(style.vector) == [0, 0, 1, 1] and style.name == "mix_0011"

@@ -1,0 +1,44 @@
+"""Bad input from the command line: one clear sentence, a non-zero exit, no run left RUNNING."""
+
+from __future__ import annotations
+
+import pytest
+
+from conftest import all_runs, client_for, run_cli
+
+BASE = ["stage=pretrain", "profile=smoke"]
+
+ONE_SENTENCE = [
+    (["style=selfish"], "Unknown style 'selfish' for this env: expected one of smooth, energy, posture, speed."),
+    (["style=vector", "style.vector=[1,0]"], "style.vector has 2 entries but this env has 4 styles"),
+    (["style=vector", "style.vector=[0,0,0,0]"], "style.vector is all zeros"),
+    (["resume=/no/such/checkpoint.pt"], "Checkpoint '/no/such/checkpoint.pt' does not exist"),
+    (["tracking.uri=bogus://nowhere"], "tracking.uri 'bogus://nowhere' cannot be opened"),
+    (["tracking.uri=http://127.0.0.1:9"], "tracking.uri 'http://127.0.0.1:9' cannot be opened"),
+    (["stage=finetune"], "stage=finetune (the default) is not built yet"),
+]
+
+
+def assert_no_running_runs(tmp_path):
+    if (tmp_path / "mlruns" / "mlflow.db").exists():
+        assert all(r.info.status != "RUNNING" for r in all_runs(client_for(tmp_path)))
+
+
+@pytest.mark.parametrize("args,message", ONE_SENTENCE, ids=[a[-1] for a, _ in ONE_SENTENCE])
+def test_bad_input_is_one_sentence(args, message, tmp_path):
+    out = run_cli([*BASE, *args], cwd=tmp_path)
+    lines = [line for line in out.stderr.splitlines() if line.strip()]
+    assert out.returncode == 2, out.stderr
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], out.stderr
+    assert lines[0].rstrip().endswith((".", ")")) or "cannot be opened" in lines[0]
+    assert "Traceback" not in out.stderr
+    assert_no_running_runs(tmp_path)
+
+
+@pytest.mark.parametrize("group", ["env", "algo", "style"])
+def test_unknown_group_option_is_named_with_the_valid_ones(group, tmp_path):
+    out = run_cli([*BASE, f"{group}=nope"], cwd=tmp_path)
+    assert out.returncode != 0
+    assert f"Could not find '{group}/nope'" in out.stderr and f"Available options in '{group}'" in out.stderr
+    assert "Traceback" not in out.stderr
+    assert_no_running_runs(tmp_path)

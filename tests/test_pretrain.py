@@ -1,0 +1,78 @@
+"""Smoke pretraining with SAC and PPO into a real (tmp) MLflow store; determinism; resume."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from conftest import SMOKE, all_runs, client_for, compose_cfg, store_overrides
+from styleshot.run import dispatch
+
+LOSSES = {"sac": ["train/loss_actor", "train/loss_qvalue", "train/loss_alpha"],
+          "ppo": ["train/loss_objective", "train/loss_critic"]}
+
+
+@pytest.mark.parametrize("algo", ["sac", "ppo"])
+def test_smoke_pretrain_logs_metrics_and_checkpoint(algo, in_tmp):
+    cfg = compose_cfg(["stage=pretrain", f"algo={algo}", *SMOKE, *store_overrides(in_tmp)])
+    result = dispatch(cfg)
+    client = client_for(in_tmp)
+    (run,) = all_runs(client)
+    assert run.info.status == "FINISHED"
+    for key in ["train/episode_return", "train/fps", "eval/return", *LOSSES[algo]]:
+        assert key in run.data.metrics, key
+    history = client.get_metric_history(run.info.run_id, "eval/return")
+    assert history[-1].step == result["frames"] == cfg.algo.total_frames
+    assert run.data.params["seed"] == "42" and run.data.params["algo.name"] == algo
+    assert run.data.tags["styleshot.content_key"]
+    names = {a.path for a in client.list_artifacts(run.info.run_id)}
+    assert {"checkpoint.pt", "policy.pt"} <= names
+    # The logged policy is loadable without pickle and is the trained actor.
+    local = client.download_artifacts(run.info.run_id, "policy.pt", str(in_tmp))
+    state = torch.load(local, weights_only=True)
+    assert state["algo"] == algo and state["obs_dim"] == 11 and state["act_dim"] == 3
+    for k, v in result["actor"].state_dict().items():
+        assert torch.equal(state["actor"][k], v), k
+
+
+def test_smoke_run_repeats_to_the_same_numbers(tmp_path, monkeypatch):
+    results = []
+    for i in range(2):
+        d = tmp_path / str(i)
+        d.mkdir()
+        monkeypatch.chdir(d)
+        results.append(dispatch(compose_cfg(["stage=pretrain", *SMOKE, "tracking=none"])))
+    a, b = results
+    assert a["metrics"]["eval/return"] == b["metrics"]["eval/return"]
+    assert a["metrics"]["train/loss_qvalue"] == b["metrics"]["train/loss_qvalue"]
+    for k, v in a["actor"].state_dict().items():
+        assert torch.equal(v, b["actor"].state_dict()[k]), k
+    # A different seed gives a different policy.
+    monkeypatch.chdir(tmp_path)
+    c = dispatch(compose_cfg(["stage=pretrain", *SMOKE, "tracking=none", "seed=7"]))
+    assert c["metrics"]["train/loss_qvalue"] != a["metrics"]["train/loss_qvalue"]
+
+
+@pytest.mark.parametrize("algo,half,full", [("sac", 200, 400), ("ppo", 512, 1024)])
+def test_resume_continues_the_same_run(algo, half, full, in_tmp):
+    store = store_overrides(in_tmp)
+    first = dispatch(compose_cfg(["stage=pretrain", f"algo={algo}", *SMOKE, *store, f"algo.total_frames={half}"]))
+    ckpt = torch.load(first["checkpoint"], weights_only=True)
+    assert ckpt["frames"] == half and ckpt["kind"] == "train_state"
+    if algo == "sac":
+        assert ckpt["buffer_len"] == half
+    second = dispatch(compose_cfg(["stage=pretrain", f"algo={algo}", *SMOKE, *store,
+                                   f"algo.total_frames={full}", f"resume={first['checkpoint']}"]))
+    assert second["frames"] == full
+    client = client_for(in_tmp)
+    (run,) = all_runs(client)  # the same run, continued
+    assert run.info.run_id == ckpt["run_id"] and run.info.status == "FINISHED"
+    steps = [m.step for m in client.get_metric_history(run.info.run_id, "train/fps")]
+    assert max(s for s in steps if s <= half) == half and max(steps) == full
+    # Training went on from the checkpoint's weights, not from scratch.
+    state = torch.load(second["checkpoint"], weights_only=True)
+    assert state["batches"] == (full // cfg_fpb(algo))
+
+
+def cfg_fpb(algo: str) -> int:
+    return compose_cfg([f"algo={algo}", *SMOKE]).algo.frames_per_batch

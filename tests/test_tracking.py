@@ -1,0 +1,78 @@
+"""Content keys, prerequisite reuse under a lock, and the MLflow helpers."""
+
+from __future__ import annotations
+
+import threading
+
+import pytest
+import torch
+
+from conftest import SMOKE, all_runs, client_for, compose_cfg, store_overrides
+from styleshot import StyleshotError, tracking
+from styleshot.stages import pretrain
+
+
+def test_content_key_is_a_merkle_hash_of_its_inputs():
+    base = dict(stage="pretrain", sub_config={"a": 1}, upstream=["u1"], code_version="1", profile="smoke")
+    key = tracking.content_key(**base)
+    assert key == tracking.content_key(**base)
+    for change in [{"sub_config": {"a": 2}}, {"upstream": ["u2"]}, {"code_version": "2"}, {"profile": "quick"}]:
+        assert tracking.content_key(**{**base, **change}) != key, change
+
+
+def test_prerequisite_key_uses_pipeline_seed_not_job_seed():
+    a = compose_cfg(["seed=1", *SMOKE])
+    b = compose_cfg(["seed=2", *SMOKE])
+    assert pretrain.content_key(a, a.pipeline.seed) == pretrain.content_key(b, b.pipeline.seed)
+    c = compose_cfg(["seed=1", "pipeline.seed=7", *SMOKE])
+    assert pretrain.content_key(c, c.pipeline.seed) != pretrain.content_key(a, a.pipeline.seed)
+    d = compose_cfg(["seed=1", "pipeline.seed=${seed}", *SMOKE])
+    assert d.pipeline.seed == 1
+    assert pretrain.content_key(compose_cfg(["profile=quick"]), 42) != pretrain.content_key(compose_cfg(SMOKE), 42)
+
+
+def test_second_identical_request_reuses_the_first_run(in_tmp):
+    cfg = compose_cfg(["seed=5", *SMOKE, *store_overrides(in_tmp)])
+    first = pretrain.ensure(cfg)
+    client = client_for(in_tmp)
+    (run,) = all_runs(client)
+    assert run.data.tags["styleshot.content_key"] == pretrain.content_key(cfg, cfg.pipeline.seed)
+    assert run.data.params["seed"] == "42"  # built with pipeline.seed, not the job's seed
+    assert "mlflow.parentRunId" not in run.data.tags
+    second = pretrain.ensure(compose_cfg(["seed=6", *SMOKE, *store_overrides(in_tmp)]))
+    assert len(all_runs(client)) == 1
+    a, b = torch.load(first, weights_only=True), torch.load(second, weights_only=True)
+    assert all(torch.equal(a["actor"][k], b["actor"][k]) for k in a["actor"])
+
+
+def test_parallel_requests_build_once(in_tmp):
+    cfg = compose_cfg([*SMOKE, *store_overrides(in_tmp)])
+    paths, errors = [], []
+
+    def request():
+        try:
+            paths.append(pretrain.ensure(cfg))
+        except Exception as exc:  # noqa: BLE001
+            errors.append(exc)
+
+    threads = [threading.Thread(target=request) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors and len(paths) == 2
+    assert len(all_runs(client_for(in_tmp))) == 1
+
+
+@pytest.mark.parametrize("uri", ["bogus://nowhere", "http://127.0.0.1:9"])
+def test_unopenable_uri_is_one_sentence(uri):
+    cfg = compose_cfg([f"tracking.uri={uri}"])
+    with pytest.raises(StyleshotError, match=r"^tracking.uri '.*' cannot be opened"):
+        tracking.open_client(cfg.tracking)
+
+
+def test_flatten_gives_dotted_params():
+    flat = tracking.flatten(compose_cfg(["seed=3"]))
+    assert flat["seed"] == 3 and flat["algo.loss._target_"] == "torchrl.objectives.SACLoss"
+    assert flat["env.styles"] == ["smooth", "energy", "posture", "speed"]
+    assert all(len(k) <= 250 for k in flat)

@@ -1,0 +1,231 @@
+"""Ratio benchmarks: `python -m styleshot.bench NAME|all [--trials N] [hydra overrides...]`.
+
+Each prints one JSON line {name, value, baseline, ratio, ...}: the median of `--trials` trials
+(at least 3), styleshot and its baseline measured interleaved in one process, on the configuration
+that training uses (`profile=quick` unless overridden). See DESIGN §6 for the goals.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+
+
+def compose(overrides: list[str]):
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+
+    from styleshot.config import register_configs
+
+    register_configs()
+    with initialize_config_dir(str(CONF), version_base="1.3"):
+        return hydra_compose("config", overrides=["profile=quick", "tracking=none", *overrides])
+
+
+def interleaved(name: str, ours, baseline, trials: int, unit: str, **extra) -> dict:
+    """Median rates of `ours()` and `baseline()` (each returns items/s), alternated trial by trial."""
+    a, b = [], []
+    for _ in range(trials):
+        a.append(ours())
+        b.append(baseline())
+    value, base = statistics.median(a), statistics.median(b)
+    return {"name": name, "value": round(value, 2), "baseline": round(base, 2), "ratio": round(value / base, 3),
+            "unit": unit, "trials": trials, "threads": torch.get_num_threads(), **extra}
+
+
+# ------------------------------------------------------------------ sac_update
+
+class CleanRLSoftQ(nn.Module):
+    def __init__(self, obs_dim, act_dim, hidden):
+        super().__init__()
+        self.fc1, self.fc2, self.fc3 = nn.Linear(obs_dim + act_dim, hidden), nn.Linear(hidden, hidden), nn.Linear(hidden, 1)
+
+    def forward(self, x, a):
+        x = F.relu(self.fc1(torch.cat([x, a], 1)))
+        return self.fc3(F.relu(self.fc2(x)))
+
+
+class CleanRLActor(nn.Module):
+    """CleanRL's sac_continuous_action actor, with the same tanh-Gaussian as styleshot's."""
+
+    def __init__(self, obs_dim, act_dim, hidden, low, high):
+        super().__init__()
+        self.fc1, self.fc2 = nn.Linear(obs_dim, hidden), nn.Linear(hidden, hidden)
+        self.fc_mean, self.fc_logstd = nn.Linear(hidden, act_dim), nn.Linear(hidden, act_dim)
+        self.register_buffer("scale", (high - low) / 2.0)
+        self.register_buffer("bias", (high + low) / 2.0)
+
+    def get_action(self, x):
+        x = F.relu(self.fc2(F.relu(self.fc1(x))))
+        mean, log_std = self.fc_mean(x), torch.tanh(self.fc_logstd(x))
+        log_std = -5 + 0.5 * (2 - (-5)) * (log_std + 1)
+        normal = torch.distributions.Normal(mean, log_std.exp())
+        x_t = normal.rsample()
+        y_t = torch.tanh(x_t)
+        log_prob = normal.log_prob(x_t) - torch.log(self.scale * (1 - y_t.pow(2)) + 1e-6)
+        return y_t * self.scale + self.bias, log_prob.sum(1, keepdim=True)
+
+
+def cleanrl_sac(obs_dim, act_dim, hidden, low, high, lr, gamma=0.99, tau=0.005):
+    """A plain-PyTorch SAC update in CleanRL's form (critic, actor and alpha every step)."""
+    actor = CleanRLActor(obs_dim, act_dim, hidden, low, high)
+    qf1, qf2 = CleanRLSoftQ(obs_dim, act_dim, hidden), CleanRLSoftQ(obs_dim, act_dim, hidden)
+    qf1_t, qf2_t = CleanRLSoftQ(obs_dim, act_dim, hidden), CleanRLSoftQ(obs_dim, act_dim, hidden)
+    qf1_t.load_state_dict(qf1.state_dict())
+    qf2_t.load_state_dict(qf2.state_dict())
+    q_opt = torch.optim.Adam(list(qf1.parameters()) + list(qf2.parameters()), lr=lr)
+    a_opt = torch.optim.Adam(actor.parameters(), lr=lr)
+    target_entropy = -float(act_dim)
+    log_alpha = torch.zeros(1, requires_grad=True)
+    alpha_opt = torch.optim.Adam([log_alpha], lr=lr)
+
+    def update(obs, act, rew, next_obs, done):
+        alpha = log_alpha.exp().item()
+        with torch.no_grad():
+            next_a, next_logp = actor.get_action(next_obs)
+            min_next = torch.min(qf1_t(next_obs, next_a), qf2_t(next_obs, next_a)) - alpha * next_logp
+            target = rew + (1 - done) * gamma * min_next
+        qf_loss = F.mse_loss(qf1(obs, act), target) + F.mse_loss(qf2(obs, act), target)
+        q_opt.zero_grad()
+        qf_loss.backward()
+        q_opt.step()
+        pi, logp = actor.get_action(obs)
+        actor_loss = (alpha * logp - torch.min(qf1(obs, pi), qf2(obs, pi))).mean()
+        a_opt.zero_grad()
+        actor_loss.backward()
+        a_opt.step()
+        with torch.no_grad():
+            _, logp = actor.get_action(obs)
+        alpha_loss = (-log_alpha.exp() * (logp + target_entropy)).mean()
+        alpha_opt.zero_grad()
+        alpha_loss.backward()
+        alpha_opt.step()
+        with torch.no_grad():
+            for net, tgt in ((qf1, qf1_t), (qf2, qf2_t)):
+                for p, tp in zip(net.parameters(), tgt.parameters()):
+                    tp.data.copy_(tau * p.data + (1 - tau) * tp.data)
+
+    return update
+
+
+def bench_sac_update(cfg, trials: int, updates: int = 200) -> dict:
+    from styleshot.algos.sac import make_sac, sac_update
+    from styleshot.envs import make_env
+
+    torch.manual_seed(0)
+    env = make_env(cfg.env, seed=0)
+    actor, loss, target_updater, optim, buffer = make_sac(cfg.algo, env)
+    from styleshot.algos.sac import BUFFER_KEYS
+
+    buffer.extend(env.rollout(5000, break_when_any_done=False).select(*BUFFER_KEYS))
+    samples = [buffer.sample() for _ in range(updates)]
+    spec = actor.spec["action"]
+    update = cleanrl_sac(11, spec.shape[-1], cfg.algo.hidden_sizes[0], spec.space.low, spec.space.high,
+                         lr=cfg.algo.optim.lr, gamma=cfg.algo.gamma)
+    plain = [(s["observation"], s["action"], s["next", "reward"], s["next", "observation"],
+              s["next", "terminated"].float()) for s in samples]
+
+    def ours():
+        t = time.perf_counter()
+        for s in samples:
+            sac_update(loss, optim, target_updater, s, cfg.algo.max_grad_norm)
+        return len(samples) / (time.perf_counter() - t)
+
+    def baseline():
+        t = time.perf_counter()
+        for args in plain:
+            update(*args)
+        return len(plain) / (time.perf_counter() - t)
+
+    ours(), baseline()  # warm-up
+    return interleaved("sac_update", ours, baseline, trials, "updates/s", batch=cfg.algo.batch_size,
+                       hidden=list(cfg.algo.hidden_sizes))
+
+
+# ------------------------------------------------------------------ collector
+
+def bench_collector(cfg, trials: int, frames: int = 2000) -> dict:
+    """styleshot's Collector (training env and actor) vs the fastest plain gymnasium vector loop."""
+    import gymnasium as gym
+    from hydra.utils import instantiate
+
+    from styleshot.algos.sac import make_sac_actor
+    from styleshot.envs import make_env
+    from styleshot.envs.hopper import gym_kwargs
+    from torchrl.modules import TanhNormal
+
+    n = int(cfg.env.num_envs)
+    env = make_env(cfg.env, seed=0)
+    spec = env.action_spec_unbatched
+    actor = make_sac_actor(11, spec, cfg.algo.hidden_sizes)
+    actor(env.reset())
+    fpb = cfg.algo.frames_per_batch
+    collector = instantiate(cfg.algo.collector, total_frames=-1, init_random_frames=0)(create_env_fn=env, policy=actor)
+    batches = iter(collector)
+    net = actor.module[0].module  # the same MLP + NormalParamExtractor, called directly
+    low, high = spec.space.low, spec.space.high
+
+    def ours():
+        t, done = time.perf_counter(), 0
+        while done < frames:
+            done += next(batches).numel()
+        return done / (time.perf_counter() - t)
+
+    def plain_loop(vec):
+        obs, _ = vec.reset(seed=0)
+
+        def run():
+            nonlocal obs
+            t = time.perf_counter()
+            with torch.no_grad():
+                for _ in range(frames // n):
+                    loc, scale = net(torch.as_tensor(obs, dtype=torch.float32))
+                    action = TanhNormal(loc, scale, low=low, high=high).sample()
+                    obs, *_ = vec.step(action.numpy())
+            return (frames // n) * n / (time.perf_counter() - t)
+        return run
+
+    kwargs = gym_kwargs(cfg.env)
+    make = lambda: gym.make(cfg.env.gym_id, **kwargs)  # noqa: E731
+    loops = {"sync": plain_loop(gym.vector.SyncVectorEnv([make] * n))}
+    if n > 1:
+        loops["async"] = plain_loop(gym.vector.AsyncVectorEnv([make] * n))
+    ours()
+    fastest = max(loops, key=lambda k: loops[k]())  # pick the faster plain loop once, then measure it
+    result = interleaved("collector", ours, loops[fastest], trials, "env steps/s", num_envs=n,
+                         frames_per_batch=fpb, baseline_loop=fastest)
+    collector.shutdown()
+    return result
+
+
+BENCHES = {"sac_update": bench_sac_update, "collector": bench_collector}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m styleshot.bench", description=__doc__.splitlines()[0])
+    parser.add_argument("name", choices=[*BENCHES, "all"])
+    parser.add_argument("--trials", type=int, default=5)
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. env.num_envs=8")
+    args = parser.parse_intermixed_args(sys.argv[1:] if argv is None else argv)
+    if args.trials < 3:
+        parser.error("--trials must be at least 3 (the median of 3 or more trials)")
+    cfg = compose(args.overrides)
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    for name in BENCHES if args.name == "all" else [args.name]:
+        print(json.dumps(BENCHES[name](cfg, args.trials)), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -42,3 +42,16 @@ def test_unknown_group_option_is_named_with_the_valid_ones(group, tmp_path):
     assert f"Could not find '{group}/nope'" in out.stderr and f"Available options in '{group}'" in out.stderr
     assert "Traceback" not in out.stderr
     assert_no_running_runs(tmp_path)
+
+
+def test_resume_from_a_policy_or_a_broken_file_is_one_sentence(tmp_path):
+    import torch
+
+    policy = tmp_path / "policy.pt"
+    torch.save({"kind": "policy", "algo": "sac"}, policy)
+    broken = tmp_path / "broken.pt"
+    broken.write_bytes(b"not a checkpoint")
+    for path, message in [(policy, "holds a policy, not a training state"), (broken, "could not be read")]:
+        out = run_cli([*BASE, "tracking=none", f"resume={path}"], cwd=tmp_path)
+        lines = [line for line in out.stderr.splitlines() if line.strip()]
+        assert out.returncode == 2 and len(lines) == 1 and message in lines[0], out.stderr

@@ -3,10 +3,10 @@
 from styleshot.envs.hopper import make_hopper_env
 
 
-def make_env(env_cfg, seed: int, num_envs: int | None = None, eval_mode: bool = False):
+def make_env(env_cfg, seed: int, num_envs: int | None = None):
     """Build the TorchRL env named by `env_cfg.name`, seeded."""
     if env_cfg.name == "hopper":
-        return make_hopper_env(env_cfg, seed=seed, num_envs=num_envs, eval_mode=eval_mode)
+        return make_hopper_env(env_cfg, seed=seed, num_envs=num_envs)
     from styleshot import StyleshotError
 
     raise StyleshotError(f"Unknown env '{env_cfg.name}': expected hopper.")

@@ -9,7 +9,7 @@ from __future__ import annotations
 from torchrl.envs import Compose, DoubleToFloat, GymEnv, RewardSum, StepCounter, TransformedEnv
 
 
-def gym_kwargs(env_cfg, eval_mode: bool = False) -> dict:
+def gym_kwargs(env_cfg) -> dict:
     """gymnasium.make kwargs from the env config (episode limits are set by the profile)."""
     kwargs = dict(env_cfg.gym_kwargs or {})
     kwargs["terminate_when_unhealthy"] = bool(env_cfg.terminate_when_unhealthy)
@@ -18,10 +18,10 @@ def gym_kwargs(env_cfg, eval_mode: bool = False) -> dict:
     return kwargs
 
 
-def make_hopper_env(env_cfg, seed: int, num_envs: int | None = None, eval_mode: bool = False):
+def make_hopper_env(env_cfg, seed: int, num_envs: int | None = None):
     """A seeded TorchRL Hopper env; `num_envs > 1` batches through gymnasium's vector env."""
     n = int(num_envs or env_cfg.num_envs)
-    kwargs = gym_kwargs(env_cfg, eval_mode)
+    kwargs = gym_kwargs(env_cfg)
     base = GymEnv(env_cfg.gym_id, num_envs=n, **kwargs) if n > 1 else GymEnv(env_cfg.gym_id, **kwargs)
     env = TransformedEnv(base, Compose(DoubleToFloat(), StepCounter(), RewardSum()))
     env.set_seed(seed)

@@ -8,7 +8,7 @@ from pathlib import Path
 import torch
 from omegaconf import OmegaConf, open_dict
 
-from styleshot import tracking
+from styleshot import StyleshotError, tracking
 from styleshot.algos.common import load_checkpoint, seed_everything
 from styleshot.envs import make_env
 
@@ -38,7 +38,7 @@ def train(cfg, run, out_dir: Path, resume_state: dict | None = None) -> dict:
         torch.set_num_threads(cfg.threads)
     seed_everything(cfg.seed)
     env = make_env(cfg.env, seed=cfg.seed)
-    eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1, eval_mode=True)
+    eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1)
     try:
         result = trainer(cfg.algo.name)(cfg, env, eval_env, run, out_dir, resume_state)
     finally:
@@ -58,8 +58,6 @@ def run(cfg) -> dict:
     """The `stage=pretrain` job: train with the job's `seed`; `resume=PATH` continues a checkpoint."""
     resume_state = load_checkpoint(cfg.resume, cfg.algo.name) if cfg.resume else None
     if resume_state is not None and resume_state.get("kind") != "train_state":
-        from styleshot import StyleshotError
-
         raise StyleshotError(f"Checkpoint '{cfg.resume}' holds a policy, not a training state: resume from checkpoint.pt.")
     run_id = resume_state.get("run_id") if resume_state else None
     with tracking.start_run(cfg, "pretrain", content_key=content_key(cfg, cfg.seed), resume_run_id=run_id) as run:

@@ -1,0 +1,36 @@
+"""The benchmark harness: median of interleaved trials, ratio = value / baseline, JSON lines."""
+
+from __future__ import annotations
+
+import itertools
+import json
+
+import pytest
+
+from conftest import run_cli
+from styleshot import bench
+
+
+def test_interleaved_reports_medians_and_their_ratio():
+    ours, base = itertools.cycle([10.0, 30.0, 20.0]), itertools.cycle([5.0, 100.0, 10.0])
+    out = bench.interleaved("x", lambda: next(ours), lambda: next(base), trials=3, unit="u")
+    assert (out["value"], out["baseline"], out["ratio"]) == (20.0, 10.0, 2.0)
+
+
+def test_sac_update_bench_times_both_updates(tmp_path):
+    cfg = bench.compose(["profile=smoke"])
+    out = bench.bench_sac_update(cfg, trials=3, updates=5)
+    assert out["name"] == "sac_update" and out["value"] > 0 and out["baseline"] > 0
+    assert out["ratio"] == pytest.approx(out["value"] / out["baseline"], rel=1e-2)
+
+
+def test_cli_prints_one_json_line_and_rejects_too_few_trials(tmp_path):
+    bad = run_cli(["collector", "--trials", "2"], cwd=tmp_path, module="styleshot.bench")
+    assert bad.returncode == 2 and "--trials must be at least 3" in bad.stderr
+    out = run_cli(["collector", "--trials", "3", "profile=smoke", "algo.frames_per_batch=50"], cwd=tmp_path,
+                  module="styleshot.bench")
+    assert out.returncode == 0, out.stderr
+    (line,) = [l for l in out.stdout.splitlines() if l.startswith("{")]
+    row = json.loads(line)
+    assert set(row) >= {"name", "value", "baseline", "ratio"} and row["name"] == "collector"
+    assert row["frames_per_batch"] == 50 and 0 < row["ratio"] < 10

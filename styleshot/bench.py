@@ -159,7 +159,7 @@ def bench_collector(cfg, trials: int, frames: int = 2000) -> dict:
     import gymnasium as gym
     from hydra.utils import instantiate
 
-    from styleshot.algos.sac import make_sac_actor
+    from styleshot.algos.sac import make_collection_policy, make_sac_actor
     from styleshot.envs import make_env
     from styleshot.envs.hopper import gym_kwargs
     from torchrl.modules import TanhNormal
@@ -170,7 +170,8 @@ def bench_collector(cfg, trials: int, frames: int = 2000) -> dict:
     actor = make_sac_actor(11, spec, cfg.algo.hidden_sizes)
     actor(env.reset())
     fpb = cfg.algo.frames_per_batch
-    collector = instantiate(cfg.algo.collector, total_frames=-1, init_random_frames=0)(create_env_fn=env, policy=actor)
+    policy = make_collection_policy(actor)  # what train_sac collects with
+    collector = instantiate(cfg.algo.collector, total_frames=-1, init_random_frames=0)(create_env_fn=env, policy=policy)
     batches = iter(collector)
     net = actor.module[0].module  # the same MLP + NormalParamExtractor, called directly
     low, high = spec.space.low, spec.space.high

@@ -76,3 +76,24 @@ def test_resume_continues_the_same_run(algo, half, full, in_tmp):
 
 def cfg_fpb(algo: str) -> int:
     return compose_cfg([f"algo={algo}", *SMOKE]).algo.frames_per_batch
+
+
+def test_collection_policy_draws_the_actors_own_actions():
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from styleshot.algos.sac import make_collection_policy, make_sac_actor
+    from styleshot.envs import make_env
+
+    cfg = compose_cfg(SMOKE)
+    env = make_env(cfg.env, seed=0)
+    actor = make_sac_actor(11, env.action_spec_unbatched, [32, 32])
+    td = env.rollout(20, break_when_any_done=False)
+    policy = make_collection_policy(actor)
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        torch.manual_seed(3)
+        expected = actor(td.clone())["action"]
+        torch.manual_seed(3)
+        got = policy(td.clone())["action"]
+    assert torch.equal(got, expected)
+    assert got.abs().max() < 1 and got.std() > 0.1  # sampled, inside the bounds
+    assert {id(p) for p in policy.parameters()} <= {id(p) for p in actor.parameters()}  # shared weights

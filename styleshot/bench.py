@@ -118,16 +118,15 @@ def cleanrl_sac(obs_dim, act_dim, hidden, low, high, lr, gamma=0.99, tau=0.005):
     return update
 
 
-def bench_sac_update(cfg, trials: int, updates: int = 200) -> dict:
-    from styleshot.algos.sac import make_sac, sac_update
+def bench_sac_update(cfg, trials: int, updates: int = 200, fill: int = 5000) -> dict:
+    from styleshot.algos.sac import BUFFER_KEYS, make_sac, sac_update
     from styleshot.envs import make_env
 
     torch.manual_seed(0)
     env = make_env(cfg.env, seed=0)
     actor, loss, target_updater, optim, buffer = make_sac(cfg.algo, env)
-    from styleshot.algos.sac import BUFFER_KEYS
 
-    buffer.extend(env.rollout(5000, break_when_any_done=False).select(*BUFFER_KEYS))
+    buffer.extend(env.rollout(fill, break_when_any_done=False).select(*BUFFER_KEYS))
     samples = [buffer.sample() for _ in range(updates)]
     spec = actor.spec["action"]
     update = cleanrl_sac(11, spec.shape[-1], cfg.algo.hidden_sizes[0], spec.space.low, spec.space.high,

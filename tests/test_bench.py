@@ -19,7 +19,7 @@ def test_interleaved_reports_medians_and_their_ratio():
 
 def test_sac_update_bench_times_both_updates(tmp_path):
     cfg = bench.compose(["profile=smoke"])
-    out = bench.bench_sac_update(cfg, trials=3, updates=5)
+    out = bench.bench_sac_update(cfg, trials=3, updates=5, fill=300)
     assert out["name"] == "sac_update" and out["value"] > 0 and out["baseline"] > 0
     assert out["ratio"] == pytest.approx(out["value"] / out["baseline"], rel=1e-2)
 

@@ -91,9 +91,8 @@ def make_sac(algo_cfg, env):
     action_spec = env.action_spec_unbatched if hasattr(env, "action_spec_unbatched") else env.action_spec
     actor = make_sac_actor(obs_dim, action_spec, algo_cfg.hidden_sizes)
     qvalue = make_qvalue(obs_dim, action_spec.shape[-1], algo_cfg.hidden_sizes)
-    with torch.no_grad():  # materialise lazy shapes
-        td = env.fake_tensordict().reshape(-1)[:1] if env.batch_size.numel() > 1 else env.fake_tensordict()
-        actor(td.clone())
+    with torch.no_grad():  # fail here, not mid-training, if the actor does not fit the env's specs
+        actor(env.fake_tensordict().reshape(-1)[:1].clone())
     loss, target_updater = make_sac_loss(algo_cfg, actor, qvalue, action_spec)
     optim = instantiate(algo_cfg.optim)(loss.parameters())
     buffer = instantiate(algo_cfg.replay_buffer)

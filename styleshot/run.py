@@ -7,7 +7,9 @@ with "unrecognized arguments"; `main()` moves `-m`/`--multirun` to the front of 
 from __future__ import annotations
 
 import os
+import re
 import sys
+from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig
@@ -25,6 +27,25 @@ def move_multirun_flag_first(argv: list[str]) -> list[str]:
     flags = [a for a in argv[1:] if a in ("-m", "--multirun")]
     rest = [a for a in argv[1:] if a not in ("-m", "--multirun")]
     return argv[:1] + flags[:1] + rest
+
+
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+CHECKED_GROUPS = ("env", "algo", "style", "discriminator", "schedule", "profile", "tracking", "experiment")
+
+
+def check_group_options(argv: list[str]) -> None:
+    """`env=nope` → one sentence naming the valid options (Hydra's own message is a page long).
+
+    Only plain `group=a` or `group=a,b` overrides are checked; anything else is left to Hydra.
+    """
+    for arg in argv[1:]:
+        group, sep, value = arg.partition("=")
+        if not sep or group not in CHECKED_GROUPS or not re.fullmatch(r"[\w-]+(,[\w-]+)*", value):
+            continue
+        options = sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
+        for name in value.split(","):
+            if name not in options:
+                raise StyleshotError(f"Unknown {group} '{name}': expected one of {', '.join(options)}.")
 
 
 def validate(cfg: DictConfig) -> None:
@@ -68,7 +89,8 @@ def print_ui_hint() -> None:
 
     db = os.path.join(launch_dir(), "mlruns", "mlflow.db")
     if os.path.exists(db):
-        print(f"Browse the runs: mlflow ui --backend-store-uri sqlite:///{db}")
+        mlflow_cli = Path(sys.executable).parent / "mlflow"
+        print(f"Browse the runs: {mlflow_cli if mlflow_cli.exists() else 'mlflow'} ui --backend-store-uri sqlite:///{db}")
 
 
 def main() -> None:
@@ -76,6 +98,11 @@ def main() -> None:
 
     os.environ.setdefault("STYLESHOT_LAUNCH_DIR", os.getcwd())
     sys.argv = move_multirun_flag_first(sys.argv)
+    try:
+        check_group_options(sys.argv)
+    except StyleshotError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
     ok = False
     try:
         hydra_main()

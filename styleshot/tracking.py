@@ -347,6 +347,8 @@ class SweepCallback(Callback):
 
 def close_open_sweeps(failed: bool = False) -> None:
     """End every parent run this process opened: FAILED if a job failed or a child never finished."""
+    if not _OPEN_SWEEPS:
+        return
     from mlflow.tracking import MlflowClient
 
     while _OPEN_SWEEPS:

@@ -35,13 +35,23 @@ def test_bad_input_is_one_sentence(args, message, tmp_path):
     assert_no_running_runs(tmp_path)
 
 
-@pytest.mark.parametrize("group", ["env", "algo", "style"])
-def test_unknown_group_option_is_named_with_the_valid_ones(group, tmp_path):
-    out = run_cli([*BASE, f"{group}=nope"], cwd=tmp_path)
-    assert out.returncode != 0
-    assert f"Could not find '{group}/nope'" in out.stderr and f"Available options in '{group}'" in out.stderr
+@pytest.mark.parametrize("args,message", [
+    (["env=nope"], "error: Unknown env 'nope': expected one of hopper."),
+    (["algo=nope"], "error: Unknown algo 'nope': expected one of ppo, sac."),
+    (["style=nope"], "error: Unknown style 'nope': expected one of cooperative, demo,"),
+    (["-m", "algo=sac,nope"], "error: Unknown algo 'nope': expected one of ppo, sac."),
+])
+def test_unknown_group_option_is_named_with_the_valid_ones(args, message, tmp_path):
+    out = run_cli([*BASE, *args], cwd=tmp_path)
+    lines = [line for line in out.stderr.splitlines() if line.strip()]
+    assert out.returncode == 2 and len(lines) == 1 and lines[0].startswith(message), out.stderr
+    assert not (tmp_path / "mlruns").exists()
+
+
+def test_a_typo_in_a_key_is_hydras_schema_error(tmp_path):
+    out = run_cli([*BASE, "algo.batch_sz=3"], cwd=tmp_path)
+    assert out.returncode == 1 and "Key 'batch_sz' not in 'SACConfig'" in out.stderr
     assert "Traceback" not in out.stderr
-    assert_no_running_runs(tmp_path)
 
 
 def test_resume_from_a_policy_or_a_broken_file_is_one_sentence(tmp_path):

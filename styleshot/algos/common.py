@@ -11,9 +11,39 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
+from tensordict.nn import NormalParamExtractor, TensorDictModule
+from torch import nn
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal
 from tqdm import tqdm
 
 from styleshot import StyleshotError
+from styleshot.envs.hopper import max_episode_steps
+
+
+def make_tanh_gaussian_actor(obs_dim: int, action_spec, hidden_sizes, activation=nn.ReLU,
+                             return_log_prob: bool = False) -> ProbabilisticActor:
+    """MLP → (loc, scale) → tanh-squashed Gaussian inside the action bounds (SAC and PPO)."""
+    act_dim = action_spec.shape[-1]
+    net = nn.Sequential(
+        MLP(in_features=obs_dim, out_features=2 * act_dim, num_cells=list(hidden_sizes), activation_class=activation),
+        NormalParamExtractor(scale_mapping="biased_softplus_1.0"),
+    )
+    module = TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"])
+    return ProbabilisticActor(
+        module,
+        in_keys=["loc", "scale"],
+        spec=action_spec,
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
+        return_log_prob=return_log_prob,
+        default_interaction_type=ExplorationType.RANDOM,
+    )
+
+
+def policy_state(actor, algo_cfg, obs_dim: int, act_dim: int) -> dict:
+    """What later stages load: the actor's weights and the shapes to rebuild it."""
+    return {"kind": "policy", "algo": algo_cfg.name, "actor": actor.state_dict(), "obs_dim": obs_dim,
+            "act_dim": act_dim, "hidden_sizes": list(algo_cfg.hidden_sizes)}
 
 
 def seed_everything(seed: int) -> None:
@@ -47,6 +77,16 @@ def evaluate_policy(actor, env, episodes: int, max_steps: int) -> dict:
         "eval/return_std": float(np.std(returns)),
         "eval/episode_length": float(np.mean(lengths)),
     }
+
+
+def finish_training(cfg, actor, eval_env, tracker, frames: int, metrics: dict, out_dir: Path,
+                    obs_dim: int, act_dim: int) -> dict:
+    """After a training loop: the final deterministic evaluation and the policy file later stages load."""
+    final = evaluate_policy(actor, eval_env, cfg.profile.eval_episodes, max_episode_steps(cfg.env))
+    tracker.log_metrics(final, step=frames)
+    policy_path = atomic_torch_save(policy_state(actor, cfg.algo, obs_dim, act_dim), out_dir / "policy.pt")
+    return {"actor": actor, "frames": frames, "metrics": {**metrics, **final},
+            "checkpoint": out_dir / "checkpoint.pt", "policy": policy_path}
 
 
 def atomic_torch_save(obj, path: str | os.PathLike) -> Path:

@@ -10,32 +10,17 @@ from pathlib import Path
 
 import torch
 from hydra.utils import instantiate
-from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
-from torchrl.envs.utils import ExplorationType
-from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 
-from styleshot.algos.common import atomic_torch_save, episode_metrics, evaluate_policy, progress_bar
+from styleshot.algos.common import (atomic_torch_save, episode_metrics, evaluate_policy, finish_training,
+                                    make_tanh_gaussian_actor, policy_state, progress_bar)
 from styleshot.envs.hopper import max_episode_steps
 
 
 def make_ppo_actor(obs_dim: int, action_spec, hidden_sizes) -> ProbabilisticActor:
     """Tanh-squashed Gaussian policy that records its log-probability for the PPO ratio."""
-    act_dim = action_spec.shape[-1]
-    net = nn.Sequential(
-        MLP(in_features=obs_dim, out_features=2 * act_dim, num_cells=list(hidden_sizes), activation_class=nn.Tanh),
-        NormalParamExtractor(scale_mapping="biased_softplus_1.0"),
-    )
-    module = TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"])
-    return ProbabilisticActor(
-        module,
-        in_keys=["loc", "scale"],
-        spec=action_spec,
-        distribution_class=TanhNormal,
-        distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
-        return_log_prob=True,
-        default_interaction_type=ExplorationType.RANDOM,
-    )
+    return make_tanh_gaussian_actor(obs_dim, action_spec, hidden_sizes, activation=nn.Tanh, return_log_prob=True)
 
 
 def make_value(obs_dim: int, hidden_sizes) -> ValueOperator:
@@ -57,11 +42,6 @@ def make_ppo(algo_cfg, env):
 
 def ppo_losses(loss_td) -> torch.Tensor:
     return sum(v for k, v in loss_td.items() if k.startswith("loss_"))
-
-
-def policy_state(actor, algo_cfg, obs_dim, act_dim) -> dict:
-    return {"kind": "policy", "algo": "ppo", "actor": actor.state_dict(), "obs_dim": obs_dim,
-            "act_dim": act_dim, "hidden_sizes": list(algo_cfg.hidden_sizes)}
 
 
 def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | None = None) -> dict:
@@ -131,8 +111,4 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
         bar.close()
         collector.shutdown()
     save_checkpoint()
-    final = evaluate_policy(actor, eval_env, cfg.profile.eval_episodes, max_episode_steps(cfg.env))
-    tracker.log_metrics(final, step=frames)
-    policy_path = atomic_torch_save(policy_state(actor, algo, obs_dim, act_dim), out_dir / "policy.pt")
-    return {"actor": actor, "frames": frames, "metrics": {**metrics, **final},
-            "checkpoint": ckpt_path, "policy": policy_path}
+    return finish_training(cfg, actor, eval_env, tracker, frames, metrics, out_dir, obs_dim, act_dim)

@@ -11,14 +11,14 @@ from pathlib import Path
 import torch
 from hydra.utils import instantiate
 from tensordict import TensorDict
-from tensordict.nn import NormalParamExtractor, TensorDictModule
+from tensordict.nn import TensorDictModule
 from torch import nn
-from torchrl.envs.utils import ExplorationType
-from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 from torchrl.modules.distributions.utils import safetanh_noeps
 from torchrl.objectives import ValueEstimators
 
-from styleshot.algos.common import atomic_torch_save, episode_metrics, evaluate_policy, progress_bar
+from styleshot.algos.common import (atomic_torch_save, episode_metrics, evaluate_policy, finish_training,
+                                    make_tanh_gaussian_actor, policy_state, progress_bar)
 from styleshot.envs.hopper import max_episode_steps
 
 # Keys the SAC loss reads; everything else a batch carries stays out of the replay buffer.
@@ -28,20 +28,7 @@ BUFFER_KEYS = ["observation", "action", ("next", "observation"), ("next", "rewar
 
 def make_sac_actor(obs_dim: int, action_spec, hidden_sizes) -> ProbabilisticActor:
     """Gaussian policy squashed by tanh into the action bounds."""
-    act_dim = action_spec.shape[-1]
-    net = nn.Sequential(
-        MLP(in_features=obs_dim, out_features=2 * act_dim, num_cells=list(hidden_sizes), activation_class=nn.ReLU),
-        NormalParamExtractor(scale_mapping="biased_softplus_1.0"),
-    )
-    module = TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"])
-    return ProbabilisticActor(
-        module,
-        in_keys=["loc", "scale"],
-        spec=action_spec,
-        distribution_class=TanhNormal,
-        distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
-        default_interaction_type=ExplorationType.RANDOM,
-    )
+    return make_tanh_gaussian_actor(obs_dim, action_spec, hidden_sizes, activation=nn.ReLU)
 
 
 class TanhGaussianSampler(nn.Module):
@@ -112,11 +99,6 @@ def sac_update(loss, optim, target_updater, sample, max_grad_norm=None) -> Tenso
     return loss_td.detach()
 
 
-def policy_state(actor, algo_cfg, obs_dim, act_dim) -> dict:
-    return {"kind": "policy", "algo": "sac", "actor": actor.state_dict(), "obs_dim": obs_dim,
-            "act_dim": act_dim, "hidden_sizes": list(algo_cfg.hidden_sizes)}
-
-
 def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | None = None) -> dict:
     """The SAC loop: collect a batch, extend the buffer, `utd_ratio` updates per frame, log, checkpoint."""
     algo = cfg.algo
@@ -180,9 +162,5 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
         bar.close()
         collector.shutdown()
     save_checkpoint()
-    final = evaluate_policy(actor, eval_env, cfg.profile.eval_episodes, max_episode_steps(cfg.env))
-    tracker.log_metrics(final, step=frames)
-    policy_path = atomic_torch_save(policy_state(actor, algo, obs_dim, act_dim), out_dir / "policy.pt")
-    return {"actor": actor, "frames": frames, "metrics": {**metrics, **final},
-            "checkpoint": ckpt_path, "policy": policy_path}
+    return finish_training(cfg, actor, eval_env, tracker, frames, metrics, out_dir, obs_dim, act_dim)
 

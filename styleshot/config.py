@@ -28,6 +28,8 @@ class HopperEnvConfig:
     max_episode_steps: Optional[int] = None
     terminate_when_unhealthy: bool = True
     gym_kwargs: Dict[str, Any] = field(default_factory=dict)
+    # Reward shaping per style for the experts (styleshot.envs.hopper documents each term).
+    shaping: Dict[str, Dict[str, float]] = field(default_factory=dict)
 
 
 @dataclass

@@ -11,3 +11,9 @@ num_envs: 1
 max_episode_steps: ${profile.max_episode_steps}
 terminate_when_unhealthy: ${profile.terminate_when_unhealthy}
 gym_kwargs: {}
+# Reward shaping that trains one expert per style (paper App. B / C.2); see styleshot/envs/hopper.py.
+shaping:
+  smooth: {weight: 1.0}          # - w ||a_t - a_{t-1}||^2
+  energy: {weight: 1.0}          # - w ||a_t||^2 (Hopper's own ctrl cost is 1e-3)
+  posture: {angle_weight: 1.0, angle_scale: 0.2, height_weight: 1.0, target_height: 1.25}
+  speed: {weight: 1.0}           # + w x_velocity, doubling Hopper's forward reward

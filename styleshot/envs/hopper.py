@@ -1,12 +1,78 @@
 """Hopper-v5 through TorchRL's GymEnv, with the transforms SAC and PPO need.
 
 obs[0] is the torso height, obs[1] the torso angle, obs[5] the forward velocity; actions are 3-d
-torques in [-1, 1]. Style shapings (smooth, energy, posture, speed) come with the experts stage.
+torques in [-1, 1]. The four style shapings (paper App. B / C.2) are reward terms added on top of
+the env reward, to train one expert per style; their coefficients live in `conf/env/hopper.yaml`:
+
+- smooth:  −w · ‖a_t − a_{t−1}‖²          (no penalty on the first step of an episode)
+- energy:  −w · ‖a_t‖²
+- posture: +w_angle · max(0, 1 − |θ_{t+1}| / angle_scale) − w_height · |z_{t+1} − target_height|
+- speed:   +w · ẋ_{t+1}                   (on top of Hopper's own forward reward)
 """
 
 from __future__ import annotations
 
-from torchrl.envs import Compose, DoubleToFloat, GymEnv, RewardSum, StepCounter, TransformedEnv
+import math
+
+import torch
+from torchrl.data import Unbounded
+from torchrl.envs import Compose, DoubleToFloat, GymEnv, RewardSum, StepCounter, Transform, TransformedEnv
+
+from styleshot import StyleshotError
+
+Z, ANGLE, X_VEL = 0, 1, 5
+
+
+def style_shaping(style: str, params: dict, next_obs: torch.Tensor, action: torch.Tensor,
+                  prev_action: torch.Tensor) -> torch.Tensor:
+    """The shaping term of `style` for a batch of steps, shape [..., 1]; NaN `prev_action` = no previous."""
+    if style == "smooth":
+        change = torch.nan_to_num(action - prev_action, nan=0.0)
+        bonus = -params["weight"] * change.pow(2).sum(-1)
+    elif style == "energy":
+        bonus = -params["weight"] * action.pow(2).sum(-1)
+    elif style == "posture":
+        upright = (1 - next_obs[..., ANGLE].abs() / params["angle_scale"]).clamp(min=0)
+        bonus = params["angle_weight"] * upright - params["height_weight"] * (next_obs[..., Z] - params["target_height"]).abs()
+    elif style == "speed":
+        bonus = params["weight"] * next_obs[..., X_VEL]
+    else:
+        raise StyleshotError(f"Unknown Hopper style '{style}': expected one of smooth, energy, posture, speed.")
+    return bonus.unsqueeze(-1)
+
+
+class StyleShaping(Transform):
+    """Adds one style's shaping term to `reward` and writes it as `shaping_reward` (expert training)."""
+
+    def __init__(self, style: str, params: dict):
+        super().__init__(in_keys=[], out_keys=[])
+        style_shaping(style, params, torch.zeros(1, 11), torch.zeros(1, 3), torch.zeros(1, 3))  # validate
+        self.style, self.params = style, dict(params)
+        self._prev_action = None  # per env in the batch; NaN right after a reset
+
+    def _reset(self, tensordict, tensordict_reset):
+        mask = tensordict.get("_reset", None) if tensordict is not None else None
+        if self._prev_action is not None:
+            if mask is None:
+                self._prev_action = torch.full_like(self._prev_action, math.nan)
+            else:
+                self._prev_action = torch.where(mask.expand_as(self._prev_action), math.nan, self._prev_action)
+        tensordict_reset.set("shaping_reward", torch.zeros(*tensordict_reset.batch_size, 1))
+        return tensordict_reset
+
+    def _step(self, tensordict, next_tensordict):
+        action = tensordict["action"]
+        prev = self._prev_action if self._prev_action is not None else torch.full_like(action, math.nan)
+        bonus = style_shaping(self.style, self.params, next_tensordict["observation"], action, prev)
+        next_tensordict.set("shaping_reward", bonus)
+        next_tensordict.set("reward", next_tensordict["reward"] + bonus)
+        self._prev_action = action.detach().clone()
+        return next_tensordict
+
+    def transform_observation_spec(self, observation_spec):
+        observation_spec["shaping_reward"] = Unbounded(shape=(*observation_spec.shape, 1), dtype=torch.float32,
+                                                       device=observation_spec.device)
+        return observation_spec
 
 
 def gym_kwargs(env_cfg) -> dict:
@@ -18,12 +84,21 @@ def gym_kwargs(env_cfg) -> dict:
     return kwargs
 
 
-def make_hopper_env(env_cfg, seed: int, num_envs: int | None = None):
-    """A seeded TorchRL Hopper env; `num_envs > 1` batches through gymnasium's vector env."""
+def make_hopper_env(env_cfg, seed: int, num_envs: int | None = None, shaping: str | None = None):
+    """A seeded TorchRL Hopper env; `num_envs > 1` batches through gymnasium's vector env.
+
+    `shaping=STYLE` adds that style's reward term (`env.shaping.STYLE` coefficients) before the
+    episode return is summed, for training the style's expert.
+    """
     n = int(num_envs or env_cfg.num_envs)
     kwargs = gym_kwargs(env_cfg)
     base = GymEnv(env_cfg.gym_id, num_envs=n, **kwargs) if n > 1 else GymEnv(env_cfg.gym_id, **kwargs)
-    env = TransformedEnv(base, Compose(DoubleToFloat(), StepCounter(), RewardSum()))
+    transforms = [DoubleToFloat(), StepCounter()]
+    if shaping is not None:
+        if shaping not in env_cfg.shaping:
+            raise StyleshotError(f"No shaping for style '{shaping}' in env.shaping: expected one of {', '.join(env_cfg.shaping)}.")
+        transforms.append(StyleShaping(shaping, env_cfg.shaping[shaping]))
+    env = TransformedEnv(base, Compose(*transforms, RewardSum()))
     env.set_seed(seed)
     return env
 

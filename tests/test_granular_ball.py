@@ -16,7 +16,8 @@ from sklearn.preprocessing import StandardScaler
 from sklearn.utils.estimator_checks import check_estimator
 
 from styleshot.discriminator import GranularBallDiscriminator
-from styleshot.discriminator.granular_ball import _SAVED_TYPES, BALL_RULE_EXPECTED_FAILED_CHECKS
+from styleshot.discriminator.granular_ball import BALL_RULE_EXPECTED_FAILED_CHECKS
+from styleshot.discriminator.persistence import FOREST_TYPES
 
 
 CENTERS = np.array([[-6.0, -6.0], [6.0, -6.0], [-6.0, 6.0], [6.0, 6.0]])
@@ -91,7 +92,7 @@ def test_save_load_round_trip_without_pickle(fitted, tmp_path):
     gb.save(path)
     assert zipfile.is_zipfile(path) and [p.name for p in tmp_path.iterdir()] == ["gb.skops"]
     untrusted = sio.get_untrusted_types(file=path)
-    assert set(untrusted) <= _SAVED_TYPES
+    assert set(untrusted) <= FOREST_TYPES | {"styleshot.discriminator.granular_ball.GranularBallDiscriminator"}
     with pytest.raises(sio.exceptions.UntrustedTypesFoundException):
         sio.load(path)  # nothing is trusted implicitly
     loaded = GranularBallDiscriminator.load(path)

@@ -14,13 +14,9 @@ i.e. both terms in median-radius units (the same argmin as ||x - c|| - radius).
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
-import skops.io as sio
 from sklearn.base import BaseEstimator, ClassifierMixin, TransformerMixin
 from sklearn.cluster import KMeans
 from sklearn.ensemble import RandomForestClassifier
@@ -29,17 +25,11 @@ from sklearn.utils import check_random_state
 from sklearn.utils.multiclass import check_classification_targets
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from styleshot.discriminator.persistence import SkopsPersistence
+
 _EPS = 1e-12  # radius floor and inverse-distance offset
 _N_INIT = 3  # KMeans restarts per split: small and fixed, seeded from random_state
 _MAX_SPLIT_ROUNDS = 100  # safety cap on generation rounds (each round that changes anything adds a ball)
-
-# The only types `save` writes that skops does not trust by default; `load` trusts these and no others.
-_SAVED_TYPES = frozenset({
-    f"{__name__}.GranularBallDiscriminator",
-    "sklearn.ensemble._forest.RandomForestClassifier",
-    "sklearn.tree._classes.DecisionTreeClassifier",
-    "sklearn.tree._tree.Tree",
-})
 
 # check_estimator's `expected_failed_checks` for rule="ball" (rule="forest" needs none): that check
 # asserts predict == argmax(predict_proba), and with rule="ball" predict is the ball rule while
@@ -74,7 +64,7 @@ def _purity(labels):
     return np.bincount(labels).max() / len(labels)
 
 
-class GranularBallDiscriminator(ClassifierMixin, TransformerMixin, BaseEstimator):
+class GranularBallDiscriminator(ClassifierMixin, TransformerMixin, SkopsPersistence, BaseEstimator):
     """Granular-ball classifier whose `transform` gives a latent style vector on the simplex.
 
     Parameters
@@ -327,30 +317,3 @@ class GranularBallDiscriminator(ClassifierMixin, TransformerMixin, BaseEstimator
         if self.style_vector == "blend":
             return (style + self.forest_.predict_proba(X)) / 2
         return style
-
-    # ---------------------------------------------------------------- persistence (no pickle)
-
-    def save(self, path):
-        """Write the fitted model to `path` with skops, atomically (temp file + os.replace)."""
-        check_is_fitted(self)
-        path = Path(path)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        os.close(fd)
-        try:
-            sio.dump(self, tmp)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-
-    @classmethod
-    def load(cls, path):
-        """Read a model written by `save`, trusting only the types `save` writes."""
-        untrusted = sio.get_untrusted_types(file=path)
-        unknown = sorted(set(untrusted) - _SAVED_TYPES)
-        if unknown:
-            raise ValueError(f"{path} holds types a GranularBallDiscriminator never saves ({', '.join(unknown)}).")
-        model = sio.load(path, trusted=untrusted)
-        if not isinstance(model, cls):
-            raise ValueError(f"{path} holds a {type(model).__name__}, not a {cls.__name__}.")
-        return model

@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import json
 import os
-import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
@@ -53,6 +52,7 @@ import numpy as np
 import torch
 
 from styleshot import StyleshotError, __version__
+from styleshot.atomic import atomic_path
 
 FORMAT = "styleshot-trajectories"
 FORMAT_VERSION = 1
@@ -167,25 +167,16 @@ def write_dataset(path: str | os.PathLike, trajectories: Sequence[Trajectory], e
         if problem:
             raise StyleshotError(f"cannot write {path}: trajectory {i} {problem}.")
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    # a unique name in the same folder (so os.replace is atomic); h5py creates it with the
-    # usual umask permissions, which mkstemp's 0600 would not give the final file
-    tmp = path.parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp"
-    try:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["format"] = FORMAT
-            f.attrs["format_version"] = FORMAT_VERSION
-            f.attrs["env"] = str(env)
-            f.attrs["styles"] = np.array(styles, dtype=h5py.string_dtype())
-            f.attrs["config_key"] = str(config_key)
-            f.attrs["styleshot_version"] = __version__
-            root = f.create_group("trajectories")
-            for i, traj in enumerate(trajectories):
-                _write_trajectory(root.create_group(f"{i:06d}"), traj, styles.index(traj.style))
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+        f.attrs["format"] = FORMAT
+        f.attrs["format_version"] = FORMAT_VERSION
+        f.attrs["env"] = str(env)
+        f.attrs["styles"] = np.array(styles, dtype=h5py.string_dtype())
+        f.attrs["config_key"] = str(config_key)
+        f.attrs["styleshot_version"] = __version__
+        root = f.create_group("trajectories")
+        for i, traj in enumerate(trajectories):
+            _write_trajectory(root.create_group(f"{i:06d}"), traj, styles.index(traj.style))
     return path
 
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import random
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +16,7 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal
 from tqdm import tqdm
 
 from styleshot import StyleshotError
+from styleshot.atomic import atomic_path
 from styleshot.envs.hopper import max_episode_steps
 
 
@@ -90,18 +90,10 @@ def finish_training(cfg, actor, eval_env, tracker, frames: int, metrics: dict, o
 
 
 def atomic_torch_save(obj, path: str | os.PathLike) -> Path:
-    """torch.save to a temp file beside `path`, then rename: a killed run never leaves half a file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    os.close(fd)
-    try:
+    """torch.save, atomically (see `styleshot.atomic`)."""
+    with atomic_path(path) as tmp:
         torch.save(obj, tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-    return path
+    return Path(path)
 
 
 def load_checkpoint(path: str | os.PathLike, algo: str | None = None) -> dict:

@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
-from pathlib import Path
-
 import skops.io as sio
 from sklearn.utils.validation import check_is_fitted
+
+from styleshot.atomic import atomic_path
 
 # The sklearn types a fitted discriminator holds that skops does not trust by default.
 FOREST_TYPES = frozenset({
@@ -23,15 +21,8 @@ class SkopsPersistence:
     def save(self, path):
         """Write the fitted model to `path` with skops, atomically (temp file + os.replace)."""
         check_is_fitted(self)
-        path = Path(path)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        os.close(fd)
-        try:
+        with atomic_path(path) as tmp:
             sio.dump(self, tmp)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
 
     @classmethod
     def load(cls, path):

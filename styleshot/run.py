@@ -19,7 +19,7 @@ from styleshot.config import register_configs
 
 register_configs()
 
-STAGES = ("pretrain", "finetune")
+STAGES = ("pretrain", "experts", "finetune")
 
 
 def move_multirun_flag_first(argv: list[str]) -> list[str]:
@@ -66,8 +66,12 @@ def dispatch(cfg: DictConfig):
         from styleshot.stages import pretrain
 
         return pretrain.run(cfg)
+    if cfg.stage == "experts":
+        from styleshot.stages import experts
+
+        return experts.run(cfg)
     raise StyleshotError(
-        "stage=finetune (the default) is not built yet: run `stage=pretrain` for now."
+        "stage=finetune (the default) is not built yet: run `stage=pretrain` or `stage=experts` for now."
     )
 
 

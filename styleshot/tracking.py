@@ -35,6 +35,7 @@ SWEEP_TAG = "styleshot.sweep"
 PARENT_TAG = "mlflow.parentRunId"
 PARENT_FILE = "mlflow_parent_run_id"
 _OPEN_SWEEPS: list[tuple[str, str]] = []  # (tracking uri, parent run id) created in this process
+os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")  # one bar per download is noise
 
 
 # ---------------------------------------------------------------- store

@@ -7,6 +7,7 @@ name: smoke
 budget:
   sac: {total_frames: 400, frames_per_batch: 100, init_random_frames: 200}
   ppo: {total_frames: 1024, frames_per_batch: 256}
+expert_frames: 200       # per Hopper style, warm-started from the base policy
 eval_episodes: 2
 eval_every_frames: 0
 checkpoint_every_batches: 2

@@ -44,11 +44,17 @@ def ppo_losses(loss_td) -> torch.Tensor:
     return sum(v for k, v in loss_td.items() if k.startswith("loss_"))
 
 
-def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | None = None) -> dict:
-    """The PPO loop: collect a batch, GAE, `epochs` passes of shuffled minibatches, log, checkpoint."""
+def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | None = None,
+              init_state: dict | None = None) -> dict:
+    """The PPO loop: collect a batch, GAE, `epochs` passes of shuffled minibatches, log, checkpoint.
+
+    `resume_state` continues a checkpoint; `init_state` warm-starts actor and critic from one.
+    """
     algo = cfg.algo
     actor, critic, loss, advantage, optim = make_ppo(algo, env)
     frames, batches = 0, 0
+    if init_state is not None:
+        loss.load_state_dict(init_state["loss"])
     if resume_state is not None:
         loss.load_state_dict(resume_state["loss"])
         optim.load_state_dict(resume_state["optim"])

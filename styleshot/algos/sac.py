@@ -99,11 +99,18 @@ def sac_update(loss, optim, target_updater, sample, max_grad_norm=None) -> Tenso
     return loss_td.detach()
 
 
-def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | None = None) -> dict:
-    """The SAC loop: collect a batch, extend the buffer, `utd_ratio` updates per frame, log, checkpoint."""
+def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | None = None,
+              init_state: dict | None = None) -> dict:
+    """The SAC loop: collect a batch, extend the buffer, `utd_ratio` updates per frame, log, checkpoint.
+
+    `resume_state` continues a checkpoint (weights, optimiser, buffer, counters); `init_state`
+    warm-starts from one (actor, critics, targets and α only: a fresh optimiser and buffer).
+    """
     algo = cfg.algo
     actor, loss, target_updater, optim, buffer = make_sac(algo, env)
     frames, batches = 0, 0
+    if init_state is not None:
+        loss.load_state_dict(init_state["loss"])
     if resume_state is not None:
         loss.load_state_dict(resume_state["loss"])
         optim.load_state_dict(resume_state["optim"])

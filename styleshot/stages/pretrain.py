@@ -32,15 +32,19 @@ def content_key(cfg, seed: int) -> str:
     return tracking.content_key("pretrain", sub, [], CODE_VERSION, cfg.profile.name)
 
 
-def train(cfg, run, out_dir: Path, resume_state: dict | None = None) -> dict:
-    """Seed, build the envs, run the chosen algorithm's loop, log the checkpoint and policy."""
+def train(cfg, run, out_dir: Path, resume_state: dict | None = None, init_state: dict | None = None,
+          shaping: str | None = None) -> dict:
+    """Seed, build the envs, run the chosen algorithm's loop, log the checkpoint and policy.
+
+    `shaping=STYLE` trains on that style's shaped reward (the experts) and evaluates on it too.
+    """
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     seed_everything(cfg.seed)
-    env = make_env(cfg.env, seed=cfg.seed)
-    eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1)
+    env = make_env(cfg.env, seed=cfg.seed, shaping=shaping)
+    eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1, shaping=shaping)
     try:
-        result = trainer(cfg.algo.name)(cfg, env, eval_env, run, out_dir, resume_state)
+        result = trainer(cfg.algo.name)(cfg, env, eval_env, run, out_dir, resume_state, init_state)
     finally:
         env.close()
         eval_env.close()
@@ -67,12 +71,18 @@ def run(cfg) -> dict:
     return result
 
 
-def ensure(cfg) -> Path:
-    """The base policy for `cfg` with `pipeline.seed`: reused by content key, built if missing."""
+def prerequisite_cfg(cfg):
+    """`cfg` as a prerequisite builds it: with `pipeline.seed` and nothing to resume."""
     pre = copy.deepcopy(cfg)
     with open_dict(pre):
         pre.seed = cfg.pipeline.seed
         pre.resume = None
-    key = content_key(pre, pre.seed)
-    return tracking.ensure(pre, "pretrain", key, "policy.pt",
-                           lambda run, out_dir: train(pre, run, out_dir)["policy"])
+    return pre
+
+
+def ensure(cfg, artifact: str = "policy.pt") -> Path:
+    """The base policy's `artifact` (policy.pt or checkpoint.pt) with `pipeline.seed`: reused by
+    content key, built if missing."""
+    pre = prerequisite_cfg(cfg)
+    return tracking.ensure(pre, "pretrain", content_key(pre, pre.seed), artifact,
+                           lambda run, out_dir: train(pre, run, out_dir)[artifact.removesuffix(".pt")])

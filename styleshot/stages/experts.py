@@ -1,0 +1,96 @@
+"""Stage `experts`: one policy per Hopper style by reward shaping (paper App. B).
+
+Each expert is the base policy (found or built through its content key) fine-tuned with SAC on the
+env reward plus its style's shaping term (`styleshot.envs.hopper`) for `profile.expert_frames`
+frames, warm-started from the base checkpoint (actor, critics, α; a fresh optimiser and buffer;
+no random warm-up). The job's run logs each expert's return and style statistics, measured on the
+unshaped env, so the experts can be seen to differ.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import torch
+from omegaconf import OmegaConf, open_dict
+
+from styleshot import StyleshotError, tracking
+from styleshot.algos.common import load_checkpoint
+from styleshot.algos.sac import make_sac_actor
+from styleshot.envs import make_env
+from styleshot.envs.hopper import ANGLE, X_VEL, Z, max_episode_steps
+from styleshot.stages import pretrain
+
+CODE_VERSION = "1"
+
+
+def expert_cfg(cfg, style: str):
+    """The prerequisite config of one expert: SAC, `pipeline.seed`, the expert budget, no warm-up."""
+    ecfg = pretrain.prerequisite_cfg(cfg)
+    with open_dict(ecfg):
+        ecfg.algo.total_frames = cfg.profile.expert_frames
+        ecfg.algo.init_random_frames = 0
+        ecfg.algo.frames_per_batch = min(cfg.algo.frames_per_batch, cfg.profile.expert_frames)
+    return ecfg
+
+
+def content_key(cfg, style: str) -> str:
+    ecfg = expert_cfg(cfg, style)
+    sub = {"style": style, "shaping": OmegaConf.to_container(cfg.env.shaping[style]),
+           "algo": OmegaConf.to_container(ecfg.algo, resolve=True), "seed": ecfg.seed}
+    base = pretrain.content_key(pretrain.prerequisite_cfg(cfg), cfg.pipeline.seed)
+    return tracking.content_key("experts", sub, [base], CODE_VERSION, cfg.profile.name)
+
+
+def base_checkpoint(cfg):
+    """A loader of the base policy's training state, run at most once (only if an expert is missing)."""
+    return functools.cache(lambda: load_checkpoint(pretrain.ensure(cfg, "checkpoint.pt"), "sac"))
+
+
+def ensure(cfg, style: str, base=None):
+    """The expert policy of `style`: reused by content key, trained from the base policy if missing."""
+    base = base or base_checkpoint(cfg)
+    ecfg = expert_cfg(cfg, style)
+    build = lambda run, out_dir: pretrain.train(ecfg, run, out_dir, init_state=base(), shaping=style)["policy"]  # noqa: E731
+    return tracking.ensure(ecfg, "experts", content_key(cfg, style), "policy.pt", build)
+
+
+@torch.no_grad()
+def style_statistics(policy_path, env_cfg, episodes: int, seed: int) -> dict:
+    """Deterministic rollouts on the unshaped env: return and the statistic each style shapes."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    env = make_env(env_cfg, seed=seed, num_envs=1)
+    state = load_checkpoint(policy_path)
+    actor = make_sac_actor(state["obs_dim"], env.action_spec_unbatched, state["hidden_sizes"])
+    actor.load_state_dict(state["actor"])
+    stats = {k: [] for k in ("return", "action_change", "energy", "abs_angle", "height", "x_vel")}
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        for _ in range(episodes):
+            td = env.rollout(max_episode_steps(env_cfg), actor, break_when_any_done=True)
+            act, nxt = td["action"], td["next", "observation"]
+            stats["return"].append(td["next", "reward"].sum().item())
+            stats["action_change"].append((act[1:] - act[:-1]).pow(2).sum(-1).mean().item() if len(act) > 1 else 0.0)
+            stats["energy"].append(act.pow(2).sum(-1).mean().item())
+            stats["abs_angle"].append(nxt[:, ANGLE].abs().mean().item())
+            stats["height"].append(nxt[:, Z].mean().item())
+            stats["x_vel"].append(nxt[:, X_VEL].mean().item())
+    env.close()
+    return {k: sum(v) / len(v) for k, v in stats.items()}
+
+
+def run(cfg) -> dict:
+    """The `stage=experts` job: ensure the four experts and log how each one moves."""
+    if cfg.env.name != "hopper":
+        raise StyleshotError(f"stage=experts trains Hopper experts by reward shaping; env={cfg.env.name} uses rule-based agents.")
+    if cfg.algo.name != "sac":
+        raise StyleshotError(f"stage=experts fine-tunes the SAC base policy: use algo=sac, not algo={cfg.algo.name}.")
+    results, base = {}, base_checkpoint(cfg)
+    with tracking.start_run(cfg, "experts") as run:
+        for style in cfg.env.styles:
+            path = ensure(cfg, style, base)
+            results[style] = style_statistics(path, cfg.env, cfg.profile.eval_episodes, cfg.seed + 10_000)
+            run.log_metrics({f"expert/{style}/{k}": v for k, v in results[style].items()}, step=0)
+    header = "style    " + "".join(f"{k:>14}" for k in next(iter(results.values())))
+    print(header + "\n" + "\n".join(f"{s:<9}" + "".join(f"{v:14.3f}" for v in r.values()) for s, r in results.items()))
+    return results

@@ -1,0 +1,36 @@
+"""Stage `experts` at smoke: four shaped fine-tunes of one base policy, found again by content key."""
+
+from __future__ import annotations
+
+import torch
+
+from conftest import SMOKE, all_runs, client_for, compose_cfg, store_overrides
+from styleshot.run import dispatch
+from styleshot.stages import experts, pretrain
+
+STYLES = ["smooth", "energy", "posture", "speed"]
+STATS = ["return", "action_change", "energy", "abs_angle", "height", "x_vel"]
+
+
+def test_experts_are_warm_started_fine_tunes_reused_by_key(in_tmp):
+    cfg = compose_cfg(["stage=experts", *SMOKE, *store_overrides(in_tmp)])
+    results = dispatch(cfg)
+    client = client_for(in_tmp)
+    runs = all_runs(client)
+    stages = sorted(r.data.tags["styleshot.stage"] for r in runs)
+    assert stages == ["experts"] * 5 + ["pretrain"]  # base, 4 experts, this job
+    (job,) = [r for r in runs if "styleshot.content_key" not in r.data.tags]
+    for style in STYLES:
+        for stat in STATS:
+            assert job.data.metrics[f"expert/{style}/{stat}"] == results[style][stat]
+    keys = {experts.content_key(cfg, s) for s in STYLES}
+    assert len(keys) == 4 and pretrain.content_key(pretrain.prerequisite_cfg(cfg), 42) not in keys
+    # Each expert starts from the base policy and moves away from it.
+    base = torch.load(pretrain.ensure(cfg), weights_only=True)["actor"]
+    for style in STYLES:
+        expert = torch.load(experts.ensure(cfg, style), weights_only=True)["actor"]
+        assert all(expert[k].shape == v.shape for k, v in base.items())
+        assert any(not torch.equal(expert[k], v) for k, v in base.items()), style
+    assert len(all_runs(client)) == 6  # the calls above reused everything
+    dispatch(cfg)
+    assert len(all_runs(client)) == 7  # a second job: one new run, no retraining

@@ -299,7 +299,7 @@ def key_lock(tcfg, key: str):
 def ensure(cfg, stage: str, key: str, artifact: str, build: Callable[[Run | NullRun, Path], Path]) -> Path:
     """A local copy of `artifact` from the finished run with `key`, building it first if missing.
 
-    `build(run, out_dir)` trains the prerequisite, logs into `run` and returns the artifact's path.
+    `build(run, out_dir)` trains the prerequisite and logs into `run`, `artifact` included.
     The prerequisite is a top-level run (never a sweep's child), so a 3-seed sweep shows 3 children.
     """
     if not cfg.tracking.enabled:
@@ -311,8 +311,7 @@ def ensure(cfg, stage: str, key: str, artifact: str, build: Callable[[Run | Null
             out_dir = Path(tempfile.mkdtemp(prefix=f"styleshot-{stage}-"))
             with start_run(cfg, stage, content_key=key, nested_in_sweep=False,
                            name=f"{stage}-{cfg.env.name}-{key[:8]}") as run:
-                path = build(run, out_dir)
-                run.log_artifact(path)
+                build(run, out_dir)
             found = _retry(lambda: client.get_run(run.run_id))
     dst = Path(tempfile.mkdtemp(prefix=f"styleshot-{key[:8]}-"))
     return Path(_retry(lambda: client.download_artifacts(found.info.run_id, artifact, str(dst))))

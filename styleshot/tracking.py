@@ -188,7 +188,6 @@ def hydra_info() -> dict:
         "output_dir": hc.runtime.output_dir,
         "multirun": str(hc.mode) == "RunMode.MULTIRUN",
         "sweep_dir": hc.sweep.dir,
-        "job_num": hc.job.get("num"),
     }
 
 

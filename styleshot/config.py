@@ -103,6 +103,7 @@ class ProfileConfig:
     # Per-algorithm budgets: {sac: {total_frames, frames_per_batch, init_random_frames}, ppo: {...}}
     budget: Dict[str, Dict[str, int]] = field(default_factory=dict)
     expert_frames: int = 20_000  # per style: SAC fine-tuning of the base policy on the shaped reward
+    trajectories_per_style: int = 50  # stage=collect: expert rollouts per style in the dataset
     eval_episodes: int = 5
     eval_every_frames: int = 0  # 0: evaluate only at the end
     checkpoint_every_batches: int = 10

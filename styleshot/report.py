@@ -1,8 +1,11 @@
 """MLflow runs → tables: `python -m styleshot.report sweep=last [tracking.uri=URI] [--out PATH.md]`.
 
 A sweep's children are grouped by the params that vary across them (the seed excluded), and each
-final metric is shown as mean ± std over the seeds of a group. `--out` writes the markdown table
-and a CSV beside it (small files to commit under experiments/results/).
+final metric is shown as mean ± std over the seeds of a group. A sweep of `stage=discriminator`
+jobs (`experiment=table1_discriminator`) also gets the paper's Table 1 layout per group: per-style
+test precision, recall, F1 and support, accuracy, macro and weighted averages, beside the paper's
+numbers (its labels 0-3 are the env's styles in order). `--out` writes the markdown and a CSV
+beside it (small files to commit under experiments/results/).
 """
 
 from __future__ import annotations
@@ -17,7 +20,8 @@ from pathlib import Path
 from styleshot import StyleshotError
 
 SEED_PARAMS = ("seed", "pipeline.seed")
-DEFAULT_METRICS = ("eval/return", "eval/return_std", "train/episode_return")
+DEFAULT_METRICS = ("eval/return", "eval/return_std", "train/episode_return",
+                   "test/accuracy", "test/macro_f1", "test/weighted_f1", "test/log_loss", "val/macro_f1", "fit_seconds")
 
 
 def default_uri() -> str:
@@ -95,6 +99,52 @@ def sweep_table(children, metrics: list[str] | None = None) -> tuple[list[str], 
     return header, rows, csv_rows
 
 
+# Paper Table 1 (Hopper trajectory-segment classifier): label -> (precision, recall, F1, support).
+PAPER_TABLE1 = {
+    "0": (0.98, 0.97, 0.98, 10_000), "1": (0.97, 0.99, 0.98, 10_000), "2": (0.95, 0.98, 0.96, 10_000),
+    "3": (0.99, 0.94, 0.96, 10_000), "accuracy": (None, None, 0.97, 40_000),
+    "macro avg": (0.97, 0.97, 0.97, 40_000), "weighted avg": (0.97, 0.97, 0.97, 40_000),
+}
+
+
+def fmt_count(values: list[float]) -> str:
+    """A support count: the number when every seed has the same, else mean ± std."""
+    return str(int(values[0])) if values and len(set(values)) == 1 else fmt(values)
+
+
+def table1(children, split: str = "test") -> str:
+    """Table 1 per group of discriminator runs (mean ± std over seeds), beside the paper's rows."""
+    keys = sorted({k for r in children for k in r.data.params})
+    varying = [k for k in keys if k not in SEED_PARAMS and len({r.data.params.get(k) for r in children}) > 1]
+    groups: dict[tuple, list] = {}
+    for r in children:
+        if r.info.status == "FINISHED":
+            groups.setdefault(tuple(r.data.params.get(k) for k in varying), []).append(r)
+    out = []
+    for values, runs in groups.items():
+        styles = [m.removeprefix(f"{split}/f1_") for m in sorted(runs[0].data.metrics, key=str)
+                  if m.startswith(f"{split}/f1_")]
+        styles = sorted(styles, key=lambda s: runs[0].data.params.get("env.styles", "").find(s))
+        seeds = ",".join(sorted({r.data.params.get("seed", "?") for r in runs}, key=str))
+        name = ", ".join(f"{k}={v}" for k, v in zip(varying, values)) or "all runs"
+        get = lambda m: [r.data.metrics[m] for r in runs if m in r.data.metrics]  # noqa: E731
+        header = ["label", "precision", "recall", "F1", "support", "paper P", "paper R", "paper F1", "paper support"]
+        rows = []
+        for k, style in enumerate(styles):
+            paper = PAPER_TABLE1.get(str(k), (None,) * 4)
+            rows.append([f"{k} ({style})", fmt(get(f"{split}/precision_{style}")), fmt(get(f"{split}/recall_{style}")),
+                         fmt(get(f"{split}/f1_{style}")), fmt_count(get(f"{split}/support_{style}")), *paper])
+        rows.append(["accuracy", "", "", fmt(get(f"{split}/accuracy")), fmt_count(get(f"{split}/support")),
+                     "", "", *PAPER_TABLE1["accuracy"][2:]])
+        for avg, prefix in (("macro avg", "macro"), ("weighted avg", "weighted")):
+            rows.append([avg, fmt(get(f"{split}/{prefix}_precision")), fmt(get(f"{split}/{prefix}_recall")),
+                         fmt(get(f"{split}/{prefix}_f1")), fmt_count(get(f"{split}/support")), *PAPER_TABLE1[avg]])
+        rows = [[("–" if c is None else c) for c in row] for row in rows]
+        out.append(f"### Table 1, {name} ({split} windows, seeds {seeds}, {len(runs)} runs; "
+                   f"{split} log loss {fmt(get(f'{split}/log_loss'))})\n\n{markdown(header, rows)}\n")
+    return "\n".join(out)
+
+
 def markdown(header: list[str], rows: list[list]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
@@ -119,6 +169,8 @@ def main(argv: list[str] | None = None) -> int:
     title = (f"Sweep `{parent.info.run_name}` ({parent.info.run_id}, {parent.info.status}): "
              f"`{parent.data.tags.get('hydra.overrides', '')}`, {len(children)} runs, mean ± std over seeds")
     text = f"{title}\n\n{markdown(header, rows)}\n"
+    if all(r.data.tags.get("styleshot.stage") == "discriminator" for r in children):
+        text += "\n" + table1(children)
     print(text)
     if args.out:
         out = Path(args.out)

@@ -19,7 +19,8 @@ from styleshot.config import register_configs
 
 register_configs()
 
-STAGES = ("pretrain", "experts", "finetune")
+STAGES = ("pretrain", "experts", "collect", "discriminator", "finetune", "evaluate")
+BUILT_STAGES = ("pretrain", "experts", "collect", "discriminator")
 
 
 def move_multirun_flag_first(argv: list[str]) -> list[str]:
@@ -62,16 +63,12 @@ def validate(cfg: DictConfig) -> None:
 
 def dispatch(cfg: DictConfig):
     validate(cfg)
-    if cfg.stage == "pretrain":
-        from styleshot.stages import pretrain
+    if cfg.stage in BUILT_STAGES:
+        import importlib
 
-        return pretrain.run(cfg)
-    if cfg.stage == "experts":
-        from styleshot.stages import experts
-
-        return experts.run(cfg)
+        return importlib.import_module(f"styleshot.stages.{cfg.stage}").run(cfg)
     raise StyleshotError(
-        "stage=finetune (the default) is not built yet: run `stage=pretrain` or `stage=experts` for now."
+        f"stage={cfg.stage} is not built yet: run one of {', '.join(f'stage={s}' for s in BUILT_STAGES)} for now."
     )
 
 

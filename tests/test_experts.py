@@ -13,7 +13,7 @@ STATS = ["return", "action_change", "energy", "abs_angle", "height", "x_vel"]
 
 
 def test_experts_are_warm_started_fine_tunes_reused_by_key(in_tmp):
-    cfg = compose_cfg(["stage=experts", *SMOKE, *store_overrides(in_tmp)])
+    cfg = compose_cfg(["stage=experts", *SMOKE, "profile.expert_frames=200", *store_overrides(in_tmp)])
     results = dispatch(cfg)
     client = client_for(in_tmp)
     runs = all_runs(client)

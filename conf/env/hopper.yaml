@@ -15,5 +15,5 @@ gym_kwargs: {}
 shaping:
   smooth: {weight: 1.0}          # - w ||a_t - a_{t-1}||^2
   energy: {weight: 1.0}          # - w ||a_t||^2 (Hopper's own ctrl cost is 1e-3)
-  posture: {angle_weight: 1.0, angle_scale: 0.2, height_weight: 1.0, target_height: 1.25}
-  speed: {weight: 1.0}           # + w x_velocity, doubling Hopper's forward reward
+  posture: {angle_weight: 2.0, angle_scale: 0.2, height_weight: 1.0, target_height: 1.25}
+  speed: {weight: 2.0}           # + w x_velocity, tripling Hopper's forward reward

@@ -8,6 +8,7 @@ budget:
   sac: {total_frames: 100000, frames_per_batch: 1000, init_random_frames: 5000}
   ppo: {total_frames: 200000, frames_per_batch: 2048}
 expert_frames: 20000       # per Hopper style, warm-started from the base policy
+trajectories_per_style: 50   # stage=collect: expert rollouts per style in the dataset
 eval_episodes: 5
 eval_every_frames: 10000
 checkpoint_every_batches: 10

@@ -7,7 +7,8 @@ name: smoke
 budget:
   sac: {total_frames: 400, frames_per_batch: 100, init_random_frames: 200}
   ppo: {total_frames: 1024, frames_per_batch: 256}
-expert_frames: 200       # per Hopper style, warm-started from the base policy
+expert_frames: 1000      # per Hopper style, warm-started from the base policy (enough to tell styles apart)
+trajectories_per_style: 20   # stage=collect: expert rollouts per style in the dataset
 eval_episodes: 2
 eval_every_frames: 0
 checkpoint_every_batches: 2

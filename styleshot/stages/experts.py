@@ -55,15 +55,21 @@ def ensure(cfg, style: str, base=None):
     return tracking.ensure(ecfg, "experts", content_key(cfg, style), "policy.pt", build)
 
 
+def load_actor(policy_path, env):
+    """The SAC actor saved in an expert's (or the base's) policy.pt, for `env`'s action spec."""
+    state = load_checkpoint(policy_path, "sac")
+    actor = make_sac_actor(state["obs_dim"], env.action_spec_unbatched, state["hidden_sizes"])
+    actor.load_state_dict(state["actor"])
+    return actor
+
+
 @torch.no_grad()
 def style_statistics(policy_path, env_cfg, episodes: int, seed: int) -> dict:
     """Deterministic rollouts on the unshaped env: return and the statistic each style shapes."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     env = make_env(env_cfg, seed=seed, num_envs=1)
-    state = load_checkpoint(policy_path)
-    actor = make_sac_actor(state["obs_dim"], env.action_spec_unbatched, state["hidden_sizes"])
-    actor.load_state_dict(state["actor"])
+    actor = load_actor(policy_path, env)
     stats = {k: [] for k in ("return", "action_change", "energy", "abs_angle", "height", "x_vel")}
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(episodes):

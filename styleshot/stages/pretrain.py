@@ -26,8 +26,11 @@ def trainer(algo_name: str):
 
 
 def content_key(cfg, seed: int) -> str:
-    """Key of a base policy: env, algo (budgets included), seed, code version and profile."""
-    sub = {"env": OmegaConf.to_container(cfg.env, resolve=True),
+    """Key of a base policy: env (its expert shapings aside), algo (budgets included), seed, code
+    version and profile."""
+    env = OmegaConf.to_container(cfg.env, resolve=True)
+    env.pop("shaping", None)  # only the experts use it
+    sub = {"env": env,
            "algo": OmegaConf.to_container(cfg.algo, resolve=True), "seed": seed}
     return tracking.content_key("pretrain", sub, [], CODE_VERSION, cfg.profile.name)
 

@@ -1,0 +1,109 @@
+"""Stage `collect`: the experts' rollouts in one HDF5 trajectory file (paper App. B).
+
+Each Hopper expert (found or built through its content key) plays
+`profile.trajectories_per_style` episodes on the unshaped env, sampling its actions from its
+stochastic policy (ExplorationType.RANDOM): deterministic rollouts of one policy differ only by
+Hopper's tiny reset noise, so they would give near-duplicate trajectories and a test split that
+repeats the train split. Episodes end as the profile says (at smoke: 60 steps, no early
+termination). The file's schema is in `styleshot.data`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import OmegaConf
+
+from styleshot import StyleshotError, tracking
+from styleshot.algos.common import seed_everything
+from styleshot.data import Trajectory, read_dataset, write_dataset
+from styleshot.envs import make_env
+from styleshot.envs.hopper import max_episode_steps
+from styleshot.stages import experts
+
+CODE_VERSION = "1"
+ARTIFACT = "dataset.h5"
+SEED_OFFSET = 20_000  # collection envs are seeded away from training (seed) and evaluation (+10_000)
+
+
+def content_key(cfg) -> str:
+    env = OmegaConf.to_container(cfg.env, resolve=True)
+    env.pop("shaping", None)  # already in the experts' keys
+    sub = {"env": env, "trajectories_per_style": cfg.profile.trajectories_per_style,
+           "exploration": "random", "seed": cfg.pipeline.seed}
+    upstream = [experts.content_key(cfg, style) for style in cfg.env.styles]
+    return tracking.content_key("collect", sub, upstream, CODE_VERSION, cfg.profile.name)
+
+
+@torch.no_grad()
+def rollouts(policy_path, env_cfg, episodes: int, seed: int, style: str) -> list[Trajectory]:
+    """`episodes` stochastic rollouts of the policy at `policy_path` on the unshaped env."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    seed_everything(seed)
+    env = make_env(env_cfg, seed=seed, num_envs=1)
+    actor = experts.load_actor(policy_path, env)
+    out = []
+    with set_exploration_type(ExplorationType.RANDOM):
+        for _ in range(episodes):
+            td = env.rollout(max_episode_steps(env_cfg), actor, break_when_any_done=True)
+            nxt = td["next"]
+            out.append(Trajectory(observations=td["observation"].numpy(), actions=td["action"].numpy(),
+                                  rewards=nxt["reward"].squeeze(-1).numpy(),
+                                  terminated=nxt["terminated"].squeeze(-1).numpy(),
+                                  truncated=nxt["truncated"].squeeze(-1).numpy(), style=style))
+    env.close()
+    return out
+
+
+def build(cfg, run, out_dir: Path) -> Path:
+    """Ensure every expert, roll each out, write the file atomically and log it."""
+    base, trajectories = experts.base_checkpoint(cfg), []
+    for k, style in enumerate(cfg.env.styles):
+        policy = experts.ensure(cfg, style, base)
+        trajs = rollouts(policy, cfg.env, cfg.profile.trajectories_per_style,
+                         cfg.pipeline.seed + SEED_OFFSET + 1000 * k, style)
+        trajectories += trajs
+        run.log_metrics({f"collect/{style}/trajectories": len(trajs),
+                         f"collect/{style}/mean_length": float(np.mean([len(t) for t in trajs])),
+                         f"collect/{style}/mean_return": float(np.mean([t.rewards.sum() for t in trajs]))}, step=0)
+    path = write_dataset(out_dir / ARTIFACT, trajectories, cfg.env.name, list(cfg.env.styles), content_key(cfg))
+    run.log_artifact(path)
+    return path
+
+
+def ensure(cfg) -> Path:
+    """The trajectory file of `cfg`'s experts: reused by content key, collected if missing."""
+    if cfg.env.name != "hopper":
+        raise StyleshotError(f"stage=collect rolls out the Hopper experts; env={cfg.env.name} has no collector yet.")
+    return tracking.ensure(cfg, "collect", content_key(cfg), ARTIFACT, lambda run, out_dir: build(cfg, run, out_dir))
+
+
+def summary(path) -> dict:
+    """Per style: trajectories, mean length and mean return of the file at `path`."""
+    data = read_dataset(path)
+    out = {}
+    for k, style in enumerate(data.styles):
+        trajs = [t for t, label in zip(data.trajectories, data.labels) if label == k]
+        out[style] = {"trajectories": len(trajs), "mean_length": float(np.mean([len(t) for t in trajs])),
+                      "mean_return": float(np.mean([t.rewards.sum() for t in trajs]))}
+    return out
+
+
+def run(cfg) -> dict:
+    """The `stage=collect` job: ensure the dataset, log where it is and what it holds."""
+    if cfg.algo.name != "sac":
+        raise StyleshotError(f"stage=collect rolls out the SAC experts: use algo=sac, not algo={cfg.algo.name}.")
+    path = ensure(cfg)
+    stats = summary(path)
+    with tracking.start_run(cfg, "collect") as run:
+        run.set_tags({"styleshot.dataset_key": content_key(cfg)})
+        for style, row in stats.items():
+            run.log_metrics({f"collect/{style}/{k}": v for k, v in row.items()}, step=0)
+    print(f"collect: {sum(r['trajectories'] for r in stats.values())} trajectories in {path}")
+    for style, row in stats.items():
+        print(f"  {style:<8} {row['trajectories']:4d} trajectories, mean length {row['mean_length']:7.1f}, "
+              f"mean return {row['mean_return']:8.1f}")
+    return {"path": path, "summary": stats}

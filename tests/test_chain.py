@@ -1,0 +1,124 @@
+"""The Hopper discriminator chain at smoke: base policy → experts → dataset → discriminator.
+
+`stage=discriminator profile=smoke` alone builds every prerequisite through its content key; the
+tests below read what one such job left behind in its MLflow store.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from conftest import SMOKE, all_runs, client_for, compose_cfg, store_overrides
+from styleshot import StyleshotError
+from styleshot.data import read_dataset
+from styleshot.discriminator.model import StyleDiscriminator
+from styleshot.run import dispatch
+from styleshot.stages import collect, discriminator
+
+STYLES = ["smooth", "energy", "posture", "speed"]
+
+
+@pytest.fixture(scope="module")
+def chain(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("chain")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp)
+        mp.setenv("STYLESHOT_LAUNCH_DIR", str(tmp))
+        cfg = compose_cfg(["stage=discriminator", *SMOKE, *store_overrides(tmp)])
+        result = dispatch(cfg)
+        yield tmp, cfg, result
+
+
+def runs_by_stage(client):
+    out = {}
+    for r in all_runs(client):
+        out.setdefault(r.data.tags["styleshot.stage"], []).append(r)
+    return out
+
+
+def test_one_job_builds_the_whole_chain_once(chain):
+    tmp, cfg, _ = chain
+    stages = runs_by_stage(client_for(tmp))
+    assert {k: len(v) for k, v in stages.items()} == {"pretrain": 1, "experts": 4, "collect": 1, "discriminator": 1}
+    assert all(r.info.status == "FINISHED" for v in stages.values() for r in v)
+    (job,) = stages["discriminator"]
+    assert job.data.tags["styleshot.content_key"] == discriminator.content_key(cfg, cfg.seed)
+
+
+def test_the_dataset_holds_every_style_with_its_provenance(chain):
+    tmp, cfg, _ = chain
+    data = read_dataset(collect.ensure(cfg), env="hopper", styles=STYLES)
+    assert data.config_key == collect.content_key(cfg)
+    assert np.bincount(data.labels).tolist() == [cfg.profile.trajectories_per_style] * 4
+    assert all(len(t) == cfg.profile.max_episode_steps for t in data.trajectories)
+    # Stochastic rollouts: no two trajectories of one expert are the same.
+    first = [t.actions for t in data.trajectories if t.style == "smooth"][:2]
+    assert not np.allclose(first[0], first[1])
+
+
+def test_the_discriminator_beats_chance_by_a_wide_margin(chain):
+    tmp, cfg, result = chain
+    (job,) = runs_by_stage(client_for(tmp))["discriminator"]
+    m = job.data.metrics
+    assert m["test/accuracy"] >= 0.5, m["test/accuracy"]  # chance is 0.25 with four balanced styles
+    assert m["train/accuracy"] >= m["test/accuracy"] - 0.05
+    for split in ("train", "val", "test"):
+        assert m[f"{split}/macro_f1"] == pytest.approx(result["reports"][split]["macro avg"]["f1-score"])
+        assert m[f"{split}/log_loss"] > 0
+        assert sum(m[f"{split}/support_{s}"] for s in STYLES) == m[f"{split}/windows"] == m[f"{split}/support"]
+    assert {f"test/f1_{s}" for s in STYLES} <= set(m)
+    assert m["n_balls"] >= 4 * 4  # at least min_balls_per_class per style
+
+
+def test_the_run_logs_the_model_reports_and_plots(chain):
+    tmp, _, result = chain
+    client = client_for(tmp)
+    (job,) = runs_by_stage(client)["discriminator"]
+    names = {f.path for d in ("discriminator", "report", "plots") for f in client.list_artifacts(job.info.run_id, d)}
+    assert names >= {"discriminator/model.skops", "discriminator/meta.json", "report/test.json", "report/report.md",
+                     "plots/confusion_matrix_test.png", "plots/tsne_test.png", "plots/balls.png"}
+    test = json.loads((result["folder"].parent / "report" / "test.json").read_text())
+    assert np.array(test["confusion_matrix"]).sum() == test["macro avg"]["support"]
+
+
+def test_the_saved_discriminator_reproduces_the_test_predictions(chain):
+    tmp, cfg, result = chain
+    model = StyleDiscriminator.load(result["folder"], env="hopper", styles=STYLES)
+    X, y, _ = discriminator.split_features(cfg, collect.ensure(cfg))
+    accuracy = float((model.estimator.predict(X["test"]) == y["test"]).mean())
+    assert accuracy == pytest.approx(result["reports"]["test"]["accuracy"])
+    z = model.estimator.transform(X["test"])
+    assert np.allclose(z.sum(axis=1), 1) and (z >= 0).all()
+
+
+def test_a_discriminator_of_other_styles_or_env_is_refused(chain):
+    _, _, result = chain
+    with pytest.raises(StyleshotError, match="trained on the styles .* not on this env's styles"):
+        StyleDiscriminator.load(result["folder"], styles=["speed", "energy", "posture", "smooth"])
+    with pytest.raises(StyleshotError, match="trained on env=hopper, not env=overcooked"):
+        StyleDiscriminator.load(result["folder"], env="overcooked")
+    with pytest.raises(StyleshotError, match="is not a saved style discriminator"):
+        StyleDiscriminator.load(result["folder"].parent / "nowhere")
+
+
+def test_another_discriminator_reuses_the_dataset_and_a_foreign_file_is_refused(chain, tmp_path):
+    tmp, cfg, _ = chain
+    client = client_for(tmp)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp)
+        mp.setenv("STYLESHOT_LAUNCH_DIR", str(tmp))
+        dispatch(compose_cfg(["stage=discriminator", "discriminator=kmeans_rf", *SMOKE, *store_overrides(tmp)]))
+    stages = runs_by_stage(client)
+    assert len(stages["discriminator"]) == 2 and len(stages["collect"]) == 1 and len(stages["experts"]) == 4
+    # A copy of the dataset relabelled as another env cannot feed a Hopper discriminator.
+    foreign = tmp_path / "foreign.h5"
+    foreign.write_bytes(Path(collect.ensure(cfg)).read_bytes())
+    with h5py.File(foreign, "r+") as f:
+        f.attrs["env"] = "overcooked"
+    with pytest.raises(StyleshotError, match="holds overcooked trajectories, not hopper"):
+        discriminator.split_features(cfg, foreign)

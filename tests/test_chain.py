@@ -13,7 +13,7 @@ import h5py
 import numpy as np
 import pytest
 
-from conftest import SMOKE, all_runs, client_for, compose_cfg, store_overrides
+from conftest import SMOKE, all_runs, client_for, compose_cfg, run_cli, store_overrides
 from styleshot import StyleshotError
 from styleshot.data import read_dataset
 from styleshot.discriminator.model import StyleDiscriminator
@@ -122,3 +122,23 @@ def test_another_discriminator_reuses_the_dataset_and_a_foreign_file_is_refused(
         f.attrs["env"] = "overcooked"
     with pytest.raises(StyleshotError, match="holds overcooked trajectories, not hopper"):
         discriminator.split_features(cfg, foreign)
+
+
+def test_a_discriminator_sweep_reports_table1_beside_the_paper(chain):
+    tmp, _, _ = chain
+    sweep = run_cli(["stage=discriminator", *SMOKE, "-m", "discriminator=granular_ball,random_forest", "seed=56"], cwd=tmp)
+    assert sweep.returncode == 0, sweep.stderr[-2000:]
+    out = run_cli([], cwd=tmp, module="styleshot.report")
+    assert out.returncode == 0, out.stderr
+    text = out.stdout
+    assert "### Table 1, discriminator.name=granular_ball" in text and "### Table 1, discriminator.name=random_forest" in text
+    client = client_for(tmp)
+    (gb,) = [r for r in all_runs(client) if r.data.params.get("discriminator.name") == "granular_ball"
+             and r.data.params.get("seed") == "56"]
+    row = next(l for l in text.split("### Table 1, discriminator.name=granular_ball")[1].splitlines()
+               if l.startswith("| 0 (smooth)"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1] == f"{gb.data.metrics['test/precision_smooth']:.4g} ± 0"
+    assert cells[4] == str(int(gb.data.metrics["test/support_smooth"]))
+    assert cells[5:] == ["0.98", "0.97", "0.98", "10000"]  # the paper's row for label 0
+    assert len(runs_by_stage(client)["experts"]) == 4  # the sweep reused the chain

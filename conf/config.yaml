@@ -12,10 +12,23 @@ defaults:
   - optional experiment: null
   - optional hparams_search: null
 
-stage: finetune      # pretrain | finetune (later: experts, collect, discriminator, evaluate)
+stage: finetune      # pretrain | experts | collect | discriminator | finetune | evaluate
 seed: 42             # this job's seed
 pipeline:
   seed: 42           # prerequisites' seed; `pipeline.seed=${seed}` gives one chain per seed
+# The style reward (paper §3.2, App. E): alpha * cos(z_hat, z)^2 (kind=cos2) or 1 - ||z_hat - z|| / sqrt(d)
+# (kind=distance, Alg. 3), on the last `window` steps; the discriminator is fitted on windows of the same length.
+reward:
+  alpha: 0.4
+  window: 40
+  kind: cos2
+  observe_style: false   # append the running z_hat to the actor's and critic's observation
+# The style fine-tune's budget (per algo, from the profile); an iteration is one collector batch.
+finetune:
+  total_frames: ${profile.finetune.${algo.name}.total_frames}
+  frames_per_batch: ${profile.finetune.${algo.name}.frames_per_batch}
+  schedule_scale: ${profile.finetune.schedule_scale}   # smoke shrinks schedule.c_min/c_max to its budget
+  lr: null               # null keeps algo.optim.lr (Table 4 sweeps it)
 resume: null         # path to a checkpoint .pt written by a previous run
 device: cpu
 threads: 1            # torch intra-op threads (1: small MLPs gain nothing from more, and oversubscribed cores cost 10x); 0 = torch default

@@ -208,7 +208,92 @@ def bench_collector(cfg, trials: int, frames: int = 2000) -> dict:
     return result
 
 
-BENCHES = {"sac_update": bench_sac_update, "collector": bench_collector}
+# ------------------------------------------------------------------ discriminator
+
+def style_windows(n: int, features: int, classes: int = 4, separation: float = 6.0, seed: int = 0):
+    """Synthetic standardised windows (float32 X [n, features], labels y): `classes` Gaussian clusters
+    of unit noise whose means lie `separation` noise stds apart on average (6: clusters overlap a
+    little, a pairwise Bayes error near 0.1%)."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    means = rng.normal(size=(classes, features))
+    means *= separation / np.linalg.norm(means[:, None] - means[None], axis=-1)[np.triu_indices(classes, 1)].mean()
+    y = rng.integers(classes, size=n)
+    X = means[y] + rng.normal(size=(n, features))
+    return ((X - X.mean(0)) / X.std(0)).astype(np.float32), y
+
+
+def _discriminator_windows(cfg, windows, separation):
+    """Hopper-width `style_windows` and a maker of unfitted `cfg.discriminator` estimators."""
+    from styleshot.discriminator import make_discriminator
+    from styleshot.features import HOPPER_FEATURE_NAMES
+
+    def make():
+        return make_discriminator(cfg.discriminator.name, random_state=0, **dict(cfg.discriminator.params))
+
+    return (*style_windows(windows, len(HOPPER_FEATURE_NAMES), separation=separation), make)
+
+
+def bench_discriminator_infer(cfg, trials: int, windows: int = 8000, calls: int = 500,
+                              separation: float = 6.0) -> dict:
+    """Compiled `transform` vs sklearn `predict_proba`, one window per call (the reward path's B=1),
+    windows/s, on `cfg.discriminator` fitted on `style_windows`."""
+    from threadpoolctl import threadpool_limits
+
+    from styleshot.discriminator.compiled import compile_discriminator
+
+    X, y, make = _discriminator_windows(cfg, windows, separation)
+    with threadpool_limits(cfg.threads or None):
+        est = make().fit(X, y)
+    compiled = compile_discriminator(est)
+    held_out = style_windows(calls, X.shape[1], separation=separation, seed=1)[0]
+    rows = [held_out[i:i + 1] for i in range(calls)]
+    tensors = [torch.as_tensor(row) for row in rows]
+
+    def ours():
+        t = time.perf_counter()
+        for x in tensors:
+            compiled.transform(x)
+        return len(tensors) / (time.perf_counter() - t)
+
+    def baseline():
+        t = time.perf_counter()
+        for x in rows:
+            est.predict_proba(x)
+        return len(rows) / (time.perf_counter() - t)
+
+    ours(), baseline()  # warm-up
+    return interleaved("discriminator_infer", ours, baseline, trials, "windows/s",
+                       discriminator=cfg.discriminator.name, windows=windows, features=X.shape[1],
+                       classes=len(est.classes_), separation=separation, batch=1,
+                       balls=len(getattr(est, "ball_centers_", [])), forest_nodes=compiled.forest.n_nodes,
+                       forest_depth=compiled.forest.depth)
+
+
+def bench_discriminator_fit(cfg, trials: int, windows: int = 8000, separation: float = 6.0) -> dict:
+    """Fit time of `cfg.discriminator` vs sklearn's RandomForestClassifier(n_estimators=100) on the
+    same `style_windows`, both under `threads` BLAS/OpenMP threads. Value and baseline are ms per fit
+    (not rates), so `ratio` = our fit time / the forest's: DESIGN's goal is ratio <= 3."""
+    from sklearn.ensemble import RandomForestClassifier
+    from threadpoolctl import threadpool_limits
+
+    X, y, make = _discriminator_windows(cfg, windows, separation)
+
+    def fit_ms(estimator):
+        t = time.perf_counter()
+        with threadpool_limits(cfg.threads or None):
+            estimator.fit(X, y)
+        return (time.perf_counter() - t) * 1e3
+
+    return interleaved("discriminator_fit", lambda: fit_ms(make()),
+                       lambda: fit_ms(RandomForestClassifier(n_estimators=100, random_state=0)), trials, "ms/fit",
+                       discriminator=cfg.discriminator.name, windows=windows, features=X.shape[1],
+                       separation=separation)
+
+
+BENCHES = {"sac_update": bench_sac_update, "collector": bench_collector,
+           "discriminator_infer": bench_discriminator_infer, "discriminator_fit": bench_discriminator_fit}
 
 
 def main(argv: list[str] | None = None) -> int:

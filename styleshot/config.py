@@ -104,6 +104,8 @@ class ProfileConfig:
     budget: Dict[str, Dict[str, int]] = field(default_factory=dict)
     expert_frames: int = 20_000  # per style: SAC fine-tuning of the base policy on the shaped reward
     trajectories_per_style: int = 50  # stage=collect: expert rollouts per style in the dataset
+    # stage=finetune: {sac: {total_frames, frames_per_batch}, ppo: {...}, schedule_scale}
+    finetune: Dict[str, Any] = field(default_factory=dict)
     eval_episodes: int = 5
     eval_every_frames: int = 0  # 0: evaluate only at the end
     checkpoint_every_batches: int = 10
@@ -119,6 +121,22 @@ class TrackingConfig:
     uri: Optional[str] = None
     artifact_location: Optional[str] = None
     experiment_prefix: str = "styleshot"
+
+
+@dataclass
+class RewardConfig:
+    alpha: float = 0.4
+    window: int = 40
+    kind: str = "cos2"  # cos2 | distance
+    observe_style: bool = False
+
+
+@dataclass
+class FinetuneConfig:
+    total_frames: int = MISSING
+    frames_per_batch: int = MISSING
+    schedule_scale: float = 1.0
+    lr: Optional[float] = None
 
 
 @dataclass
@@ -138,6 +156,8 @@ class Config:
     stage: str = "finetune"
     seed: int = 42
     pipeline: PipelineConfig = field(default_factory=PipelineConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    finetune: FinetuneConfig = field(default_factory=FinetuneConfig)
     resume: Optional[str] = None  # path to a training checkpoint (.pt) to resume
     device: str = "cpu"
     threads: int = 1  # torch intra-op threads; 0 keeps torch's default

@@ -20,7 +20,7 @@ from styleshot.config import register_configs
 register_configs()
 
 STAGES = ("pretrain", "experts", "collect", "discriminator", "finetune", "evaluate")
-BUILT_STAGES = ("pretrain", "experts", "collect", "discriminator")
+BUILT_STAGES = ("pretrain", "experts", "collect", "discriminator", "finetune")
 
 
 def move_multirun_flag_first(argv: list[str]) -> list[str]:

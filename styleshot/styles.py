@@ -73,7 +73,5 @@ def resolve_target(style_cfg, styles: Sequence[str]) -> np.ndarray:
             raise StyleshotError("style=vector needs style.vector=[...], one number per env style.")
         return normalise(style_cfg.vector, styles)
     if kind in ("demo", "random"):
-        raise StyleshotError(
-            f"style={kind} targets need the discriminator and fine-tuning stages, which are not built yet."
-        )
+        raise StyleshotError(f"style={kind} targets are made by the fine-tune stage (styleshot.stages.finetune).")
     raise StyleshotError(f"Unknown style kind '{kind}': expected mix, named, vector, demo or random.")

@@ -1,8 +1,8 @@
-# Style discriminator: fitted in the discriminator stage (its issue brings the estimator).
+# Style discriminator (stage=discriminator); `params` go to its constructor.
 defaults:
   - discriminator_schema
   - _self_
 
 name: granular_ball
-window: 40
+window: ${reward.window}    # steps per window, the same as the style reward's
 params: {}

@@ -9,6 +9,10 @@ budget:
   ppo: {total_frames: 1000000, frames_per_batch: 2048}
 expert_frames: 200000       # per Hopper style, warm-started from the base policy
 trajectories_per_style: 200   # stage=collect: expert rollouts per style in the dataset
+finetune:                # stage=finetune (an iteration is one collector batch)
+  sac: {total_frames: 220000, frames_per_batch: 500}
+  ppo: {total_frames: 1024000, frames_per_batch: 2048}
+  schedule_scale: 1.0    # 440 SAC / 500 PPO iterations
 eval_episodes: 10
 eval_every_frames: 50000
 checkpoint_every_batches: 20

@@ -9,6 +9,10 @@ budget:
   ppo: {total_frames: 200000, frames_per_batch: 2048}
 expert_frames: 20000       # per Hopper style, warm-started from the base policy
 trajectories_per_style: 50   # stage=collect: expert rollouts per style in the dataset
+finetune:                # stage=finetune (an iteration is one collector batch)
+  sac: {total_frames: 44000, frames_per_batch: 100}
+  ppo: {total_frames: 230400, frames_per_batch: 512}
+  schedule_scale: 1.0    # 440 SAC / 450 PPO iterations: the weight reaches w_max at 400
 eval_episodes: 5
 eval_every_frames: 10000
 checkpoint_every_batches: 10

@@ -9,6 +9,10 @@ budget:
   ppo: {total_frames: 1024, frames_per_batch: 256}
 expert_frames: 1000      # per Hopper style, warm-started from the base policy (enough to tell styles apart)
 trajectories_per_style: 20   # stage=collect: expert rollouts per style in the dataset
+finetune:                # stage=finetune (an iteration is one collector batch)
+  sac: {total_frames: 400, frames_per_batch: 20}
+  ppo: {total_frames: 1024, frames_per_batch: 64}
+  schedule_scale: 0.04   # c_min 40 -> 2, c_max 400 -> 16 of the 20 iterations
 eval_episodes: 2
 eval_every_frames: 0
 checkpoint_every_batches: 2

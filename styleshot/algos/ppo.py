@@ -45,8 +45,10 @@ def ppo_losses(loss_td) -> torch.Tensor:
 
 
 def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | None = None,
-              init_state: dict | None = None) -> dict:
+              init_state: dict | None = None, style=None) -> dict:
     """The PPO loop: collect a batch, GAE, `epochs` passes of shuffled minibatches, log, checkpoint.
+
+    `style` (a `styleshot.reward.StyleTraining`) fine-tunes on the style reward, mixed at collection.
 
     `resume_state` continues a checkpoint; `init_state` warm-starts actor and critic from one.
     """
@@ -85,6 +87,8 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
             frames += batch.numel()
             batches += 1
             metrics = episode_metrics(batch)
+            if style is not None:
+                metrics.update(style.start_iteration(batches, batch))
             if algo.anneal_lr:
                 frac = max(0.0, 1.0 - (batches - 1) / total_batches)
                 for group, lr in zip(optim.param_groups, base_lr):

@@ -100,14 +100,20 @@ def sac_update(loss, optim, target_updater, sample, max_grad_norm=None) -> Tenso
 
 
 def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | None = None,
-              init_state: dict | None = None) -> dict:
+              init_state: dict | None = None, style=None) -> dict:
     """The SAC loop: collect a batch, extend the buffer, `utd_ratio` updates per frame, log, checkpoint.
 
     `resume_state` continues a checkpoint (weights, optimiser, buffer, counters); `init_state`
     warm-starts from one (actor, critics, targets and α only: a fresh optimiser and buffer).
+    `style` (a `styleshot.reward.StyleTraining`) fine-tunes on the style reward: the buffer keeps
+    `env_reward` and `style_reward` unweighted and mixes them with the current weight at sampling.
     """
     algo = cfg.algo
     actor, loss, target_updater, optim, buffer = make_sac(algo, env)
+    buffer_keys = BUFFER_KEYS
+    if style is not None:
+        buffer_keys = BUFFER_KEYS + [("next", "env_reward"), ("next", "style_reward")]
+        buffer.append_transform(style.mixer)
     frames, batches = 0, 0
     if init_state is not None:
         loss.load_state_dict(init_state["loss"])
@@ -146,8 +152,10 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
             batch = batch.reshape(-1)
             frames += batch.numel()
             batches += 1
-            buffer.extend(batch.select(*BUFFER_KEYS))
+            buffer.extend(batch.select(*buffer_keys))
             metrics = episode_metrics(batch)
+            if style is not None:
+                metrics.update(style.start_iteration(batches, batch))
             if frames >= algo.init_random_frames:
                 losses = [sac_update(loss, optim, target_updater, buffer.sample(), algo.max_grad_norm)
                           for _ in range(int(batch.numel() * algo.utd_ratio))]

@@ -47,6 +47,7 @@ class StyleDiscriminator:
     window: int
     name: str
     meta: dict = field(default_factory=dict)
+    _compiled: Any = field(default=None, repr=False, compare=False)
 
     def features(self, obs: Tensor, act: Tensor) -> np.ndarray:
         """Standardised features [N, F] (float32 numpy) of windows obs [N, L, *], act [N, L, *]."""
@@ -55,6 +56,15 @@ class StyleDiscriminator:
     def style_vectors(self, obs: Tensor, act: Tensor) -> np.ndarray:
         """ẑ [N, n_styles] of each window."""
         return self.estimator.transform(self.features(obs, act))
+
+    def embed(self, obs: Tensor, act: Tensor) -> Tensor:
+        """ẑ [N, n_styles] as a float32 tensor through the compiled discriminator (the reward path)."""
+        if self._compiled is None:
+            from styleshot.discriminator.compiled import compile_discriminator
+
+            self._compiled = compile_discriminator(self.estimator)
+        with torch.no_grad():
+            return self._compiled.transform(self.standardizer.transform(window_features(self.env, obs, act)))
 
     def save(self, directory: str | Path) -> Path:
         """Write `model.skops` and `meta.json` into `directory` (each atomically)."""

@@ -84,11 +84,13 @@ def gym_kwargs(env_cfg) -> dict:
     return kwargs
 
 
-def make_hopper_env(env_cfg, seed: int, num_envs: int | None = None, shaping: str | None = None):
+def make_hopper_env(env_cfg, seed: int, num_envs: int | None = None, shaping: str | None = None,
+                    style_reward: Transform | None = None):
     """A seeded TorchRL Hopper env; `num_envs > 1` batches through gymnasium's vector env.
 
     `shaping=STYLE` adds that style's reward term (`env.shaping.STYLE` coefficients) before the
-    episode return is summed, for training the style's expert.
+    episode return is summed, for training the style's expert. `style_reward` (a
+    `styleshot.reward.StyleReward`) adds the discriminator's reward keys.
     """
     n = int(num_envs or env_cfg.num_envs)
     kwargs = gym_kwargs(env_cfg)
@@ -98,6 +100,8 @@ def make_hopper_env(env_cfg, seed: int, num_envs: int | None = None, shaping: st
         if shaping not in env_cfg.shaping:
             raise StyleshotError(f"No shaping for style '{shaping}' in env.shaping: expected one of {', '.join(env_cfg.shaping)}.")
         transforms.append(StyleShaping(shaping, env_cfg.shaping[shaping]))
+    if style_reward is not None:
+        transforms.append(style_reward)
     env = TransformedEnv(base, Compose(*transforms, RewardSum()))
     env.set_seed(seed)
     return env

@@ -8,6 +8,10 @@ the job's seed, is fitted on the train windows. The run logs a classification re
 (`<split>/accuracy`, `<split>/macro_f1`, `<split>/log_loss`, `<split>/f1_<style>`, ...), the test
 confusion matrix, a t-SNE of the test ẑ (Fig. 17), the balls (Fig. 3, granular_ball only) and the
 fitted `StyleDiscriminator` folder.
+
+`fit_on="heldout"` fits the *evaluation* discriminator of the fine-tune stage instead: the same
+recipe on the val + test windows (which the reward discriminator never saw), with its own seed; its
+held-out split is then `train`.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
 from omegaconf import OmegaConf
 
 from styleshot import StyleshotError, tracking
@@ -29,16 +34,19 @@ from styleshot.stages import collect, pretrain
 
 CODE_VERSION = "1"
 ARTIFACT = "discriminator"
+FIT_SETS = {"train": ("train",), "heldout": ("val", "test")}
+EVAL_SEED_OFFSET = 1  # the evaluation discriminator's seed: pipeline.seed + 1
 
 
-def content_key(cfg, seed: int) -> str:
+def content_key(cfg, seed: int, fit_on: str = "train") -> str:
     sub = {"discriminator": OmegaConf.to_container(cfg.discriminator, resolve=True), "seed": seed,
-           "split_seed": cfg.pipeline.seed, "stride": WINDOW_STRIDE}
+           "split_seed": cfg.pipeline.seed, "stride": WINDOW_STRIDE, "fit_on": fit_on}
     return tracking.content_key("discriminator", sub, [collect.content_key(cfg)], CODE_VERSION, cfg.profile.name)
 
 
-def split_features(cfg, dataset_path) -> tuple[dict, dict, Standardizer]:
-    """Per split: standardised window features X [N, F] and labels y [N]; and the standardiser."""
+def split_features(cfg, dataset_path, fit_on: str = "train") -> tuple[dict, dict, Standardizer]:
+    """Per split: standardised window features X [N, F] and labels y [N]; and the standardiser,
+    fitted on the splits of `FIT_SETS[fit_on]` only."""
     data = read_dataset(dataset_path, env=cfg.env.name, styles=list(cfg.env.styles))
     splits = split_indices(data.labels, seed=cfg.pipeline.seed)
     raw, y = {}, {}
@@ -48,7 +56,7 @@ def split_features(cfg, dataset_path) -> tuple[dict, dict, Standardizer]:
         except StyleshotError as exc:
             raise StyleshotError(f"the {split} split of {dataset_path} has no window: {exc}") from None
         raw[split] = window_features(cfg.env.name, obs, act)
-    standardizer = Standardizer().fit(raw["train"])
+    standardizer = Standardizer().fit(torch.cat([raw[split] for split in FIT_SETS[fit_on]]))
     X = {split: standardizer.transform(raw[split]).numpy() for split in SPLITS}
     return X, {split: y[split].numpy() for split in SPLITS}, standardizer
 
@@ -90,15 +98,17 @@ def report_markdown(reports: dict, styles: list[str], name: str) -> str:
     return "\n".join(lines)
 
 
-def build(cfg, run, out_dir: Path, seed: int, dataset_path=None) -> dict:
+def build(cfg, run, out_dir: Path, seed: int, dataset_path=None, fit_on: str = "train") -> dict:
     """Fit, report, plot and log one discriminator; returns its folder and the per-split reports."""
     dataset_path = dataset_path or collect.ensure(cfg)
-    X, y, standardizer = split_features(cfg, dataset_path)
+    X, y, standardizer = split_features(cfg, dataset_path, fit_on)
     styles, name = list(cfg.env.styles), cfg.discriminator.name
     estimator = make_discriminator(name, random_state=seed, **OmegaConf.to_container(cfg.discriminator.params))
+    fit_X = np.concatenate([X[split] for split in FIT_SETS[fit_on]])
+    fit_y = np.concatenate([y[split] for split in FIT_SETS[fit_on]])
     start = time.perf_counter()
     try:
-        estimator.fit(X["train"], y["train"])
+        estimator.fit(fit_X, fit_y)
     except ValueError as exc:
         raise StyleshotError(f"discriminator={name} could not be fitted on {dataset_path}: {exc}") from None
     fit_seconds = time.perf_counter() - start
@@ -112,7 +122,7 @@ def build(cfg, run, out_dir: Path, seed: int, dataset_path=None) -> dict:
     run.log_metrics(metrics, step=0)
 
     model = StyleDiscriminator(estimator, standardizer, cfg.env.name, styles, cfg.discriminator.window, name,
-                               meta={"content_key": content_key(cfg, seed), "seed": seed,
+                               meta={"content_key": content_key(cfg, seed, fit_on), "seed": seed, "fit_on": fit_on,
                                      "dataset_key": collect.content_key(cfg),
                                      "test_macro_f1": reports["test"]["macro avg"]["f1-score"]})
     folder = model.save(out_dir / ARTIFACT)
@@ -126,7 +136,7 @@ def build(cfg, run, out_dir: Path, seed: int, dataset_path=None) -> dict:
                                f"{name}: test windows", plot_dir / "confusion_matrix_test.png")
     plots.tsne_png(estimator.transform(X["test"]), y["test"], styles, seed, plot_dir / "tsne_test.png")
     if hasattr(estimator, "ball_centers_"):
-        plots.balls_png(X["train"], y["train"], estimator.ball_centers_, estimator.ball_radii_,
+        plots.balls_png(fit_X, fit_y, estimator.ball_centers_, estimator.ball_radii_,
                         estimator.ball_labels_, styles, plot_dir / "balls.png")
     run.log_artifacts(folder, ARTIFACT)
     run.log_artifacts(report_dir, "report")
@@ -134,13 +144,15 @@ def build(cfg, run, out_dir: Path, seed: int, dataset_path=None) -> dict:
     return {"folder": folder, "reports": reports, "metrics": metrics}
 
 
-def ensure(cfg, seed: int | None = None) -> StyleDiscriminator:
-    """The discriminator of `cfg` fitted with `seed` (default `pipeline.seed`): reused by content key,
-    fitted (building its dataset first) if missing."""
+def ensure(cfg, seed: int | None = None, fit_on: str = "train") -> StyleDiscriminator:
+    """The discriminator of `cfg` fitted on `fit_on` with `seed` (default `pipeline.seed`, or
+    `pipeline.seed + 1` for the held-out evaluation discriminator): reused by content key, fitted
+    (building its dataset first) if missing."""
     pre = pretrain.prerequisite_cfg(cfg)
-    seed = pre.seed if seed is None else seed
-    folder = tracking.ensure(pre, "discriminator", content_key(pre, seed), ARTIFACT,
-                             lambda run, out_dir: build(pre, run, out_dir, seed)["folder"])
+    if seed is None:
+        seed = pre.seed + (EVAL_SEED_OFFSET if fit_on == "heldout" else 0)
+    folder = tracking.ensure(pre, "discriminator", content_key(pre, seed, fit_on), ARTIFACT,
+                             lambda run, out_dir: build(pre, run, out_dir, seed, fit_on=fit_on)["folder"])
     return StyleDiscriminator.load(folder, env=cfg.env.name, styles=list(cfg.env.styles))
 
 

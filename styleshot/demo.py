@@ -1,0 +1,128 @@
+"""One demonstration: record it, read it, infer its z_target (paper §3.1, Alg. 2).
+
+File formats (`style.demo=PATH`):
+
+* ``.h5`` — the trajectory format of `styleshot.data` holding exactly ONE trajectory; its root
+  ``styles`` attribute is the demo's own label (``["unknown"]`` when unlabelled), not the env's;
+* ``.npz`` — arrays ``observations`` [T, obs_dim] and ``actions`` [T, act_dim].
+
+z_target is the mean ẑ over the demo's 40-step windows (stride 1), L2-normalised, so the target
+and the online ẑ of the style reward come from one feature distribution. Alg. 2's whole-trajectory
+view (the demo resized to 200 steps) is logged beside it as `demo/alg2/*`, never mixed with it.
+
+    python -m styleshot.demo record --policy outputs/.../policy.pt --out demo.h5 [--style speed]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from styleshot import StyleshotError
+from styleshot.data import RESIZE_LENGTH, Trajectory, read_dataset, resize_trajectory, write_dataset
+
+
+def read_demo(path, env_cfg, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """observations [T, obs_dim] and actions [T, act_dim] of ONE demo, checked against the env."""
+    from styleshot.features import ACT_DIM, OBS_DIM
+
+    path = Path(str(path))
+    if not path.is_file():
+        raise StyleshotError(f"Demo file {path} does not exist: expected a .h5 or .npz demonstration.")
+    if path.suffix == ".npz":
+        try:
+            with np.load(path) as f:
+                obs, act = np.asarray(f["observations"], np.float32), np.asarray(f["actions"], np.float32)
+        except (KeyError, ValueError, OSError) as exc:
+            raise StyleshotError(f"Demo file {path} is not an .npz with `observations` and `actions` ({exc}).") from None
+    else:
+        data = read_dataset(path, env=env_cfg.name)
+        if len(data.trajectories) != 1:
+            raise StyleshotError(f"Demo file {path} holds {len(data.trajectories)} trajectories: a demo is ONE trajectory.")
+        obs, act = data.trajectories[0].observations, data.trajectories[0].actions
+    if obs.ndim != 2 or act.ndim != 2 or len(obs) != len(act):
+        raise StyleshotError(f"Demo file {path} needs observations [T, {OBS_DIM}] and actions [T, {ACT_DIM}] of one "
+                             f"length, got {list(obs.shape)} and {list(act.shape)}.")
+    if len(obs) == 0:
+        raise StyleshotError(f"Demo file {path} is empty: it has no steps.")
+    if obs.shape[1] != OBS_DIM or act.shape[1] != ACT_DIM:
+        raise StyleshotError(f"Demo file {path} has {obs.shape[1]}-d observations and {act.shape[1]}-d actions, but "
+                             f"env={env_cfg.name} has {OBS_DIM} and {ACT_DIM}: it was recorded on another env.")
+    if not (np.isfinite(obs).all() and np.isfinite(act).all()):
+        raise StyleshotError(f"Demo file {path} contains NaN or inf values.")
+    if len(obs) < window:
+        raise StyleshotError(f"Demo file {path} has {len(obs)} steps, shorter than the {window}-step style window.")
+    return obs, act
+
+
+def infer_target(path, model, env_cfg) -> tuple[np.ndarray, dict]:
+    """z_target of the demo at `path` (unit L2 norm), and its logged figures (ẑ, confidence, Alg. 2)."""
+    from styleshot.features import sliding_windows
+
+    obs, act = read_demo(path, env_cfg, model.window)
+    o, a = torch.from_numpy(obs), torch.from_numpy(act)
+    z = model.embed(sliding_windows(o, model.window), sliding_windows(a, model.window))
+    mean = z.mean(dim=0)
+    top = int(mean.argmax())
+    info = {f"demo/style_vector_{s}": mean[k].item() for k, s in enumerate(model.styles)}
+    info["demo/confidence"] = mean[top].item()  # the mean ẑ's largest component
+    info["demo/agreement"] = (z.argmax(-1) == top).float().mean().item()  # windows voting for it
+    info["demo/windows"] = float(len(z))
+    whole_obs, whole_act = resize_trajectory(obs, act, RESIZE_LENGTH)
+    whole = model.estimator.predict_proba(model.features(torch.from_numpy(whole_obs)[None], torch.from_numpy(whole_act)[None]))[0]
+    info |= {f"demo/alg2/proba_{s}": float(p) for s, p in zip(model.styles, whole)}
+    target = mean.numpy().astype(np.float64)
+    return target / np.linalg.norm(target), info
+
+
+@torch.no_grad()
+def record(policy_path, out, env_cfg, seed: int = 0, style: str | None = None, algo: str = "sac") -> Path:
+    """Roll a policy checkpoint out once (deterministically) and write it as a one-trajectory demo."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from styleshot.envs import make_env
+    from styleshot.envs.hopper import max_episode_steps
+    from styleshot.stages.finetune import load_actor
+
+    env = make_env(env_cfg, seed=seed, num_envs=1)
+    actor = load_actor(policy_path, env, algo)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = env.rollout(max_episode_steps(env_cfg), actor, break_when_any_done=True)
+    env.close()
+    label = style or "unknown"
+    traj = Trajectory(td["observation"].numpy(), td["action"].numpy(), td["next", "reward"].squeeze(-1).numpy(),
+                      td["next", "terminated"].squeeze(-1).numpy(), td["next", "truncated"].squeeze(-1).numpy(), label)
+    return write_dataset(out, [traj], env_cfg.name, [label], config_key=f"demo:{Path(policy_path).name}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m styleshot.demo", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    rec = sub.add_parser("record", help="write a one-trajectory demo from a policy checkpoint")
+    rec.add_argument("--policy", required=True, help="a policy.pt (or checkpoint.pt) written by styleshot")
+    rec.add_argument("--out", required=True, help="the demo file to write (.h5)")
+    rec.add_argument("--style", help="the demo's label, if known")
+    rec.add_argument("--seed", type=int, default=0)
+    rec.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. env=hopper profile=smoke")
+    args = parser.parse_args(argv)
+    from styleshot.bench import compose
+
+    try:
+        cfg = compose(list(args.overrides))
+        from styleshot.algos.common import load_checkpoint
+
+        algo = load_checkpoint(args.policy)["algo"]
+        path = record(args.policy, args.out, cfg.env, args.seed, args.style, algo)
+    except StyleshotError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,165 @@
+"""The style reward (paper §3.2, Alg. 3) as a TorchRL transform.
+
+`StyleReward` keeps, per sub-env, the last L (observation, action) pairs of the current episode.
+Once a window is full it embeds it (features → standardiser → compiled discriminator → ẑ, under
+no_grad, batched over the sub-envs whose window is full) and writes, as their own keys,
+`style_vector` (ẑ; zeros until the window fills), `style_reward` (0 until then, so the env reward
+stands alone, as in Alg. 3) and `env_reward`. `mix_rewards` is the ONE place where
+`reward = env_reward + s_w * style_reward` is formed: in the transform itself when it is given a
+weight (PPO, on-policy: mixed at collection), or in `MixStyleReward` at replay-buffer sampling
+(SAC, off-policy: the buffer keeps both rewards unweighted, so every sample gets the current s_w).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import torch
+from tensordict import TensorDictBase
+from torch import Tensor
+from torchrl.data import Bounded, Unbounded
+from torchrl.envs import Transform
+
+from styleshot import StyleshotError
+
+KINDS = ("cos2", "distance")
+
+
+def style_reward(z_hat: Tensor, target: Tensor, kind: str = "cos2", alpha: float = 0.4) -> Tensor:
+    """Reward [B] of ẑ [B, d] against a unit target [d]: α·cos(ẑ, z)², or 1 − ‖ẑ − z‖/√d (Alg. 3)."""
+    if kind == "cos2":
+        return alpha * torch.nn.functional.cosine_similarity(z_hat, target.expand_as(z_hat), dim=-1, eps=1e-12).square()
+    if kind == "distance":
+        return 1.0 - (z_hat - target).norm(dim=-1) / math.sqrt(target.shape[-1])
+    raise StyleshotError(f"Unknown reward.kind '{kind}': expected one of {', '.join(KINDS)}.")
+
+
+def mix_rewards(env_reward: Tensor, style: Tensor, weight: float) -> Tensor:
+    """Eq. 3: R_total = R_env + s_w · R_style."""
+    return env_reward + weight * style
+
+
+class StyleReward(Transform):
+    """Writes `env_reward`, `style_reward` and `style_vector`; mixes `reward` only if `weight` is set.
+
+    `embed(obs [N, L, *], act [N, L, *]) -> ẑ [N, d]` is the fitted discriminator's fast path.
+    """
+
+    def __init__(self, embed: Callable[[Tensor, Tensor], Tensor], target, window: int = 40,
+                 alpha: float = 0.4, kind: str = "cos2", weight: float | None = None,
+                 in_keys: tuple[str, str] = ("observation", "action")):
+        super().__init__(in_keys=[], out_keys=[])
+        if window < 2:
+            raise StyleshotError(f"reward.window must be at least 2 steps, got {window}.")
+        if kind not in KINDS:
+            raise StyleshotError(f"Unknown reward.kind '{kind}': expected one of {', '.join(KINDS)}.")
+        target = torch.as_tensor(target, dtype=torch.float32).flatten()
+        self.embed, self.window, self.alpha, self.kind, self.weight = embed, int(window), float(alpha), kind, weight
+        self.obs_key, self.action_key = in_keys
+        self.register_buffer("target", target / target.norm())
+        self._obs = self._act = self._count = None
+
+    def _clear(self, mask: Tensor | None) -> None:
+        if self._count is not None:
+            if mask is None:
+                self._count.zero_()
+            else:
+                self._count[mask.reshape(-1)] = 0
+
+    def _reset(self, tensordict, tensordict_reset):
+        self._clear(tensordict.get("_reset", None) if tensordict is not None else None)
+        shape = tensordict_reset.batch_size
+        tensordict_reset.set("env_reward", torch.zeros(*shape, 1))
+        tensordict_reset.set("style_reward", torch.zeros(*shape, 1))
+        tensordict_reset.set("style_vector", torch.zeros(*shape, self.target.shape[0]))
+        return tensordict_reset
+
+    @torch.no_grad()
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        obs, act = tensordict[self.obs_key], tensordict[self.action_key]
+        batch = obs.shape[:-1]
+        obs, act = obs.reshape(-1, obs.shape[-1]), act.reshape(-1, act.shape[-1])
+        if self._obs is None or self._obs.shape[0] != obs.shape[0]:
+            n = obs.shape[0]
+            self._obs = obs.new_zeros(n, self.window, obs.shape[-1])
+            self._act = act.new_zeros(n, self.window, act.shape[-1])
+            self._count = torch.zeros(n, dtype=torch.long)
+        self._obs = torch.cat([self._obs[:, 1:], obs.unsqueeze(1)], dim=1)
+        self._act = torch.cat([self._act[:, 1:], act.unsqueeze(1)], dim=1)
+        self._count += 1
+        full = self._count >= self.window
+        z = obs.new_zeros(obs.shape[0], self.target.shape[0])
+        r = obs.new_zeros(obs.shape[0])
+        if full.all():
+            z = self.embed(self._obs, self._act).to(z)
+            r = style_reward(z, self.target, self.kind, self.alpha)
+        elif full.any():
+            z[full] = self.embed(self._obs[full], self._act[full]).to(z)
+            r[full] = style_reward(z[full], self.target, self.kind, self.alpha)
+        env_reward = next_tensordict["reward"]
+        style = r.reshape(*batch, 1)
+        next_tensordict.set("env_reward", env_reward)
+        next_tensordict.set("style_reward", style)
+        next_tensordict.set("style_vector", z.reshape(*batch, -1))
+        if self.weight is not None:
+            next_tensordict.set("reward", mix_rewards(env_reward, style, self.weight))
+        return next_tensordict
+
+    def transform_observation_spec(self, observation_spec):
+        shape, device = observation_spec.shape, observation_spec.device
+        observation_spec["env_reward"] = Unbounded(shape=(*shape, 1), dtype=torch.float32, device=device)
+        observation_spec["style_reward"] = Unbounded(shape=(*shape, 1), dtype=torch.float32, device=device)
+        observation_spec["style_vector"] = Bounded(0.0, 1.0, shape=(*shape, self.target.shape[0]),
+                                                   dtype=torch.float32, device=device)
+        return observation_spec
+
+
+class MixStyleReward(Transform):
+    """Replay-buffer transform: `("next", "reward")` = env_reward + s_w · style_reward with the
+    CURRENT weight (set `weight` each iteration), so stale weights never enter the target."""
+
+    def __init__(self, weight: float = 0.0):
+        super().__init__(in_keys=[], out_keys=[])
+        self.weight = float(weight)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        nxt = tensordict["next"]
+        nxt.set("reward", mix_rewards(nxt["env_reward"], nxt["style_reward"], self.weight))
+        return tensordict
+
+    _call = forward
+
+
+def batch_style_metrics(batch: TensorDictBase, weight: float, target: Tensor, prefix: str = "train") -> dict:
+    """Per-step means of one collected batch: env, style and total reward; cos(ẑ, z) over full windows."""
+    nxt = batch["next"]
+    env_r, style_r, z = nxt["env_reward"].flatten(), nxt["style_reward"].flatten(), nxt["style_vector"]
+    z = z.reshape(-1, z.shape[-1])
+    full = z.sum(-1) > 0
+    out = {f"{prefix}/env_reward": env_r.mean().item(), f"{prefix}/style_reward": style_r.mean().item(),
+           f"{prefix}/style_weight": weight, f"{prefix}/total_reward": mix_rewards(env_r, style_r, weight).mean().item(),
+           f"{prefix}/style_window_fraction": full.float().mean().item()}
+    if full.any():
+        cos = torch.nn.functional.cosine_similarity(z[full], target.expand_as(z[full]), dim=-1)
+        out[f"{prefix}/style_cos"] = cos.mean().item()
+    return out
+
+
+class StyleTraining:
+    """What a trainer needs to fine-tune on the style reward: the env transform, the schedule and the
+    replay-buffer mixer. Batch c (1-based) is mixed with s_w(c): at sampling for SAC, at collection
+    for PPO (`on_policy`), where the transform is given s_w(c + 1) for the next batch."""
+
+    def __init__(self, transform: StyleReward, schedule, on_policy: bool):
+        self.transform, self.schedule, self.on_policy = transform, schedule, on_policy
+        self.mixer = MixStyleReward(schedule(1))
+        if on_policy:
+            transform.weight = schedule(1)
+
+    def start_iteration(self, iteration: int, batch: TensorDictBase) -> dict:
+        weight = self.schedule(iteration)
+        self.mixer.weight = weight
+        if self.on_policy:
+            self.transform.weight = self.schedule(iteration + 1)
+        return batch_style_metrics(batch, weight, self.transform.target)

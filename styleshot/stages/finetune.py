@@ -1,0 +1,184 @@
+"""Stage `finetune`: one-shot style fine-tuning of the base policy (paper §3.2, Alg. 3, App. E).
+
+The base policy and the reward discriminator come through their content keys (built if missing).
+The env gets a `StyleReward` transform toward z_target (a written vector, or the mean ẑ of ONE
+demonstration); the chosen algorithm's own loop trains on env_reward + s_w · style_reward, warm-
+started from the base checkpoint. The result is graded by the *evaluation* discriminator (fitted
+on the held-out splits with another seed), with the reward discriminator's view beside it as
+`eval/reward_disc/*`, and the base policy is graded the same way as the Original-RL control
+(`eval/base/*`).
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import torch
+from omegaconf import open_dict
+
+from styleshot import StyleshotError, tracking
+from styleshot.algos.common import load_checkpoint
+from styleshot.data import make_windows, Dataset, Trajectory, WINDOW_STRIDE
+from styleshot.envs import make_env
+from styleshot.reward import KINDS, StyleReward, StyleTraining
+from styleshot.schedules import make_schedule
+from styleshot.stages import discriminator, pretrain
+from styleshot.styles import resolve_target
+
+CODE_VERSION = "1"
+
+
+def check(cfg) -> None:
+    """Every reward and schedule setting a fine-tune needs, checked before anything is built."""
+    if cfg.reward.window < 2:
+        raise StyleshotError(f"reward.window must be at least 2 steps, got {cfg.reward.window}.")
+    if cfg.reward.kind not in KINDS:
+        raise StyleshotError(f"Unknown reward.kind '{cfg.reward.kind}': expected one of {', '.join(KINDS)}.")
+    if cfg.discriminator.window != cfg.reward.window:
+        raise StyleshotError(f"discriminator.window ({cfg.discriminator.window}) must equal reward.window "
+                             f"({cfg.reward.window}): the discriminator scores windows of the reward's length.")
+    make_schedule(cfg.schedule, cfg.finetune.schedule_scale)
+    if cfg.style.kind in ("mix", "named", "vector"):
+        resolve_target(cfg.style, cfg.env.styles)
+    if cfg.style.kind == "demo":
+        from styleshot.demo import read_demo
+
+        read_demo(cfg.style.demo, cfg.env, cfg.reward.window)
+
+
+def finetune_cfg(cfg):
+    """`cfg` with the algo budget of `finetune` (no random warm-up) and its optional learning rate."""
+    ft = copy.deepcopy(cfg)
+    with open_dict(ft):
+        ft.algo.total_frames = cfg.finetune.total_frames
+        ft.algo.frames_per_batch = cfg.finetune.frames_per_batch
+        if "init_random_frames" in ft.algo:
+            ft.algo.init_random_frames = 0
+        if cfg.finetune.lr is not None:
+            ft.algo.optim.lr = cfg.finetune.lr
+    return ft
+
+
+def target_vector(cfg, model) -> tuple[np.ndarray, dict]:
+    """z_target (unit L2 norm) and what to log about it; a demo's is inferred by `model`."""
+    if cfg.style.kind == "demo":
+        from styleshot.demo import infer_target
+
+        return infer_target(cfg.style.demo, model, cfg.env)
+    if cfg.style.kind == "random":
+        rng = np.random.default_rng(cfg.pipeline.seed)
+        vectors = rng.random((cfg.style.count, len(cfg.env.styles)))
+        if not 0 <= cfg.style.index < cfg.style.count:
+            raise StyleshotError(f"style.index must lie in [0, {cfg.style.count}), got {cfg.style.index}.")
+        v = vectors[cfg.style.index]
+        return v / np.linalg.norm(v), {}
+    return resolve_target(cfg.style, cfg.env.styles), {}
+
+
+@torch.no_grad()
+def rollout_windows(actor, env_cfg, episodes: int, seed: int, window: int):
+    """Deterministic episodes of `actor`: returns, and their `window`-step windows (stride 10)."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from styleshot.envs.hopper import max_episode_steps
+
+    env = make_env(env_cfg, seed=seed, num_envs=1)
+    trajectories, returns = [], []
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        for _ in range(episodes):
+            td = env.rollout(max_episode_steps(env_cfg), actor, break_when_any_done=True)
+            returns.append(td["next", "reward"].sum().item())
+            n = td.shape[0]
+            trajectories.append(Trajectory(td["observation"].numpy(), td["action"].numpy(), np.zeros(n, np.float32),
+                                           np.zeros(n, bool), np.zeros(n, bool), env_cfg.styles[0]))
+    env.close()
+    data = Dataset(env_cfg.name, list(env_cfg.styles), "", trajectories)
+    long_enough = [i for i, t in enumerate(trajectories) if len(t) >= window]
+    if not long_enough:
+        return returns, None, None
+    obs, act, _, _ = make_windows(data, long_enough, window, WINDOW_STRIDE)
+    return returns, obs, act
+
+
+def style_metrics(z: torch.Tensor, target: np.ndarray, styles: list[str], prefix: str) -> dict:
+    """cos and MSE of the mean ẑ to z_target, per-window cos, top-1/top-2 accuracy, ẑ per style."""
+    target_t = torch.as_tensor(target, dtype=torch.float32)
+    mean = z.mean(dim=0)
+    out = {f"{prefix}/style_cos": torch.nn.functional.cosine_similarity(mean, target_t, dim=0).item(),
+           # ẑ lies on the simplex, so the MSE compares it with the target scaled onto the simplex.
+           f"{prefix}/style_mse": (mean - target_t / target_t.sum()).square().mean().item(),
+           f"{prefix}/style_window_cos": torch.nn.functional.cosine_similarity(
+               z, target_t.expand_as(z), dim=-1).mean().item()}
+    out |= {f"{prefix}/style_vector_{s}": mean[k].item() for k, s in enumerate(styles)}
+    on = torch.as_tensor(target > target.max() * 0.5)
+    if on.sum() == 1:
+        out[f"{prefix}/top1_accuracy"] = (z.argmax(-1) == on.int().argmax()).float().mean().item()
+    elif on.sum() == 2:
+        top2 = torch.zeros_like(z, dtype=torch.bool).scatter_(1, z.topk(2, dim=-1).indices, True)
+        out[f"{prefix}/top2_accuracy"] = (top2 == on).all(-1).float().mean().item()
+    return out
+
+
+def grade(actor, cfg, graders: dict, target, seed: int, prefix: str) -> dict:
+    """Return and style metrics of `actor` under each grader ({"": eval disc, "reward_disc": ...})."""
+    returns, obs, act = rollout_windows(actor, cfg.env, cfg.profile.eval_episodes, seed, cfg.reward.window)
+    out = {f"{prefix}/return": float(np.mean(returns)), f"{prefix}/return_std": float(np.std(returns))}
+    if obs is None:
+        return out
+    for name, model in graders.items():
+        out |= style_metrics(model.embed(obs, act), target, list(cfg.env.styles), f"{prefix}/{name}".rstrip("/"))
+    return out
+
+
+def load_actor(policy_path, env, algo: str):
+    """The actor of a policy.pt or checkpoint.pt, for `env`'s action spec."""
+    state = load_checkpoint(policy_path, algo)
+    state = state.get("policy", state) if state["kind"] == "train_state" else state
+    if algo == "sac":
+        from styleshot.algos.sac import make_sac_actor
+
+        actor = make_sac_actor(state["obs_dim"], env.action_spec_unbatched, state["hidden_sizes"])
+    else:
+        from styleshot.algos.ppo import make_ppo_actor
+
+        actor = make_ppo_actor(state["obs_dim"], env.action_spec_unbatched, state["hidden_sizes"])
+    actor.load_state_dict(state["actor"])
+    return actor
+
+
+def run(cfg) -> dict:
+    """The `stage=finetune` job (the default): fine-tune the base policy toward the style target."""
+    check(cfg)
+    schedule = make_schedule(cfg.schedule, cfg.finetune.schedule_scale)
+    reward_disc = discriminator.ensure(cfg)
+    target, target_info = target_vector(cfg, reward_disc)
+    eval_disc = discriminator.ensure(cfg, fit_on="heldout")
+    base_ckpt = pretrain.ensure(cfg, "checkpoint.pt")
+    base_state = load_checkpoint(base_ckpt, cfg.algo.name)
+    resume_state = load_checkpoint(cfg.resume, cfg.algo.name) if cfg.resume else None
+    ft = finetune_cfg(cfg)
+    with tracking.start_run(cfg, "finetune", resume_run_id=resume_state.get("run_id") if resume_state else None) as run:
+        run.log_metrics({f"target/{s}": float(v) for s, v in zip(cfg.env.styles, target)} | target_info, step=0)
+        transform = StyleReward(reward_disc.embed, target, cfg.reward.window, cfg.reward.alpha, cfg.reward.kind)
+        env = make_env(cfg.env, seed=cfg.seed, style_reward=transform)
+        eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1)
+        style = StyleTraining(transform, schedule, on_policy=cfg.algo.name == "ppo")
+        try:
+            result = pretrain.trainer(cfg.algo.name)(ft, env, eval_env, run, pretrain.output_dir(), resume_state,
+                                                     init_state=None if resume_state else base_state, style=style)
+        finally:
+            env.close()
+            eval_env.close()
+        graders = {"": eval_disc, "reward_disc": reward_disc}
+        seed = cfg.seed + 10_000
+        final = grade(result["actor"], cfg, graders, target, seed, "eval")
+        base_actor = load_actor(pretrain.ensure(cfg), make_env(cfg.env, seed=seed, num_envs=1), cfg.algo.name)
+        final |= grade(base_actor, cfg, graders, target, seed, "eval/base")
+        run.log_metrics(final, step=result["frames"])
+        run.log_artifact(result["checkpoint"])
+        run.log_artifact(result["policy"])
+    print(f"finetune: {result['frames']} frames toward {np.round(target, 3).tolist()}: eval/return "
+          f"{final['eval/return']:.1f} (base {final['eval/base/return']:.1f}), eval/style_cos "
+          f"{final.get('eval/style_cos', float('nan')):.3f} (base {final.get('eval/base/style_cos', float('nan')):.3f})")
+    return {**result, "final": final, "target": target}

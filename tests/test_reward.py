@@ -1,0 +1,119 @@
+"""StyleReward on hand-built batches, the schedules, the buffer-side mix, and specs on a real env."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from conftest import compose_cfg
+from styleshot import StyleshotError
+from styleshot.envs import make_env
+from styleshot.reward import MixStyleReward, StyleReward, StyleTraining, style_reward
+from styleshot.schedules import ConstantSchedule, LinearSchedule, make_schedule
+
+L = 4
+
+
+def embed_by_last_obs(obs, act):
+    """ẑ = one-hot of the window's last observation's first entry (a known, checkable embedding)."""
+    return torch.nn.functional.one_hot(obs[:, -1, 0].long(), 2).float()
+
+
+def step(t, obs0, reward=1.0):
+    """One transform step on a batch of 2 sub-envs whose observation's first entry is `obs0`."""
+    td = TensorDict({"observation": torch.tensor([[obs0[0], 0.0], [obs0[1], 0.0]]),
+                     "action": torch.zeros(2, 1)}, batch_size=[2])
+    nxt = TensorDict({"reward": torch.full((2, 1), reward)}, batch_size=[2])
+    return t._step(td, nxt)
+
+
+def test_nothing_is_added_until_the_window_fills_then_alpha_cos2():
+    t = StyleReward(embed_by_last_obs, target=[1.0, 1.0], window=L, alpha=0.4)
+    for _ in range(L - 1):
+        out = step(t, (0, 1))
+        assert torch.equal(out["style_reward"], torch.zeros(2, 1))
+        assert torch.equal(out["style_vector"], torch.zeros(2, 2))
+        assert torch.equal(out["reward"], out["env_reward"])  # no weight: reward untouched
+    out = step(t, (0, 1))
+    # one-hot ẑ against (1, 1)/√2: cos = 1/√2, so α·cos² = 0.2 for both sub-envs.
+    assert torch.allclose(out["style_reward"], torch.full((2, 1), 0.4 * 0.5))
+    assert torch.equal(out["style_vector"], torch.tensor([[1.0, 0.0], [0.0, 1.0]]))
+
+
+def test_distance_kind_and_known_vectors():
+    z, target = torch.tensor([[1.0, 0.0], [0.6, 0.8]]), torch.tensor([0.6, 0.8])
+    assert torch.allclose(style_reward(z, target, "cos2", 0.4), torch.tensor([0.4 * 0.36, 0.4]))
+    assert torch.allclose(style_reward(z, target, "distance"), torch.tensor([1 - math.sqrt(0.16 + 0.64) / math.sqrt(2), 1.0]))
+
+
+def test_a_reset_clears_only_the_reset_sub_env():
+    t = StyleReward(embed_by_last_obs, target=[0.0, 1.0], window=L, alpha=1.0)
+    for _ in range(L):
+        step(t, (1, 1))
+    t._reset(TensorDict({"_reset": torch.tensor([[True], [False]])}, batch_size=[2]), TensorDict({}, batch_size=[2]))
+    out = step(t, (1, 1))
+    assert out["style_reward"].flatten().tolist() == [0.0, 1.0]  # sub-env 0 starts a new window
+    for _ in range(L - 2):
+        out = step(t, (1, 1))
+    assert out["style_reward"].flatten().tolist() == [0.0, 1.0]
+    out = step(t, (1, 1))
+    assert out["style_reward"].flatten().tolist() == [1.0, 1.0]
+
+
+def test_a_weight_mixes_in_the_transform_and_the_buffer_mixer_uses_the_current_weight():
+    t = StyleReward(embed_by_last_obs, target=[0.0, 1.0], window=2, alpha=1.0, weight=0.5)
+    step(t, (1, 1), reward=2.0)
+    out = step(t, (1, 1), reward=2.0)
+    assert torch.allclose(out["reward"], torch.full((2, 1), 2.5)) and torch.allclose(out["env_reward"], torch.full((2, 1), 2.0))
+    stored = TensorDict({"next": {"env_reward": torch.ones(3, 1), "style_reward": torch.full((3, 1), 2.0),
+                                  "reward": torch.zeros(3, 1)}}, batch_size=[3])
+    mixer = MixStyleReward(0.1)
+    mixer.weight = 0.75
+    assert torch.allclose(mixer(stored.clone())["next", "reward"], torch.full((3, 1), 2.5))
+
+
+def test_schedules_follow_eq2_and_reject_bad_bounds():
+    s = LinearSchedule(0.1, 1.0, 40, 400)
+    assert (s(0), s(40), s(220), s(400), s(1000)) == pytest.approx((0.1, 0.1, 0.55, 1.0, 1.0))
+    assert ConstantSchedule(0.6)(7) == 0.6
+    with pytest.raises(StyleshotError, match=r"schedule.c_max \(40\) must be greater than schedule.c_min \(40\)"):
+        LinearSchedule(0.1, 1.0, 40, 40)
+    smoke = make_schedule(compose_cfg(["profile=smoke"]).schedule, 0.04)
+    assert (smoke.c_min, smoke.c_max) == (2, 16)
+
+
+def test_style_training_weights_each_batch_by_the_schedule():
+    t = StyleReward(embed_by_last_obs, target=[0.0, 1.0], window=2)
+    training = StyleTraining(t, LinearSchedule(0.0, 1.0, 0, 10), on_policy=True)
+    batch = TensorDict({"next": {"env_reward": torch.ones(4, 1), "style_reward": torch.full((4, 1), 0.4),
+                                 "style_vector": torch.tensor([[0.0, 1.0]] * 4)}}, batch_size=[4])
+    logged = training.start_iteration(3, batch)
+    assert logged["train/style_weight"] == pytest.approx(0.3) and training.mixer.weight == pytest.approx(0.3)
+    assert t.weight == pytest.approx(0.4)  # on-policy: the next batch is collected with s_w(4)
+    assert logged["train/total_reward"] == pytest.approx(1 + 0.3 * 0.4) and logged["train/style_cos"] == pytest.approx(1.0)
+
+
+def test_bad_reward_settings_get_one_sentence():
+    with pytest.raises(StyleshotError, match="reward.window must be at least 2 steps, got 1"):
+        StyleReward(embed_by_last_obs, [1.0, 0.0], window=1)
+    with pytest.raises(StyleshotError, match="Unknown reward.kind 'cos'"):
+        StyleReward(embed_by_last_obs, [1.0, 0.0], kind="cos")
+
+
+def test_the_transformed_hopper_env_passes_check_env_specs():
+    from torchrl.envs.utils import check_env_specs
+
+    cfg = compose_cfg(["profile=smoke"])
+
+    def embed(obs, act):  # any ẑ on the simplex; the real discriminator is exercised in test_finetune
+        return torch.softmax(obs[:, :, :4].mean(1), dim=-1)
+
+    for n in (1, 2):
+        env = make_env(cfg.env, seed=0, num_envs=n, style_reward=StyleReward(embed, [0, 0, 1, 1], window=3))
+        check_env_specs(env)
+        td = env.rollout(5)
+        assert td["next", "style_vector"].shape[-1] == 4 and (td["next", "style_reward"][..., 2:, :] > 0).all()
+        env.close()

@@ -22,6 +22,7 @@ reward:
   alpha: 0.4
   window: 40
   kind: cos2
+  scoring: batch         # batch: one discriminator call per collected batch (same windows as step); step: every env step
   observe_style: false   # append the running z_hat to the actor's and critic's observation
 # The style fine-tune's budget (per algo, from the profile); an iteration is one collector batch.
 finetune:

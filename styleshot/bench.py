@@ -292,14 +292,91 @@ def bench_discriminator_fit(cfg, trials: int, windows: int = 8000, separation: f
                        separation=separation)
 
 
+# ------------------------------------------------------------------ reward_overhead
+
+def synthetic_style_model(cfg, windows: int = 8000):
+    """A `StyleDiscriminator` of `cfg.discriminator` fitted on `style_windows`, whose standardiser is
+    fitted on real Hopper windows of a random policy: the reward path's full cost on real input."""
+    from threadpoolctl import threadpool_limits
+
+    from styleshot.discriminator.model import StyleDiscriminator, window_features
+    from styleshot.envs import make_env
+    from styleshot.features import Standardizer, sliding_windows
+
+    X, y, make = _discriminator_windows(cfg, windows, separation=6.0)
+    with threadpool_limits(cfg.threads or None):
+        est = make().fit(X, y)
+    env = make_env(cfg.env, seed=0, num_envs=1)
+    td = env.rollout(400, break_when_any_done=False)
+    env.close()
+    L = cfg.reward.window
+    feats = window_features("hopper", sliding_windows(td["observation"], L), sliding_windows(td["action"], L))
+    return StyleDiscriminator(est, Standardizer().fit(feats), "hopper", list(cfg.env.styles), L, cfg.discriminator.name)
+
+
+def bench_reward_overhead(cfg, trials: int, frames: int = 2000, discriminator: str | None = None,
+                          windows: int = 8000) -> dict:
+    """Collection env-steps/s with StyleReward ÷ without, at the fine-tune's batch (`finetune.
+    frames_per_batch`), same actor and env count, scoring as training does (`reward.scoring`). `--discriminator DIR` uses a saved discriminator
+    (e.g. one downloaded from a `stage=discriminator` run) instead of `synthetic_style_model`."""
+    from hydra.utils import instantiate
+
+    from styleshot.algos.sac import make_collection_policy, make_sac_actor
+    from styleshot.discriminator.model import StyleDiscriminator
+    from styleshot.envs import make_env
+    from styleshot.reward import StyleReward
+
+    from omegaconf import open_dict
+
+    model = StyleDiscriminator.load(discriminator, env="hopper") if discriminator else synthetic_style_model(cfg, windows)
+    target = [1.0] * len(cfg.env.styles)
+    env_cfg = cfg.env.copy()
+    with open_dict(env_cfg):  # an untrained actor falls within ~30 steps: never fill a 40-step window
+        env_cfg.terminate_when_unhealthy = False
+    plain = make_env(env_cfg, seed=0)
+    transform = StyleReward(model.embed, target, cfg.reward.window, scoring=cfg.reward.scoring)
+    styled = make_env(env_cfg, seed=0, style_reward=transform)
+    filled = []
+    actor = make_sac_actor(11, plain.action_spec_unbatched, cfg.algo.hidden_sizes)
+    actor(plain.reset())
+    fpb = int(cfg.finetune.frames_per_batch)
+
+    def rate(env):
+        collector = instantiate(cfg.algo.collector, total_frames=-1, init_random_frames=0, frames_per_batch=fpb)(
+            create_env_fn=env, policy=make_collection_policy(actor))
+        batches = iter(collector)
+        next(batches)  # warm-up (and fills the style window)
+
+        def run():
+            t, done = time.perf_counter(), 0
+            while done < frames:
+                batch = next(batches)
+                done += batch.numel()
+                if "style_vector" in batch["next"].keys():
+                    if transform.scoring == "batch":
+                        transform.score_batch(batch)  # part of the cost: the trainer does it per batch
+                    filled.append((batch["next", "style_vector"].sum(-1) > 0).float().mean().item())
+            return done / (time.perf_counter() - t)
+        return run
+
+    result = interleaved("reward_overhead", rate(styled), rate(plain), trials, "env steps/s",
+                         frames_per_batch=fpb, num_envs=int(cfg.env.num_envs), discriminator=model.name,
+                         balls=len(getattr(model.estimator, "ball_centers_", [])),
+                         source=discriminator or "synthetic", scoring=transform.scoring)
+    result["scored_fraction"] = round(statistics.fmean(filled), 3)  # steps whose window was full
+    return result
+
+
 BENCHES = {"sac_update": bench_sac_update, "collector": bench_collector,
-           "discriminator_infer": bench_discriminator_infer, "discriminator_fit": bench_discriminator_fit}
+           "discriminator_infer": bench_discriminator_infer, "discriminator_fit": bench_discriminator_fit,
+           "reward_overhead": bench_reward_overhead}
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m styleshot.bench", description=__doc__.splitlines()[0])
     parser.add_argument("name", choices=[*BENCHES, "all"])
     parser.add_argument("--trials", type=int, default=5)
+    parser.add_argument("--discriminator", help="reward_overhead: a saved StyleDiscriminator folder to time")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. env.num_envs=8")
     args = parser.parse_intermixed_args(sys.argv[1:] if argv is None else argv)
     if args.trials < 3:
@@ -308,7 +385,8 @@ def main(argv: list[str] | None = None) -> int:
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     for name in BENCHES if args.name == "all" else [args.name]:
-        print(json.dumps(BENCHES[name](cfg, args.trials)), flush=True)
+        extra = {"discriminator": args.discriminator} if name == "reward_overhead" else {}
+        print(json.dumps(BENCHES[name](cfg, args.trials, **extra)), flush=True)
     return 0
 
 

@@ -128,6 +128,7 @@ class RewardConfig:
     alpha: float = 0.4
     window: int = 40
     kind: str = "cos2"  # cos2 | distance
+    scoring: str = "batch"  # batch | step
     observe_style: bool = False
 
 

@@ -4,7 +4,14 @@
 Once a window is full it embeds it (features → standardiser → compiled discriminator → ẑ, under
 no_grad, batched over the sub-envs whose window is full) and writes, as their own keys,
 `style_vector` (ẑ; zeros until the window fills), `style_reward` (0 until then, so the env reward
-stands alone, as in Alg. 3) and `env_reward`. `mix_rewards` is the ONE place where
+stands alone, as in Alg. 3) and `env_reward`.
+
+It scores either at every env step (`scoring="step"`), or once per collected batch
+(`scoring="batch"`, the default for training): then the env step only writes placeholders and
+`score_batch(batch)` embeds every full window of the batch in one call, the windows cut from the
+batch plus the last L − 1 steps of the previous one, full where `step_count` ≥ L. Both give the same
+windows and ẑ; the batch path costs one discriminator call per batch instead of one per step. The
+policy never sees ẑ in either mode, so scoring after collection changes nothing it does. `mix_rewards` is the ONE place where
 `reward = env_reward + s_w * style_reward` is formed: in the transform itself when it is given a
 weight (PPO, on-policy: mixed at collection), or in `MixStyleReward` at replay-buffer sampling
 (SAC, off-policy: the buffer keeps both rewards unweighted, so every sample gets the current s_w).
@@ -24,6 +31,7 @@ from torchrl.envs import Transform
 from styleshot import StyleshotError
 
 KINDS = ("cos2", "distance")
+SCORINGS = ("step", "batch")
 
 
 def style_reward(z_hat: Tensor, target: Tensor, kind: str = "cos2", alpha: float = 0.4) -> Tensor:
@@ -48,17 +56,20 @@ class StyleReward(Transform):
 
     def __init__(self, embed: Callable[[Tensor, Tensor], Tensor], target, window: int = 40,
                  alpha: float = 0.4, kind: str = "cos2", weight: float | None = None,
-                 in_keys: tuple[str, str] = ("observation", "action")):
+                 in_keys: tuple[str, str] = ("observation", "action"), scoring: str = "step"):
         super().__init__(in_keys=[], out_keys=[])
         if window < 2:
             raise StyleshotError(f"reward.window must be at least 2 steps, got {window}.")
         if kind not in KINDS:
             raise StyleshotError(f"Unknown reward.kind '{kind}': expected one of {', '.join(KINDS)}.")
+        if scoring not in SCORINGS:
+            raise StyleshotError(f"Unknown reward.scoring '{scoring}': expected one of {', '.join(SCORINGS)}.")
         target = torch.as_tensor(target, dtype=torch.float32).flatten()
         self.embed, self.window, self.alpha, self.kind, self.weight = embed, int(window), float(alpha), kind, weight
-        self.obs_key, self.action_key = in_keys
+        self.obs_key, self.action_key, self.scoring = *in_keys, scoring
         self.register_buffer("target", target / target.norm())
         self._obs = self._act = self._count = None
+        self._carry = None  # scoring="batch": the last L - 1 (obs, act) of the previous batch, per sub-env
 
     def _clear(self, mask: Tensor | None) -> None:
         if self._count is not None:
@@ -77,6 +88,12 @@ class StyleReward(Transform):
 
     @torch.no_grad()
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        if self.scoring == "batch":  # placeholders; score_batch fills them
+            shape = next_tensordict.batch_size
+            next_tensordict.set("env_reward", next_tensordict["reward"])
+            next_tensordict.set("style_reward", torch.zeros(*shape, 1))
+            next_tensordict.set("style_vector", torch.zeros(*shape, self.target.shape[0]))
+            return next_tensordict
         obs, act = tensordict[self.obs_key], tensordict[self.action_key]
         batch = obs.shape[:-1]
         obs, act = obs.reshape(-1, obs.shape[-1]), act.reshape(-1, act.shape[-1])
@@ -105,6 +122,32 @@ class StyleReward(Transform):
         if self.weight is not None:
             next_tensordict.set("reward", mix_rewards(env_reward, style, self.weight))
         return next_tensordict
+
+    @torch.no_grad()
+    def score_batch(self, batch: TensorDictBase) -> TensorDictBase:
+        """scoring="batch": fill the style keys of a collected batch ([T] or [n_envs, T]) in place."""
+        td = batch if batch.ndim == 2 else batch.unsqueeze(0)
+        obs, act = td[self.obs_key], td[self.action_key]
+        steps = td["next", "step_count"].reshape(td.shape)  # pairs in this episode so far, this one included
+        n, lag = obs.shape[0], self.window - 1
+        if self._carry is None or self._carry[0].shape[0] != n:
+            self._carry = (obs.new_zeros(n, lag, obs.shape[-1]), act.new_zeros(n, lag, act.shape[-1]))
+        seq_obs, seq_act = torch.cat([self._carry[0], obs], 1), torch.cat([self._carry[1], act], 1)
+        self._carry = (seq_obs[:, -lag:], seq_act[:, -lag:])
+        full = steps >= self.window
+        z = obs.new_zeros(*td.shape, self.target.shape[0])
+        r = obs.new_zeros(td.shape)
+        if full.any():
+            windows = lambda seq: seq.unfold(1, self.window, 1).movedim(-1, 2)[full]  # noqa: E731 [N, L, D]
+            z[full] = self.embed(windows(seq_obs), windows(seq_act)).to(z)
+            r[full] = style_reward(z[full], self.target, self.kind, self.alpha)
+        nxt = batch["next"]
+        style = r.reshape(*batch.shape, 1)
+        nxt.set("style_vector", z.reshape(*batch.shape, -1))
+        nxt.set("style_reward", style)
+        if self.weight is not None:
+            nxt.set("reward", mix_rewards(nxt["env_reward"], style, self.weight))
+        return batch
 
     def transform_observation_spec(self, observation_spec):
         shape, device = observation_spec.shape, observation_spec.device
@@ -158,6 +201,9 @@ class StyleTraining:
             transform.weight = schedule(1)
 
     def start_iteration(self, iteration: int, batch: TensorDictBase) -> dict:
+        """Score batch `iteration` (scoring="batch"), set the weights, return its style metrics."""
+        if self.transform.scoring == "batch":
+            self.transform.score_batch(batch)
         weight = self.schedule(iteration)
         self.mixer.weight = weight
         if self.on_policy:

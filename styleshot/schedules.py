@@ -38,7 +38,9 @@ class ConstantSchedule:
 def make_schedule(cfg, scale: float = 1.0):
     """The schedule of a `schedule` config node; `scale` shrinks c_min/c_max (the smoke profile)."""
     if cfg.name == "linear":
-        return LinearSchedule(cfg.w_min, cfg.w_max, round(cfg.c_min * scale), max(round(cfg.c_max * scale), round(cfg.c_min * scale) + 1))
+        LinearSchedule(cfg.w_min, cfg.w_max, cfg.c_min, cfg.c_max)  # the user's bounds, checked unscaled
+        c_min = round(cfg.c_min * scale)
+        return LinearSchedule(cfg.w_min, cfg.w_max, c_min, max(round(cfg.c_max * scale), c_min + 1))
     if cfg.name == "constant":
         if cfg.w is None:
             raise StyleshotError("schedule=constant needs schedule.w, the fixed style weight.")

@@ -53,3 +53,33 @@ def in_tmp(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("STYLESHOT_LAUNCH_DIR", str(tmp_path))
     return tmp_path
+
+
+def runs_by_stage(client, before: str | None = None) -> dict:
+    """The store's runs by their `styleshot.stage` tag (only those started before ms-time `before`)."""
+    out = {}
+    for r in all_runs(client):
+        if before is None or r.info.start_time <= int(before):
+            out.setdefault(r.data.tags["styleshot.stage"], []).append(r)
+    return out
+
+
+@pytest.fixture(scope="session")
+def chain(tmp_path_factory):
+    """One `stage=discriminator profile=smoke` job, which builds the whole chain into a fresh store.
+
+    Yields (store dir, its cfg, the job's result); `chain_end` in the store dir holds the time the
+    job ended (ms), so tests can tell the chain's runs from the ones they add.
+    """
+    import time
+
+    from styleshot.run import dispatch
+
+    tmp = tmp_path_factory.mktemp("chain")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp)
+        mp.setenv("STYLESHOT_LAUNCH_DIR", str(tmp))
+        cfg = compose_cfg(["stage=discriminator", *SMOKE, *store_overrides(tmp)])
+        result = dispatch(cfg)
+        (tmp / "chain_end").write_text(str(int(time.time() * 1000)))
+        yield tmp, cfg, result

@@ -34,3 +34,12 @@ def test_cli_prints_one_json_line_and_rejects_too_few_trials(tmp_path):
     row = json.loads(line)
     assert set(row) >= {"name", "value", "baseline", "ratio"} and row["name"] == "collector"
     assert row["frames_per_batch"] == 50 and 0 < row["ratio"] < 10
+
+
+@pytest.mark.parametrize("scoring", ["batch", "step"])
+def test_reward_overhead_scores_windows_and_reports_its_ratio(scoring):
+    cfg = bench.compose(["profile=smoke", f"reward.scoring={scoring}"])
+    out = bench.bench_reward_overhead(cfg, trials=3, frames=120, windows=400)
+    assert out["name"] == "reward_overhead" and out["scoring"] == scoring and out["frames_per_batch"] == 20
+    assert out["ratio"] == pytest.approx(out["value"] / out["baseline"], rel=1e-2)
+    assert out["scored_fraction"] > 0.3  # windows filled, so the styled collector really scored them

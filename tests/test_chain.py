@@ -1,7 +1,7 @@
 """The Hopper discriminator chain at smoke: base policy → experts → dataset → discriminator.
 
 `stage=discriminator profile=smoke` alone builds every prerequisite through its content key; the
-tests below read what one such job left behind in its MLflow store.
+tests below read what one such job (the session's `chain` fixture) left behind in its MLflow store.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import h5py
 import numpy as np
 import pytest
 
-from conftest import SMOKE, all_runs, client_for, compose_cfg, run_cli, store_overrides
+from conftest import SMOKE, all_runs, client_for, compose_cfg, run_cli, runs_by_stage, store_overrides
 from styleshot import StyleshotError
 from styleshot.data import read_dataset
 from styleshot.discriminator.model import StyleDiscriminator
@@ -23,27 +23,19 @@ from styleshot.stages import collect, discriminator
 STYLES = ["smooth", "energy", "posture", "speed"]
 
 
-@pytest.fixture(scope="module")
-def chain(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("chain")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.chdir(tmp)
-        mp.setenv("STYLESHOT_LAUNCH_DIR", str(tmp))
-        cfg = compose_cfg(["stage=discriminator", *SMOKE, *store_overrides(tmp)])
-        result = dispatch(cfg)
-        yield tmp, cfg, result
+def chain_end(tmp):
+    return (tmp / "chain_end").read_text()
 
 
-def runs_by_stage(client):
-    out = {}
-    for r in all_runs(client):
-        out.setdefault(r.data.tags["styleshot.stage"], []).append(r)
-    return out
+def chain_job(tmp):
+    """The fixture's own stage=discriminator run."""
+    (job,) = [r for r in runs_by_stage(client_for(tmp), before=chain_end(tmp))["discriminator"]]
+    return job
 
 
 def test_one_job_builds_the_whole_chain_once(chain):
     tmp, cfg, _ = chain
-    stages = runs_by_stage(client_for(tmp))
+    stages = runs_by_stage(client_for(tmp), before=chain_end(tmp))
     assert {k: len(v) for k, v in stages.items()} == {"pretrain": 1, "experts": 4, "collect": 1, "discriminator": 1}
     assert all(r.info.status == "FINISHED" for v in stages.values() for r in v)
     (job,) = stages["discriminator"]
@@ -63,7 +55,7 @@ def test_the_dataset_holds_every_style_with_its_provenance(chain):
 
 def test_the_discriminator_beats_chance_by_a_wide_margin(chain):
     tmp, cfg, result = chain
-    (job,) = runs_by_stage(client_for(tmp))["discriminator"]
+    job = chain_job(tmp)
     m = job.data.metrics
     assert m["test/accuracy"] >= 0.5, m["test/accuracy"]  # chance is 0.25 with four balanced styles
     assert m["train/accuracy"] >= m["test/accuracy"] - 0.05
@@ -78,7 +70,7 @@ def test_the_discriminator_beats_chance_by_a_wide_margin(chain):
 def test_the_run_logs_the_model_reports_and_plots(chain):
     tmp, _, result = chain
     client = client_for(tmp)
-    (job,) = runs_by_stage(client)["discriminator"]
+    job = chain_job(tmp)
     names = {f.path for d in ("discriminator", "report", "plots") for f in client.list_artifacts(job.info.run_id, d)}
     assert names >= {"discriminator/model.skops", "discriminator/meta.json", "report/test.json", "report/report.md",
                      "plots/confusion_matrix_test.png", "plots/tsne_test.png", "plots/balls.png"}
@@ -114,7 +106,8 @@ def test_another_discriminator_reuses_the_dataset_and_a_foreign_file_is_refused(
         mp.setenv("STYLESHOT_LAUNCH_DIR", str(tmp))
         dispatch(compose_cfg(["stage=discriminator", "discriminator=kmeans_rf", *SMOKE, *store_overrides(tmp)]))
     stages = runs_by_stage(client)
-    assert len(stages["discriminator"]) == 2 and len(stages["collect"]) == 1 and len(stages["experts"]) == 4
+    assert any(r.data.params.get("discriminator.name") == "kmeans_rf" for r in stages["discriminator"])
+    assert len(stages["collect"]) == 1 and len(stages["experts"]) == 4
     # A copy of the dataset relabelled as another env cannot feed a Hopper discriminator.
     foreign = tmp_path / "foreign.h5"
     foreign.write_bytes(Path(collect.ensure(cfg)).read_bytes())

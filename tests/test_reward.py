@@ -117,3 +117,35 @@ def test_the_transformed_hopper_env_passes_check_env_specs():
         td = env.rollout(5)
         assert td["next", "style_vector"].shape[-1] == 4 and (td["next", "style_reward"][..., 2:, :] > 0).all()
         env.close()
+
+
+@pytest.mark.parametrize("num_envs", [1, 2])
+def test_batch_scoring_gives_the_step_scoring_rewards(num_envs):
+    """Same env seed, same deterministic policy: scoring per batch reproduces scoring per step,
+    across batch boundaries (25-frame batches < the 40-step window) and episode resets."""
+    from hydra.utils import instantiate
+    from tensordict.nn import TensorDictModule
+
+    cfg = compose_cfg(["profile=smoke"])  # 60-step episodes: they end inside batches, windows fill at 40
+
+    def embed(obs, act):
+        return torch.softmax(torch.cat([obs[:, :, :2].mean(1), act[:, :, :2].std(1)], -1), dim=-1)
+
+    torch.manual_seed(0)
+    net = torch.nn.Linear(11, 3)
+    batches = {}
+    for scoring in ("step", "batch"):
+        t = StyleReward(embed, [0, 0, 1, 1], window=40, scoring=scoring)
+        env = make_env(cfg.env, seed=0, num_envs=num_envs, style_reward=t)
+        policy = TensorDictModule(lambda o: torch.tanh(net(o)).detach(), in_keys=["observation"], out_keys=["action"])
+        collector = instantiate(cfg.algo.collector, total_frames=-1, init_random_frames=0,
+                                frames_per_batch=25 * num_envs)(create_env_fn=env, policy=policy)
+        batches[scoring] = [t.score_batch(b) if scoring == "batch" else b for b, _ in zip(collector, range(8))]
+        collector.shutdown()
+    done = torch.stack([b["next", "done"] for b in batches["step"]])
+    assert done.any(), "no episode ended: the reset path was not exercised"
+    for s, b in zip(batches["step"], batches["batch"]):
+        assert torch.equal(s["next", "step_count"], b["next", "step_count"])
+        assert torch.allclose(s["next", "style_reward"], b["next", "style_reward"], atol=1e-6)
+        assert torch.allclose(s["next", "style_vector"], b["next", "style_vector"], atol=1e-6)
+    assert sum((b["next", "style_reward"] > 0).sum().item() for b in batches["batch"]) > 0

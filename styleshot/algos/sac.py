@@ -130,7 +130,7 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
     ckpt_path = out_dir / "checkpoint.pt"
 
     def save_checkpoint():
-        data = buffer[:len(buffer)] if len(buffer) else None
+        data = buffer.storage[:len(buffer)] if len(buffer) else None  # raw: `buffer[...]` would apply transforms
         atomic_torch_save({
             "kind": "train_state", "algo": "sac", "frames": frames, "batches": batches,
             "loss": loss.state_dict(), "optim": optim.state_dict(), "torch_rng": torch.get_rng_state(),
@@ -149,13 +149,12 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
         bar = progress_bar(algo.total_frames, frames, cfg.profile.progress, "sac")
         start, start_frames = time.perf_counter(), frames
         for batch in collector:
+            batches += 1
+            style_metrics = style.start_iteration(batches, batch) if style is not None else {}
             batch = batch.reshape(-1)
             frames += batch.numel()
-            batches += 1
             buffer.extend(batch.select(*buffer_keys))
-            metrics = episode_metrics(batch)
-            if style is not None:
-                metrics.update(style.start_iteration(batches, batch))
+            metrics = episode_metrics(batch) | style_metrics
             if frames >= algo.init_random_frames:
                 losses = [sac_update(loss, optim, target_updater, buffer.sample(), algo.max_grad_norm)
                           for _ in range(int(batch.numel() * algo.utd_ratio))]

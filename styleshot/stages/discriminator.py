@@ -112,6 +112,7 @@ def build(cfg, run, out_dir: Path, seed: int, dataset_path=None, fit_on: str = "
     except ValueError as exc:
         raise StyleshotError(f"discriminator={name} could not be fitted on {dataset_path}: {exc}") from None
     fit_seconds = time.perf_counter() - start
+    run.log_params({"discriminator.fit_seed": seed, "discriminator.fit_on": fit_on})
     reports = {split: split_report(estimator, X[split], y[split], styles) for split in SPLITS}
 
     metrics = {"fit_seconds": fit_seconds, **{f"{s}/windows": len(y[s]) for s in SPLITS}}

@@ -21,7 +21,7 @@ from styleshot import StyleshotError, tracking
 from styleshot.algos.common import load_checkpoint
 from styleshot.data import make_windows, Dataset, Trajectory, WINDOW_STRIDE
 from styleshot.envs import make_env
-from styleshot.reward import KINDS, StyleReward, StyleTraining
+from styleshot.reward import KINDS, SCORINGS, StyleReward, StyleTraining
 from styleshot.schedules import make_schedule
 from styleshot.stages import discriminator, pretrain
 from styleshot.styles import resolve_target
@@ -35,6 +35,10 @@ def check(cfg) -> None:
         raise StyleshotError(f"reward.window must be at least 2 steps, got {cfg.reward.window}.")
     if cfg.reward.kind not in KINDS:
         raise StyleshotError(f"Unknown reward.kind '{cfg.reward.kind}': expected one of {', '.join(KINDS)}.")
+    if cfg.reward.scoring not in SCORINGS:
+        raise StyleshotError(f"Unknown reward.scoring '{cfg.reward.scoring}': expected one of {', '.join(SCORINGS)}.")
+    if cfg.reward.observe_style:
+        raise StyleshotError("reward.observe_style=true is not built yet: the policy cannot observe ẑ so far.")
     if cfg.discriminator.window != cfg.reward.window:
         raise StyleshotError(f"discriminator.window ({cfg.discriminator.window}) must equal reward.window "
                              f"({cfg.reward.window}): the discriminator scores windows of the reward's length.")
@@ -160,7 +164,8 @@ def run(cfg) -> dict:
     ft = finetune_cfg(cfg)
     with tracking.start_run(cfg, "finetune", resume_run_id=resume_state.get("run_id") if resume_state else None) as run:
         run.log_metrics({f"target/{s}": float(v) for s, v in zip(cfg.env.styles, target)} | target_info, step=0)
-        transform = StyleReward(reward_disc.embed, target, cfg.reward.window, cfg.reward.alpha, cfg.reward.kind)
+        transform = StyleReward(reward_disc.embed, target, cfg.reward.window, cfg.reward.alpha, cfg.reward.kind,
+                                scoring=cfg.reward.scoring)
         env = make_env(cfg.env, seed=cfg.seed, style_reward=transform)
         eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1)
         style = StyleTraining(transform, schedule, on_policy=cfg.algo.name == "ppo")

@@ -1,0 +1,123 @@
+"""stage=finetune at smoke, on the session's chain store: what it logs, the demo round trip, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import SMOKE, client_for, compose_cfg, run_cli, runs_by_stage, store_overrides
+from styleshot import StyleshotError
+from styleshot.algos.common import load_checkpoint
+from styleshot.run import dispatch
+from styleshot.stages import discriminator, experts
+
+STYLES = ["smooth", "energy", "posture", "speed"]
+
+
+def in_store(tmp, overrides):
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp)
+        mp.setenv("STYLESHOT_LAUNCH_DIR", str(tmp))
+        cfg = compose_cfg(["stage=finetune", *SMOKE, *store_overrides(tmp), *overrides])
+        return cfg, dispatch(cfg)
+
+
+@pytest.fixture(scope="module")
+def mix_0011(chain):
+    tmp = chain[0]
+    cfg, result = in_store(tmp, ["style=mix_0011"])
+    (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params["style.name"] == "mix_0011"]
+    return tmp, cfg, result, run
+
+
+def test_each_iteration_logs_the_rewards_and_the_weight_anneals(mix_0011):
+    tmp, cfg, _, run = mix_0011
+    client = client_for(tmp)
+    history = {k: [m.value for m in sorted(client.get_metric_history(run.info.run_id, k), key=lambda m: m.step)]
+               for k in ("train/style_weight", "train/env_reward", "train/style_reward", "train/total_reward")}
+    iterations = cfg.finetune.total_frames // cfg.finetune.frames_per_batch
+    assert all(len(v) == iterations for v in history.values())
+    w = history["train/style_weight"]
+    assert w[0] == pytest.approx(0.1) and w[-1] == pytest.approx(1.0) and w == sorted(w)
+    for env_r, style_r, weight, total in zip(*(history[k] for k in ("train/env_reward", "train/style_reward",
+                                                                   "train/style_weight", "train/total_reward"))):
+        assert total == pytest.approx(env_r + weight * style_r, abs=1e-5)
+    assert max(history["train/style_reward"]) > 0  # windows filled and were scored
+
+
+def test_the_buffer_keeps_both_rewards_unweighted(mix_0011):
+    _, _, result, _ = mix_0011
+    state = load_checkpoint(result["checkpoint"], "sac")
+    nxt = state["buffer"]["next"]
+    assert torch.equal(nxt["reward"], nxt["env_reward"])  # the mix happens at sampling only
+    assert (nxt["style_reward"] > 0).any() and (nxt["style_reward"] >= 0).all()
+
+
+def test_eval_is_graded_by_an_independent_discriminator_beside_the_reward_one(mix_0011):
+    tmp, cfg, result, run = mix_0011
+    m = run.data.metrics
+    for prefix in ("eval", "eval/reward_disc", "eval/base", "eval/base/reward_disc"):
+        assert {f"{prefix}/style_cos", f"{prefix}/style_mse", f"{prefix}/top2_accuracy"} <= set(m), prefix
+        z = [m[f"{prefix}/style_vector_{s}"] for s in STYLES]
+        assert sum(z) == pytest.approx(1.0, abs=1e-5)
+    assert m["eval/style_cos"] != m["eval/reward_disc/style_cos"]  # two different graders
+    assert [m[f"target/{s}"] for s in STYLES] == pytest.approx([0, 0, 2 ** -0.5, 2 ** -0.5])
+    graders = [r for r in runs_by_stage(client_for(tmp))["discriminator"]
+               if r.data.tags.get("styleshot.content_key") == discriminator.content_key(cfg, 43, "heldout")]
+    assert len(graders) == 1 and graders[0].data.params["discriminator.fit_seed"] == "43"
+    assert graders[0].data.params["discriminator.fit_on"] == "heldout"
+    names = {f.path for f in client_for(tmp).list_artifacts(run.info.run_id)}
+    assert {"policy.pt", "checkpoint.pt"} <= names
+
+
+def test_a_demo_round_trip_infers_its_target_and_fine_tunes_toward_it(chain, tmp_path):
+    tmp, cfg, _ = chain
+    policy = experts.ensure(cfg, "energy")
+    demo = tmp_path / "energy_demo.h5"
+    out = run_cli(["record", "--policy", str(policy), "--out", str(demo), "--style", "energy", "profile=smoke"],
+                  cwd=tmp_path, module="styleshot.demo")
+    assert out.returncode == 0, out.stderr
+    dcfg, result = in_store(tmp, ["style=demo", f"style.demo={demo}", "finetune.total_frames=60"])
+    (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params["style.name"] == "demo"]
+    m = run.data.metrics
+    z = np.array([m[f"demo/style_vector_{s}"] for s in STYLES])
+    assert z.sum() == pytest.approx(1.0, abs=1e-5) and 0 < m["demo/confidence"] <= 1
+    assert m["demo/windows"] == dcfg.profile.max_episode_steps - dcfg.reward.window + 1
+    assert np.allclose(result["target"], z / np.linalg.norm(z), atol=1e-6)  # z_target = normalised mean ẑ
+    assert sum(m[f"demo/alg2/proba_{s}"] for s in STYLES) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("make_demo, message", [
+    (lambda p: None, "does not exist"),
+    (lambda p: np.savez(p, observations=np.zeros((0, 11)), actions=np.zeros((0, 3))), "is empty"),
+    (lambda p: np.savez(p, observations=np.zeros((10, 11)), actions=np.zeros((10, 3))), "shorter than the 40-step"),
+    (lambda p: np.savez(p, observations=np.zeros((50, 17)), actions=np.zeros((50, 6))), "recorded on another env"),
+    (lambda p: np.savez(p, observations=np.full((50, 11), np.nan), actions=np.zeros((50, 3))), "NaN or inf"),
+])
+def test_bad_demos_get_one_sentence_before_anything_runs(tmp_path, make_demo, message):
+    path = tmp_path / "demo.npz"
+    make_demo(path)
+    cfg = compose_cfg(["stage=finetune", *SMOKE, "tracking=none", "style=demo", f"style.demo={path}"])
+    with pytest.raises(StyleshotError, match=message):
+        dispatch(cfg)
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["reward.window=1"], "reward.window must be at least 2 steps, got 1"),
+    (["schedule.c_min=50", "schedule.c_max=50"], r"schedule.c_max \(50\) must be greater than schedule.c_min \(50\)"),
+    (["schedule=constant", "schedule.w=null"], "schedule=constant needs schedule.w"),
+    (["reward.kind=cosine"], "Unknown reward.kind 'cosine'"),
+    (["discriminator.window=20"], r"discriminator.window \(20\) must equal reward.window \(40\)"),
+    (["style=vector", "style.vector=[0,0,0,0]"], "all zeros"),
+    (["style=vector", "style.vector=[1,0]"], "has 2 entries but this env has 4 styles"),
+])
+def test_bad_fine_tune_settings_get_one_sentence_before_anything_runs(overrides, message):
+    cfg = compose_cfg(["stage=finetune", *SMOKE, "tracking=none", *overrides])
+    with pytest.raises(StyleshotError, match=message):
+        dispatch(cfg)
+
+
+def test_the_cli_prints_the_sentence_and_exits_2(tmp_path):
+    out = run_cli(["profile=smoke", "reward.window=1"], cwd=tmp_path)
+    assert out.returncode == 2 and out.stderr.strip().splitlines()[-1] == "error: reward.window must be at least 2 steps, got 1."

@@ -30,6 +30,8 @@ finetune:
   frames_per_batch: ${profile.finetune.${algo.name}.frames_per_batch}
   schedule_scale: ${profile.finetune.schedule_scale}   # smoke shrinks schedule.c_min/c_max to its budget
   lr: null               # null keeps algo.optim.lr (Table 4 sweeps it)
+evaluate:
+  policy: null           # stage=evaluate: the policy.pt / checkpoint.pt to grade
 resume: null         # path to a checkpoint .pt written by a previous run
 device: cpu
 threads: 1            # torch intra-op threads (1: small MLPs gain nothing from more, and oversubscribed cores cost 10x); 0 = torch default

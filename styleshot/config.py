@@ -141,6 +141,11 @@ class FinetuneConfig:
 
 
 @dataclass
+class EvaluateConfig:
+    policy: Optional[str] = None
+
+
+@dataclass
 class PipelineConfig:
     seed: int = 42  # seed of prerequisite stages (base policy, experts, discriminator)
 
@@ -159,6 +164,7 @@ class Config:
     pipeline: PipelineConfig = field(default_factory=PipelineConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     finetune: FinetuneConfig = field(default_factory=FinetuneConfig)
+    evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)
     resume: Optional[str] = None  # path to a training checkpoint (.pt) to resume
     device: str = "cpu"
     threads: int = 1  # torch intra-op threads; 0 keeps torch's default

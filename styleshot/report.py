@@ -20,7 +20,7 @@ from pathlib import Path
 from styleshot import StyleshotError
 
 SEED_PARAMS = ("seed", "pipeline.seed")
-DEFAULT_METRICS = ("eval/return", "eval/return_std", "train/episode_return",
+DEFAULT_METRICS = ("eval/return", "eval/return_std", "train/episode_return", "eval/style_cos", "eval/style_mse",
                    "test/accuracy", "test/macro_f1", "test/weighted_f1", "test/log_loss", "val/macro_f1", "fit_seconds")
 
 
@@ -79,7 +79,7 @@ def sweep_table(children, metrics: list[str] | None = None) -> tuple[list[str], 
     if metrics is None:
         present = {k for r in children for k in r.data.metrics}
         metrics = [m for m in DEFAULT_METRICS if m in present] + sorted(
-            m for m in present if m.startswith("eval/") and m not in DEFAULT_METRICS)
+            m for m in present if m.startswith("eval/") and m.count("/") == 1 and m not in DEFAULT_METRICS)
     groups: dict[tuple, list] = {}
     for r in children:
         groups.setdefault(tuple(r.data.params.get(k) for k in varying), []).append(r)
@@ -99,12 +99,24 @@ def sweep_table(children, metrics: list[str] | None = None) -> tuple[list[str], 
     return header, rows, csv_rows
 
 
-# Paper Table 1 (Hopper trajectory-segment classifier): label -> (precision, recall, F1, support).
-PAPER_TABLE1 = {
-    "0": (0.98, 0.97, 0.98, 10_000), "1": (0.97, 0.99, 0.98, 10_000), "2": (0.95, 0.98, 0.96, 10_000),
-    "3": (0.99, 0.94, 0.96, 10_000), "accuracy": (None, None, 0.97, 40_000),
-    "macro avg": (0.97, 0.97, 0.97, 40_000), "weighted avg": (0.97, 0.97, 0.97, 40_000),
-}
+PAPER_TABLES = Path(__file__).resolve().parents[1] / "experiments" / "paper_tables.yaml"
+
+
+def paper(table: str) -> dict:
+    """The paper's rows of `table` (experiments/paper_tables.yaml), keyed as strings."""
+    import yaml
+
+    data = yaml.safe_load(PAPER_TABLES.read_text()) if PAPER_TABLES.exists() else {}
+    return {str(k): v for k, v in (data.get(table) or {}).items()}
+
+
+def paired_bootstrap_ci(diffs: list[float], n: int = 10_000, seed: int = 0) -> tuple[float, float]:
+    """95% percentile-bootstrap CI of the mean of paired differences (resampling seeds)."""
+    import numpy as np
+
+    d = np.asarray(diffs, dtype=float)
+    means = np.random.default_rng(seed).choice(d, size=(n, len(d)), replace=True).mean(axis=1)
+    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
 
 
 def fmt_count(values: list[float]) -> str:
@@ -129,20 +141,52 @@ def table1(children, split: str = "test") -> str:
         name = ", ".join(f"{k}={v}" for k, v in zip(varying, values)) or "all runs"
         get = lambda m: [r.data.metrics[m] for r in runs if m in r.data.metrics]  # noqa: E731
         header = ["label", "precision", "recall", "F1", "support", "paper P", "paper R", "paper F1", "paper support"]
-        rows = []
+        rows, table = [], paper("table1")
         for k, style in enumerate(styles):
-            paper = PAPER_TABLE1.get(str(k), (None,) * 4)
+            paper_row = table.get(str(k), [None] * 4)
             rows.append([f"{k} ({style})", fmt(get(f"{split}/precision_{style}")), fmt(get(f"{split}/recall_{style}")),
-                         fmt(get(f"{split}/f1_{style}")), fmt_count(get(f"{split}/support_{style}")), *paper])
+                         fmt(get(f"{split}/f1_{style}")), fmt_count(get(f"{split}/support_{style}")), *paper_row])
         rows.append(["accuracy", "", "", fmt(get(f"{split}/accuracy")), fmt_count(get(f"{split}/support")),
-                     "", "", *PAPER_TABLE1["accuracy"][2:]])
+                     "", "", *table.get("accuracy", [None] * 4)[2:]])
         for avg, prefix in (("macro avg", "macro"), ("weighted avg", "weighted")):
             rows.append([avg, fmt(get(f"{split}/{prefix}_precision")), fmt(get(f"{split}/{prefix}_recall")),
-                         fmt(get(f"{split}/{prefix}_f1")), fmt_count(get(f"{split}/support")), *PAPER_TABLE1[avg]])
+                         fmt(get(f"{split}/{prefix}_f1")), fmt_count(get(f"{split}/support")), *table.get(avg, [None] * 4)])
         rows = [[("–" if c is None else c) for c in row] for row in rows]
         out.append(f"### Table 1, {name} ({split} windows, seeds {seeds}, {len(runs)} runs; "
                    f"{split} log loss {fmt(get(f'{split}/log_loss'))})\n\n{markdown(header, rows)}\n")
     return "\n".join(out)
+
+
+def finetune_table(children) -> str:
+    """Fine-tunes per group (mean ± std over seeds) beside the Original-RL control (`eval/base/*`,
+    the same seed's base policy under the same grader), the gain's paired-bootstrap 95% CI over
+    seeds, and the paper's Table 2 / Table 5 numbers where the group is one of their rows."""
+    keys = sorted({k for r in children for k in r.data.params})
+    varying = [k for k in keys if k not in SEED_PARAMS and len({r.data.params.get(k) for r in children}) > 1]
+    groups: dict[tuple, list] = {}
+    for r in children:
+        if r.info.status == "FINISHED" and "eval/return" in r.data.metrics:
+            groups.setdefault(tuple(r.data.params.get(k) for k in varying), []).append(r)
+    t2, t5 = paper("table2"), paper("table5")
+    header = [*varying, "seeds", "return", "base return", "style cos", "base cos", "cos gain [95% CI]",
+              "style MSE", "top-1/top-2 acc", "paper cos", "paper MSE", "paper return"]
+    rows = []
+    for values, runs in groups.items():
+        get = lambda m: [r.data.metrics[m] for r in runs if m in r.data.metrics]  # noqa: E731
+        gains = [r.data.metrics["eval/style_cos"] - r.data.metrics["eval/base/style_cos"] for r in runs
+                 if {"eval/style_cos", "eval/base/style_cos"} <= set(r.data.metrics)]
+        low, high = paired_bootstrap_ci(gains) if gains else (float("nan"), float("nan"))
+        gain = f"{statistics.fmean(gains):+.3f} [{low:+.3f}, {high:+.3f}]" if gains else "–"
+        acc = get("eval/top1_accuracy") or get("eval/top2_accuracy")
+        name = runs[0].data.params.get("style.name", "")
+        p2, p5 = t2.get(name, [None] * 4), t5.get(name, [None] * 2)
+        rows.append([*values, ",".join(sorted({r.data.params.get("seed", "?") for r in runs}, key=str)),
+                     fmt(get("eval/return")), fmt(get("eval/base/return")), fmt(get("eval/style_cos")),
+                     fmt(get("eval/base/style_cos")), gain, fmt(get("eval/style_mse")), fmt(acc),
+                     p2[1] if p2[1] is not None else "–", p2[0] if p2[0] is not None else "–",
+                     f"{p5[0]} ± {p5[1]}" if p5[0] is not None else "–"])
+    return ("### Fine-tunes beside the Original-RL control (evaluation discriminator)\n\n"
+            + markdown(header, rows) + "\n")
 
 
 def markdown(header: list[str], rows: list[list]) -> str:
@@ -171,6 +215,8 @@ def main(argv: list[str] | None = None) -> int:
     text = f"{title}\n\n{markdown(header, rows)}\n"
     if all(r.data.tags.get("styleshot.stage") == "discriminator" for r in children):
         text += "\n" + table1(children)
+    if all(r.data.tags.get("styleshot.stage") == "finetune" for r in children):
+        text += "\n" + finetune_table(children)
     print(text)
     if args.out:
         out = Path(args.out)

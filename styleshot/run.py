@@ -20,7 +20,6 @@ from styleshot.config import register_configs
 register_configs()
 
 STAGES = ("pretrain", "experts", "collect", "discriminator", "finetune", "evaluate")
-BUILT_STAGES = ("pretrain", "experts", "collect", "discriminator", "finetune")
 
 
 def move_multirun_flag_first(argv: list[str]) -> list[str]:
@@ -62,14 +61,11 @@ def validate(cfg: DictConfig) -> None:
 
 
 def dispatch(cfg: DictConfig):
-    validate(cfg)
-    if cfg.stage in BUILT_STAGES:
-        import importlib
+    """Validate, then run the stage's module (`styleshot.stages.<stage>.run`)."""
+    import importlib
 
-        return importlib.import_module(f"styleshot.stages.{cfg.stage}").run(cfg)
-    raise StyleshotError(
-        f"stage={cfg.stage} is not built yet: run one of {', '.join(f'stage={s}' for s in BUILT_STAGES)} for now."
-    )
+    validate(cfg)
+    return importlib.import_module(f"styleshot.stages.{cfg.stage}").run(cfg)
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="config")

@@ -15,7 +15,7 @@ ONE_SENTENCE = [
     (["resume=/no/such/checkpoint.pt"], "Checkpoint '/no/such/checkpoint.pt' does not exist"),
     (["tracking.uri=bogus://nowhere"], "tracking.uri 'bogus://nowhere' cannot be opened"),
     (["tracking.uri=http://127.0.0.1:9"], "tracking.uri 'http://127.0.0.1:9' cannot be opened"),
-    (["stage=evaluate"], "stage=evaluate is not built yet"),
+    (["stage=evaluate"], "stage=evaluate needs evaluate.policy=PATH"),
     (["stage=experts", "algo=ppo"], "stage=experts fine-tunes the SAC base policy: use algo=sac, not algo=ppo."),
 ]
 

@@ -121,3 +121,26 @@ def test_bad_fine_tune_settings_get_one_sentence_before_anything_runs(overrides,
 def test_the_cli_prints_the_sentence_and_exits_2(tmp_path):
     out = run_cli(["profile=smoke", "reward.window=1"], cwd=tmp_path)
     assert out.returncode == 2 and out.stderr.strip().splitlines()[-1] == "error: reward.window must be at least 2 steps, got 1."
+
+
+def test_a_fine_tune_sweep_reports_the_gain_over_original_rl_beside_the_paper(chain):
+    tmp = chain[0]
+    sweep = run_cli(["profile=smoke", "style=mix_0011", "finetune.total_frames=60", "-m", "seed=42,56"], cwd=tmp)
+    assert sweep.returncode == 0, sweep.stderr[-2000:]
+    out = run_cli([], cwd=tmp, module="styleshot.report")
+    assert out.returncode == 0, out.stderr
+    section = out.stdout.split("### Fine-tunes beside the Original-RL control")[1]
+    (row,) = [l for l in section.splitlines() if l.startswith("| 42,56 ")]
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    gain, ci = cells[5].split(" [")
+    low, high = (float(x) for x in ci.rstrip("]").split(", "))
+    assert low <= float(gain) <= high
+    assert cells[8:10] == ["0.9113", "0.2244"]  # the paper's Table 2 row for 0_0_1_1
+
+
+def test_stage_evaluate_grades_a_checkpoint_like_the_fine_tune_does(mix_0011):
+    tmp, _, result, run = mix_0011
+    cfg, metrics = in_store(tmp, ["stage=evaluate", f"evaluate.policy={result['policy']}", "style=mix_0011"])
+    for key in ("eval/return", "eval/style_cos", "eval/top2_accuracy", "eval/reward_disc/style_cos"):
+        assert metrics[key] == pytest.approx(run.data.metrics[key], abs=1e-6), key  # deterministic rollouts
+    assert len(runs_by_stage(client_for(tmp))["evaluate"]) == 1

@@ -1,0 +1,13 @@
+# @package _global_
+# The style-weight ablation (the rows of Table 3): constant weights, on the env given on the command line,
+# over the paper's seeds (paper App. E).
+#   python -m styleshot.run experiment=ablation_style_weight -m [env=hopper profile=quick hydra/launcher=joblib]
+#   python -m styleshot.report        (beside the paper's numbers in experiments/paper_tables.yaml)
+# The base policy and the discriminators are built once (pipeline.seed) and shared by every job.
+stage: finetune
+hydra:
+  sweeper:
+    params:
+      schedule: constant
+      schedule.w: 0.2,0.6,1.0
+      seed: 42,56,73

@@ -1,0 +1,32 @@
+"""Stage `evaluate`: roll any policy checkpoint out and grade it against the style target.
+
+`python -m styleshot.run stage=evaluate evaluate.policy=PATH/policy.pt style=mix_0011` logs the
+return and, under the evaluation discriminator (`eval/*`) and the reward discriminator
+(`eval/reward_disc/*`), the mean ẑ per style, its cos and MSE to z_target and top-1/top-2 accuracy.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from styleshot import StyleshotError, tracking
+from styleshot.envs import make_env
+from styleshot.stages import discriminator, finetune
+
+
+def run(cfg) -> dict:
+    if not cfg.evaluate.policy:
+        raise StyleshotError("stage=evaluate needs evaluate.policy=PATH, a policy.pt or checkpoint.pt written by styleshot.")
+    if not Path(cfg.evaluate.policy).is_file():
+        raise StyleshotError(f"Checkpoint '{cfg.evaluate.policy}' does not exist: expected a .pt file written by styleshot.")
+    finetune.check(cfg)
+    reward_disc = discriminator.ensure(cfg)
+    target, info = finetune.target_vector(cfg, reward_disc)
+    graders = {"": discriminator.ensure(cfg, fit_on="heldout"), "reward_disc": reward_disc}
+    seed = cfg.seed + 10_000
+    actor = finetune.load_actor(cfg.evaluate.policy, make_env(cfg.env, seed=seed, num_envs=1), cfg.algo.name)
+    with tracking.start_run(cfg, "evaluate") as run:
+        metrics = finetune.grade(actor, cfg, graders, target, seed, "eval")
+        run.log_metrics(metrics | info | {f"target/{s}": float(v) for s, v in zip(cfg.env.styles, target)}, step=0)
+    print("evaluate: " + ", ".join(f"{k} {v:.3f}" for k, v in metrics.items() if k.count("/") == 1))
+    return metrics

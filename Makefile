@@ -2,7 +2,7 @@
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
-RUN_ARGS ?= stage=pretrain env=hopper algo=sac profile=quick
+RUN_ARGS ?= env=hopper style=mix_0011 profile=quick
 
 .PHONY: install run test test-slow bench clean
 

@@ -32,6 +32,7 @@ finetune:
   lr: null               # null keeps algo.optim.lr (Table 4 sweeps it)
 evaluate:
   policy: null           # stage=evaluate: the policy.pt / checkpoint.pt to grade
+  exploration: random    # how graded rollouts act: sampled actions, as the experts' dataset was collected; or deterministic (the mode)
 resume: null         # path to a checkpoint .pt written by a previous run
 device: cpu
 threads: 1            # torch intra-op threads (1: small MLPs gain nothing from more, and oversubscribed cores cost 10x); 0 = torch default

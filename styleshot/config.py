@@ -143,6 +143,7 @@ class FinetuneConfig:
 @dataclass
 class EvaluateConfig:
     policy: Optional[str] = None
+    exploration: str = "random"  # random | deterministic
 
 
 @dataclass

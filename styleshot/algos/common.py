@@ -64,8 +64,8 @@ def episode_metrics(batch: TensorDictBase, prefix: str = "train") -> dict:
 
 
 @torch.no_grad()
-def evaluate_policy(actor, env, episodes: int, max_steps: int) -> dict:
-    """Deterministic rollouts: mean/std of the return and the mean episode length."""
+def evaluate_policy(actor, env, episodes: int, max_steps: int, prefix: str = "eval") -> dict:
+    """Deterministic rollouts: mean/std of the return and the mean episode length (`prefix/...`)."""
     returns, lengths = [], []
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(episodes):
@@ -73,16 +73,17 @@ def evaluate_policy(actor, env, episodes: int, max_steps: int) -> dict:
             returns.append(td["next", "reward"].sum().item())
             lengths.append(td.shape[-1])
     return {
-        "eval/return": float(np.mean(returns)),
-        "eval/return_std": float(np.std(returns)),
-        "eval/episode_length": float(np.mean(lengths)),
+        f"{prefix}/return": float(np.mean(returns)),
+        f"{prefix}/return_std": float(np.std(returns)),
+        f"{prefix}/episode_length": float(np.mean(lengths)),
     }
 
 
 def finish_training(cfg, actor, eval_env, tracker, frames: int, metrics: dict, out_dir: Path,
-                    obs_dim: int, act_dim: int) -> dict:
-    """After a training loop: the final deterministic evaluation and the policy file later stages load."""
-    final = evaluate_policy(actor, eval_env, cfg.profile.eval_episodes, max_episode_steps(cfg.env))
+                    obs_dim: int, act_dim: int, prefix: str = "eval") -> dict:
+    """After a training loop: the final deterministic evaluation (logged as `prefix/return`, ...)
+    and the policy file later stages load."""
+    final = evaluate_policy(actor, eval_env, cfg.profile.eval_episodes, max_episode_steps(cfg.env), prefix)
     tracker.log_metrics(final, step=frames)
     policy_path = atomic_torch_save(policy_state(actor, cfg.algo, obs_dim, act_dim), out_dir / "policy.pt")
     return {"actor": actor, "frames": frames, "metrics": {**metrics, **final},

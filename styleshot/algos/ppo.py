@@ -53,6 +53,9 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
     `resume_state` continues a checkpoint; `init_state` warm-starts actor and critic from one.
     """
     algo = cfg.algo
+    # A style fine-tune grades its own rollouts afterwards (eval/*); the loop's evaluations are its
+    # deterministic view.
+    eval_prefix = "eval" if style is None else "eval/deterministic"
     actor, critic, loss, advantage, optim = make_ppo(algo, env)
     frames, batches = 0, 0
     if init_state is not None:
@@ -112,7 +115,8 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
             collector.update_policy_weights_()
             metrics["train/fps"] = (frames - start_frames) / (time.perf_counter() - start)
             if next_eval is not None and frames >= next_eval and frames < algo.total_frames:
-                metrics.update(evaluate_policy(actor, eval_env, cfg.profile.eval_episodes, max_episode_steps(cfg.env)))
+                metrics.update(evaluate_policy(actor, eval_env, cfg.profile.eval_episodes, max_episode_steps(cfg.env),
+                                               eval_prefix))
                 next_eval += eval_every
             tracker.log_metrics(metrics, step=frames)
             bar.update(batch.numel())
@@ -121,4 +125,4 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
         bar.close()
         collector.shutdown()
     save_checkpoint()
-    return finish_training(cfg, actor, eval_env, tracker, frames, metrics, out_dir, obs_dim, act_dim)
+    return finish_training(cfg, actor, eval_env, tracker, frames, metrics, out_dir, obs_dim, act_dim, eval_prefix)

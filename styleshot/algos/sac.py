@@ -109,6 +109,9 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
     `env_reward` and `style_reward` unweighted and mixes them with the current weight at sampling.
     """
     algo = cfg.algo
+    # A style fine-tune grades its own rollouts afterwards (eval/*); the loop's evaluations are its
+    # deterministic view.
+    eval_prefix = "eval" if style is None else "eval/deterministic"
     actor, loss, target_updater, optim, buffer = make_sac(algo, env)
     buffer_keys = BUFFER_KEYS
     if style is not None:
@@ -166,7 +169,8 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
             collector.update_policy_weights_()
             metrics["train/fps"] = (frames - start_frames) / (time.perf_counter() - start)
             if next_eval is not None and frames >= next_eval and frames < algo.total_frames:
-                metrics.update(evaluate_policy(actor, eval_env, cfg.profile.eval_episodes, max_episode_steps(cfg.env)))
+                metrics.update(evaluate_policy(actor, eval_env, cfg.profile.eval_episodes, max_episode_steps(cfg.env),
+                                               eval_prefix))
                 next_eval += eval_every
             tracker.log_metrics(metrics, step=frames)
             bar.update(batch.numel())
@@ -176,5 +180,5 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
         bar.close()
         collector.shutdown()
     save_checkpoint()
-    return finish_training(cfg, actor, eval_env, tracker, frames, metrics, out_dir, obs_dim, act_dim)
+    return finish_training(cfg, actor, eval_env, tracker, frames, metrics, out_dir, obs_dim, act_dim, eval_prefix)
 

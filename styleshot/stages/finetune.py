@@ -6,7 +6,9 @@ demonstration); the chosen algorithm's own loop trains on env_reward + s_w · st
 started from the base checkpoint. The result is graded by the *evaluation* discriminator (fitted
 on the held-out splits with another seed), with the reward discriminator's view beside it as
 `eval/reward_disc/*`, and the base policy is graded the same way as the Original-RL control
-(`eval/base/*`).
+(`eval/base/*`). Graded rollouts sample their actions (`evaluate.exploration=random`), as the
+experts' dataset was collected, so the graders see the behaviour distribution they were fitted on;
+`evaluate.exploration=deterministic` grades the policy's mode instead.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import torch
 from omegaconf import open_dict
 
 from styleshot import StyleshotError, tracking
-from styleshot.algos.common import load_checkpoint
+from styleshot.algos.common import load_checkpoint, seed_everything
 from styleshot.data import make_windows, Dataset, Trajectory, WINDOW_STRIDE
 from styleshot.envs import make_env
 from styleshot.reward import KINDS, SCORINGS, StyleReward, StyleTraining
@@ -81,15 +83,19 @@ def target_vector(cfg, model) -> tuple[np.ndarray, dict]:
 
 
 @torch.no_grad()
-def rollout_windows(actor, env_cfg, episodes: int, seed: int, window: int):
-    """Deterministic episodes of `actor`: returns, and their `window`-step windows (stride 10)."""
+def rollout_windows(actor, env_cfg, episodes: int, seed: int, window: int, exploration: str = "random"):
+    """Episodes of `actor` (its mode, or sampled actions with exploration="random"): returns, and
+    their `window`-step windows (stride 10)."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     from styleshot.envs.hopper import max_episode_steps
 
+    if exploration not in ("deterministic", "random"):
+        raise StyleshotError(f"evaluate.exploration must be deterministic or random, got '{exploration}'.")
+    seed_everything(seed)
     env = make_env(env_cfg, seed=seed, num_envs=1)
     trajectories, returns = [], []
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
+    with set_exploration_type(ExplorationType.DETERMINISTIC if exploration == "deterministic" else ExplorationType.RANDOM):
         for _ in range(episodes):
             td = env.rollout(max_episode_steps(env_cfg), actor, break_when_any_done=True)
             returns.append(td["next", "reward"].sum().item())
@@ -126,7 +132,8 @@ def style_metrics(z: torch.Tensor, target: np.ndarray, styles: list[str], prefix
 
 def grade(actor, cfg, graders: dict, target, seed: int, prefix: str) -> dict:
     """Return and style metrics of `actor` under each grader ({"": eval disc, "reward_disc": ...})."""
-    returns, obs, act = rollout_windows(actor, cfg.env, cfg.profile.eval_episodes, seed, cfg.reward.window)
+    returns, obs, act = rollout_windows(actor, cfg.env, cfg.profile.eval_episodes, seed, cfg.reward.window,
+                                        cfg.evaluate.exploration)
     out = {f"{prefix}/return": float(np.mean(returns)), f"{prefix}/return_std": float(np.std(returns))}
     if obs is None:
         return out

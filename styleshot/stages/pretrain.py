@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import tempfile
 from pathlib import Path
 
 import torch
@@ -57,8 +58,12 @@ def train(cfg, run, out_dir: Path, resume_state: dict | None = None, init_state:
 
 
 def output_dir() -> Path:
+    """The Hydra job's output folder; called without Hydra (in-process), a fresh one under ./outputs."""
     info = tracking.hydra_info()
-    return Path(info["output_dir"]) if info else Path.cwd()
+    if info:
+        return Path(info["output_dir"])
+    (Path.cwd() / "outputs").mkdir(exist_ok=True)
+    return Path(tempfile.mkdtemp(prefix="job-", dir=Path.cwd() / "outputs"))
 
 
 def run(cfg) -> dict:

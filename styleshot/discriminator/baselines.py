@@ -14,47 +14,19 @@ SCIPY_ARRAY_API is set).
 from __future__ import annotations
 
 import numpy as np
-from sklearn.base import BaseEstimator, ClassifierMixin, TransformerMixin
 from sklearn.cluster import KMeans
 from sklearn.ensemble import RandomForestClassifier
 from sklearn.utils import check_random_state
-from sklearn.utils.multiclass import check_classification_targets
-from sklearn.utils.validation import check_is_fitted, validate_data
 
+from styleshot.discriminator.base import ForestDiscriminator
 from styleshot.discriminator.granular_ball import _N_INIT, GranularBallDiscriminator
-from styleshot.discriminator.persistence import SkopsPersistence
 
 def _seed(rng):
     return rng.randint(np.iinfo(np.int32).max)
 
 
-class _ForestDiscriminator(ClassifierMixin, TransformerMixin, SkopsPersistence, BaseEstimator):
-    """Shared validation, inference (all through `forest_`, fitted on encoded labels) and persistence."""
-
-    def _validated_fit(self, X, y):
-        """Validated X and encoded y; sets `classes_` and `n_features_in_`."""
-        X, y = validate_data(self, X, y, ensure_all_finite=False)
-        self._check_finite(X)
-        check_classification_targets(y)
-        self.classes_, y = np.unique(y, return_inverse=True)
-        if len(self.classes_) < 2:
-            raise ValueError(f"{type(self).__name__} needs at least two classes to fit, got one class.")
-        return X, y
-
-    def _check_finite(self, X):
-        if not np.isfinite(X).all():
-            raise ValueError(f"Input contains NaN or infinity, but {type(self).__name__} needs finite features.")
-
-    def _validated(self, X):
-        check_is_fitted(self)
-        X = validate_data(self, X, reset=False, ensure_all_finite=False)
-        self._check_finite(X)
-        return X
-
-    def predict_proba(self, X):
-        """The forest's class probabilities (columns follow `classes_`)."""
-        X = self._validated(X)
-        return self.forest_.predict_proba(X)
+class _ForestDiscriminator(ForestDiscriminator):
+    """Inference all through `forest_`: predict is its argmax, transform its probabilities."""
 
     def predict(self, X):
         """The forest's argmax, in the original label space."""

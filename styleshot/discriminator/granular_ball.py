@@ -17,15 +17,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from sklearn.base import BaseEstimator, ClassifierMixin, TransformerMixin
 from sklearn.cluster import KMeans
 from sklearn.ensemble import RandomForestClassifier
 from sklearn.metrics import euclidean_distances
 from sklearn.utils import check_random_state
-from sklearn.utils.multiclass import check_classification_targets
-from sklearn.utils.validation import check_is_fitted, validate_data
+from sklearn.utils.validation import check_is_fitted
 
-from styleshot.discriminator.persistence import SkopsPersistence
+from styleshot.discriminator.base import ForestDiscriminator
 
 _EPS = 1e-12  # radius floor and inverse-distance offset
 _N_INIT = 3  # KMeans restarts per split: small and fixed, seeded from random_state
@@ -51,11 +49,6 @@ class Ball:
     purity: float
 
 
-def _check_finite(X):
-    if not np.isfinite(X).all():
-        raise ValueError("Input contains NaN or infinity, but granular balls need finite features.")
-
-
 def _majority(labels, n_classes):
     return int(np.bincount(labels, minlength=n_classes).argmax())
 
@@ -64,7 +57,7 @@ def _purity(labels):
     return np.bincount(labels).max() / len(labels)
 
 
-class GranularBallDiscriminator(ClassifierMixin, TransformerMixin, SkopsPersistence, BaseEstimator):
+class GranularBallDiscriminator(ForestDiscriminator):
     """Granular-ball classifier whose `transform` gives a latent style vector on the simplex.
 
     Parameters
@@ -139,13 +132,8 @@ class GranularBallDiscriminator(ClassifierMixin, TransformerMixin, SkopsPersiste
 
     def fit(self, X, y):
         """Cover the class-balanced (X, y) with granular balls and fit the forest on their centers."""
-        X, y = validate_data(self, X, y, ensure_all_finite=False)
-        _check_finite(X)
-        check_classification_targets(y)
+        X, y = self._validated_fit(X, y)
         self._check_params()
-        self.classes_, y = np.unique(y, return_inverse=True)
-        if len(self.classes_) < 2:
-            raise ValueError("GranularBallDiscriminator needs at least two classes to fit, got one class.")
         counts = np.bincount(y)
         if counts.min() < 2:
             raise ValueError(f"Class {self.classes_[counts.argmin()]} has too few samples to form a ball "
@@ -285,17 +273,6 @@ class GranularBallDiscriminator(ClassifierMixin, TransformerMixin, SkopsPersiste
         return [Ball(c, float(r), float(rn), self.classes_[lab], int(s), float(p)) for c, r, rn, lab, s, p
                 in zip(self.ball_centers_, self.ball_radii_, self.ball_radii_norm_, self.ball_labels_,
                        self.ball_sizes_, self.ball_purities_)]
-
-    def _validated(self, X):
-        check_is_fitted(self)
-        X = validate_data(self, X, reset=False, ensure_all_finite=False)
-        _check_finite(X)
-        return X
-
-    def predict_proba(self, X):
-        """The forest's class probabilities (columns follow `classes_`)."""
-        X = self._validated(X)
-        return self.forest_.predict_proba(X)
 
     def predict(self, X):
         """Labels by `rule`: the forest's argmax, or the ball minimising ||x - c|| / scale - radius_norm."""

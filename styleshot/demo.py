@@ -80,16 +80,16 @@ def infer_target(path, model, env_cfg) -> tuple[np.ndarray, dict]:
 
 
 @torch.no_grad()
-def record(policy_path, out, env_cfg, seed: int = 0, style: str | None = None, algo: str = "sac") -> Path:
+def record(policy_path, out, env_cfg, seed: int = 0, style: str | None = None, algo: str | None = None) -> Path:
     """Roll a policy checkpoint out once (deterministically) and write it as a one-trajectory demo."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     from styleshot.envs import make_env
     from styleshot.envs.hopper import max_episode_steps
-    from styleshot.stages.finetune import load_actor
+    from styleshot.algos.common import load_actor
 
     env = make_env(env_cfg, seed=seed, num_envs=1)
-    actor = load_actor(policy_path, env, algo)
+    actor = load_actor(policy_path, env.action_spec_unbatched, algo)
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         td = env.rollout(max_episode_steps(env_cfg), actor, break_when_any_done=True)
     env.close()
@@ -113,10 +113,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         cfg = compose(list(args.overrides))
-        from styleshot.algos.common import load_checkpoint
-
-        algo = load_checkpoint(args.policy)["algo"]
-        path = record(args.policy, args.out, cfg.env, args.seed, args.style, algo)
+        path = record(args.policy, args.out, cfg.env, args.seed, args.style)
     except StyleshotError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -113,5 +113,19 @@ def load_checkpoint(path: str | os.PathLike, algo: str | None = None) -> dict:
     return state
 
 
+def load_actor(policy_path, action_spec, algo: str | None = None):
+    """The actor saved in a policy.pt or checkpoint.pt (SAC or PPO), for `action_spec`; `algo`, when
+    given, must be the one that wrote it."""
+    state = load_checkpoint(policy_path, algo)
+    state = state["policy"] if state["kind"] == "train_state" else state
+    if state["algo"] == "sac":
+        from styleshot.algos.sac import make_sac_actor as make_actor
+    else:
+        from styleshot.algos.ppo import make_ppo_actor as make_actor
+    actor = make_actor(state["obs_dim"], action_spec, state["hidden_sizes"])
+    actor.load_state_dict(state["actor"])
+    return actor
+
+
 def progress_bar(total: int, initial: int, enabled: bool, desc: str):
     return tqdm(total=total, initial=initial, disable=not enabled, desc=desc, unit="frame", dynamic_ncols=True)

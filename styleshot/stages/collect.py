@@ -17,7 +17,7 @@ import torch
 from omegaconf import OmegaConf
 
 from styleshot import StyleshotError, tracking
-from styleshot.algos.common import seed_everything
+from styleshot.algos.common import load_actor, seed_everything
 from styleshot.data import Trajectory, read_dataset, write_dataset
 from styleshot.envs import make_env
 from styleshot.envs.hopper import max_episode_steps
@@ -44,7 +44,7 @@ def rollouts(policy_path, env_cfg, episodes: int, seed: int, style: str) -> list
 
     seed_everything(seed)
     env = make_env(env_cfg, seed=seed, num_envs=1)
-    actor = experts.load_actor(policy_path, env)
+    actor = load_actor(policy_path, env.action_spec_unbatched, "sac")
     out = []
     with set_exploration_type(ExplorationType.RANDOM):
         for _ in range(episodes):
@@ -63,12 +63,9 @@ def build(cfg, run, out_dir: Path) -> Path:
     base, trajectories = experts.base_checkpoint(cfg), []
     for k, style in enumerate(cfg.env.styles):
         policy = experts.ensure(cfg, style, base)
-        trajs = rollouts(policy, cfg.env, cfg.profile.trajectories_per_style,
-                         cfg.pipeline.seed + SEED_OFFSET + 1000 * k, style)
-        trajectories += trajs
-        run.log_metrics({f"collect/{style}/trajectories": len(trajs),
-                         f"collect/{style}/mean_length": float(np.mean([len(t) for t in trajs])),
-                         f"collect/{style}/mean_return": float(np.mean([t.rewards.sum() for t in trajs]))}, step=0)
+        trajectories += rollouts(policy, cfg.env, cfg.profile.trajectories_per_style,
+                                 cfg.pipeline.seed + SEED_OFFSET + 1000 * k, style)
+    log_summary(run, summary(trajectories, list(cfg.env.styles)))
     path = write_dataset(out_dir / ARTIFACT, trajectories, cfg.env.name, list(cfg.env.styles), content_key(cfg))
     run.log_artifact(path)
     return path
@@ -81,15 +78,19 @@ def ensure(cfg) -> Path:
     return tracking.ensure(cfg, "collect", content_key(cfg), ARTIFACT, lambda run, out_dir: build(cfg, run, out_dir))
 
 
-def summary(path) -> dict:
-    """Per style: trajectories, mean length and mean return of the file at `path`."""
-    data = read_dataset(path)
+def summary(trajectories: list[Trajectory], styles: list[str]) -> dict:
+    """Per style: trajectories, mean length and mean return."""
     out = {}
-    for k, style in enumerate(data.styles):
-        trajs = [t for t, label in zip(data.trajectories, data.labels) if label == k]
+    for style in styles:
+        trajs = [t for t in trajectories if t.style == style]
         out[style] = {"trajectories": len(trajs), "mean_length": float(np.mean([len(t) for t in trajs])),
                       "mean_return": float(np.mean([t.rewards.sum() for t in trajs]))}
     return out
+
+
+def log_summary(run, stats: dict) -> None:
+    for style, row in stats.items():
+        run.log_metrics({f"collect/{style}/{k}": v for k, v in row.items()}, step=0)
 
 
 def run(cfg) -> dict:
@@ -97,11 +98,11 @@ def run(cfg) -> dict:
     if cfg.algo.name != "sac":
         raise StyleshotError(f"stage=collect rolls out the SAC experts: use algo=sac, not algo={cfg.algo.name}.")
     path = ensure(cfg)
-    stats = summary(path)
+    data = read_dataset(path)
+    stats = summary(data.trajectories, data.styles)
     with tracking.start_run(cfg, "collect") as run:
         run.set_tags({"styleshot.dataset_key": content_key(cfg)})
-        for style, row in stats.items():
-            run.log_metrics({f"collect/{style}/{k}": v for k, v in row.items()}, step=0)
+        log_summary(run, stats)
     print(f"collect: {sum(r['trajectories'] for r in stats.values())} trajectories in {path}")
     for style, row in stats.items():
         print(f"  {style:<8} {row['trajectories']:4d} trajectories, mean length {row['mean_length']:7.1f}, "

@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from styleshot import StyleshotError, tracking
+from styleshot.algos.common import load_actor
 from styleshot.envs import make_env
 from styleshot.stages import discriminator, finetune
 
@@ -24,7 +25,9 @@ def run(cfg) -> dict:
     target, info = finetune.target_vector(cfg, reward_disc)
     graders = {"": discriminator.ensure(cfg, fit_on="heldout"), "reward_disc": reward_disc}
     seed = cfg.seed + 10_000
-    actor = finetune.load_actor(cfg.evaluate.policy, make_env(cfg.env, seed=seed, num_envs=1), cfg.algo.name)
+    env = make_env(cfg.env, seed=seed, num_envs=1)
+    actor = load_actor(cfg.evaluate.policy, env.action_spec_unbatched, cfg.algo.name)
+    env.close()
     with tracking.start_run(cfg, "evaluate") as run:
         metrics = finetune.grade(actor, cfg, graders, target, seed, "eval")
         run.log_metrics(metrics | info | {f"target/{s}": float(v) for s, v in zip(cfg.env.styles, target)}, step=0)

@@ -15,8 +15,7 @@ import torch
 from omegaconf import OmegaConf, open_dict
 
 from styleshot import StyleshotError, tracking
-from styleshot.algos.common import load_checkpoint
-from styleshot.algos.sac import make_sac_actor
+from styleshot.algos.common import load_actor, load_checkpoint
 from styleshot.envs import make_env
 from styleshot.envs.hopper import ANGLE, X_VEL, Z, max_episode_steps
 from styleshot.stages import pretrain
@@ -55,21 +54,13 @@ def ensure(cfg, style: str, base=None):
     return tracking.ensure(ecfg, "experts", content_key(cfg, style), "policy.pt", build)
 
 
-def load_actor(policy_path, env):
-    """The SAC actor saved in an expert's (or the base's) policy.pt, for `env`'s action spec."""
-    state = load_checkpoint(policy_path, "sac")
-    actor = make_sac_actor(state["obs_dim"], env.action_spec_unbatched, state["hidden_sizes"])
-    actor.load_state_dict(state["actor"])
-    return actor
-
-
 @torch.no_grad()
 def style_statistics(policy_path, env_cfg, episodes: int, seed: int) -> dict:
     """Deterministic rollouts on the unshaped env: return and the statistic each style shapes."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     env = make_env(env_cfg, seed=seed, num_envs=1)
-    actor = load_actor(policy_path, env)
+    actor = load_actor(policy_path, env.action_spec_unbatched, "sac")
     stats = {k: [] for k in ("return", "action_change", "energy", "abs_angle", "height", "x_vel")}
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(episodes):

@@ -20,9 +20,10 @@ import torch
 from omegaconf import open_dict
 
 from styleshot import StyleshotError, tracking
-from styleshot.algos.common import load_checkpoint, seed_everything
-from styleshot.data import make_windows, Dataset, Trajectory, WINDOW_STRIDE
+from styleshot.algos.common import load_actor, load_checkpoint, seed_everything
+from styleshot.data import WINDOW_STRIDE
 from styleshot.envs import make_env
+from styleshot.features import sliding_windows
 from styleshot.reward import KINDS, SCORINGS, StyleReward, StyleTraining
 from styleshot.schedules import make_schedule
 from styleshot.stages import discriminator, pretrain
@@ -94,21 +95,18 @@ def rollout_windows(actor, env_cfg, episodes: int, seed: int, window: int, explo
         raise StyleshotError(f"evaluate.exploration must be deterministic or random, got '{exploration}'.")
     seed_everything(seed)
     env = make_env(env_cfg, seed=seed, num_envs=1)
-    trajectories, returns = [], []
+    returns, obs, act = [], [], []
     with set_exploration_type(ExplorationType.DETERMINISTIC if exploration == "deterministic" else ExplorationType.RANDOM):
         for _ in range(episodes):
             td = env.rollout(max_episode_steps(env_cfg), actor, break_when_any_done=True)
             returns.append(td["next", "reward"].sum().item())
-            n = td.shape[0]
-            trajectories.append(Trajectory(td["observation"].numpy(), td["action"].numpy(), np.zeros(n, np.float32),
-                                           np.zeros(n, bool), np.zeros(n, bool), env_cfg.styles[0]))
+            if td.shape[0] >= window:
+                obs.append(sliding_windows(td["observation"], window, WINDOW_STRIDE))
+                act.append(sliding_windows(td["action"], window, WINDOW_STRIDE))
     env.close()
-    data = Dataset(env_cfg.name, list(env_cfg.styles), "", trajectories)
-    long_enough = [i for i, t in enumerate(trajectories) if len(t) >= window]
-    if not long_enough:
+    if not obs:
         return returns, None, None
-    obs, act, _, _ = make_windows(data, long_enough, window, WINDOW_STRIDE)
-    return returns, obs, act
+    return returns, torch.cat(obs), torch.cat(act)
 
 
 def style_metrics(z: torch.Tensor, target: np.ndarray, styles: list[str], prefix: str) -> dict:
@@ -142,22 +140,6 @@ def grade(actor, cfg, graders: dict, target, seed: int, prefix: str) -> dict:
     return out
 
 
-def load_actor(policy_path, env, algo: str):
-    """The actor of a policy.pt or checkpoint.pt, for `env`'s action spec."""
-    state = load_checkpoint(policy_path, algo)
-    state = state.get("policy", state) if state["kind"] == "train_state" else state
-    if algo == "sac":
-        from styleshot.algos.sac import make_sac_actor
-
-        actor = make_sac_actor(state["obs_dim"], env.action_spec_unbatched, state["hidden_sizes"])
-    else:
-        from styleshot.algos.ppo import make_ppo_actor
-
-        actor = make_ppo_actor(state["obs_dim"], env.action_spec_unbatched, state["hidden_sizes"])
-    actor.load_state_dict(state["actor"])
-    return actor
-
-
 def run(cfg) -> dict:
     """The `stage=finetune` job (the default): fine-tune the base policy toward the style target."""
     check(cfg)
@@ -175,6 +157,7 @@ def run(cfg) -> dict:
                                 scoring=cfg.reward.scoring)
         env = make_env(cfg.env, seed=cfg.seed, style_reward=transform)
         eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1)
+        action_spec = eval_env.action_spec_unbatched
         style = StyleTraining(transform, schedule, on_policy=cfg.algo.name == "ppo")
         try:
             result = pretrain.trainer(cfg.algo.name)(ft, env, eval_env, run, pretrain.output_dir(), resume_state,
@@ -185,7 +168,7 @@ def run(cfg) -> dict:
         graders = {"": eval_disc, "reward_disc": reward_disc}
         seed = cfg.seed + 10_000
         final = grade(result["actor"], cfg, graders, target, seed, "eval")
-        base_actor = load_actor(pretrain.ensure(cfg), make_env(cfg.env, seed=seed, num_envs=1), cfg.algo.name)
+        base_actor = load_actor(base_ckpt, action_spec, cfg.algo.name)
         final |= grade(base_actor, cfg, graders, target, seed, "eval/base")
         run.log_metrics(final, step=result["frames"])
         run.log_artifact(result["checkpoint"])

@@ -2,7 +2,8 @@
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
-RUN_ARGS ?= env=hopper style=mix_0011 profile=quick
+# threads=2: the main job runs alone, so both cores go to torch (sweeps keep threads=1).
+RUN_ARGS ?= env=hopper style=mix_0011 profile=quick threads=2
 
 .PHONY: install run test test-slow bench clean
 

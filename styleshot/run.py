@@ -65,6 +65,10 @@ def dispatch(cfg: DictConfig):
     import importlib
 
     validate(cfg)
+    if cfg.threads:
+        import torch
+
+        torch.set_num_threads(cfg.threads)
     return importlib.import_module(f"styleshot.stages.{cfg.stage}").run(cfg)
 
 

@@ -19,6 +19,7 @@ import hashlib
 import json
 import os
 import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -217,9 +218,14 @@ def run_tags(cfg, stage: str, info: dict, content_key: str | None) -> dict:
 @contextlib.contextmanager
 def start_run(cfg, stage: str, content_key: str | None = None, nested_in_sweep: bool = True,
               resume_run_id: str | None = None, name: str | None = None) -> Iterator[Run | NullRun]:
-    """A run for one job (or one prerequisite), ended in `finally`: FINISHED, or FAILED on error."""
+    """A run for one job (or one prerequisite), ended in `finally`: FINISHED, or FAILED on error.
+
+    Its wall time is logged (`wall_time_s`) and printed when it ends.
+    """
+    started = time.perf_counter()
     if not cfg.tracking.enabled:
         yield NullRun()
+        say(f"{stage} finished in {minutes(time.perf_counter() - started)}")
         return
     client = open_client(cfg.tracking)
     info = hydra_info() if nested_in_sweep else {}
@@ -244,11 +250,23 @@ def start_run(cfg, stage: str, content_key: str | None = None, nested_in_sweep: 
     try:
         yield run
         status = "FINISHED"
+        wall = time.perf_counter() - started
+        run.log_metrics({"wall_time_s": wall}, step=0)
+        say(f"{stage} finished in {minutes(wall)} (run {run.run_id[:8]})")
     finally:
         if info.get("output_dir") and (Path(info["output_dir"]) / ".hydra").is_dir():
             with contextlib.suppress(Exception):
                 run.log_artifacts(Path(info["output_dir"]) / ".hydra", ".hydra")
         run.end(status)
+
+
+def say(message: str) -> None:
+    """One progress line on stderr (stage starts, reuses and wall times)."""
+    print(f"[styleshot] {message}", file=sys.stderr, flush=True)
+
+
+def minutes(seconds: float) -> str:
+    return f"{int(seconds // 60)} min {seconds % 60:.0f} s"
 
 
 def _run_name(stage: str, info: dict, cfg) -> str:
@@ -306,7 +324,10 @@ def ensure(cfg, stage: str, key: str, artifact: str, build: Callable[[Run | Null
     client = open_client(cfg.tracking)
     with key_lock(cfg.tracking, key):
         found = find_finished(client, cfg.tracking, cfg.env.name, key)
-        if found is None:
+        if found is not None:
+            say(f"{stage} {key[:8]}: reused from run {found.info.run_id[:8]}")
+        else:
+            say(f"{stage} {key[:8]}: not in the store, building it")
             out_dir = Path(tempfile.mkdtemp(prefix=f"styleshot-{stage}-"))
             with start_run(cfg, stage, content_key=key, nested_in_sweep=False,
                            name=f"{stage}-{cfg.env.name}-{key[:8]}") as run:

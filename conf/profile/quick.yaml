@@ -1,16 +1,17 @@
-# A laptop: the whole chain in about 30 minutes on 2 CPU cores (pretrain ~100k SAC steps).
+# A laptop: the whole chain (`make run`) in under 30 minutes on 2 CPU cores: 60k SAC steps of
+# pretraining, 10k per expert, a 22k-step fine-tune; about 122k SAC updates in all.
 defaults:
   - profile_schema
   - _self_
 
 name: quick
 budget:
-  sac: {total_frames: 100000, frames_per_batch: 1000, init_random_frames: 5000}
+  sac: {total_frames: 60000, frames_per_batch: 1000, init_random_frames: 5000}
   ppo: {total_frames: 200000, frames_per_batch: 2048}
-expert_frames: 20000       # per Hopper style, warm-started from the base policy
+expert_frames: 10000       # per Hopper style, warm-started from the base policy
 trajectories_per_style: 50   # stage=collect: expert rollouts per style in the dataset
 finetune:                # stage=finetune (an iteration is one collector batch)
-  sac: {total_frames: 44000, frames_per_batch: 100}
+  sac: {total_frames: 22000, frames_per_batch: 50}
   ppo: {total_frames: 230400, frames_per_batch: 512}
   schedule_scale: 1.0    # 440 SAC / 450 PPO iterations: the weight reaches w_max at 400
 eval_episodes: 5

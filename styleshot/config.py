@@ -138,6 +138,7 @@ class FinetuneConfig:
     frames_per_batch: int = MISSING
     schedule_scale: float = 1.0
     lr: Optional[float] = None
+    learning_starts: int = 0  # SAC: frames collected with the base policy before the first update
 
 
 @dataclass

@@ -11,6 +11,7 @@ and the online ẑ of the style reward come from one feature distribution. Alg. 
 view (the demo resized to 200 steps) is logged beside it as `demo/alg2/*`, never mixed with it.
 
     python -m styleshot.demo record --policy outputs/.../policy.pt --out demo.h5 [--style speed]
+        [--exploration random|deterministic] [--seed 0] [env=hopper profile=quick]
 """
 
 from __future__ import annotations
@@ -80,8 +81,10 @@ def infer_target(path, model, env_cfg) -> tuple[np.ndarray, dict]:
 
 
 @torch.no_grad()
-def record(policy_path, out, env_cfg, seed: int = 0, style: str | None = None, algo: str | None = None) -> Path:
-    """Roll a policy checkpoint out once (deterministically) and write it as a one-trajectory demo."""
+def record(policy_path, out, env_cfg, seed: int = 0, style: str | None = None, algo: str | None = None,
+           exploration: str = "random") -> Path:
+    """Roll a policy checkpoint out once and write it as a one-trajectory demo. Actions are sampled
+    (`exploration="random"`, as the experts' dataset was collected) or the policy's mode."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     from styleshot.envs import make_env
@@ -90,7 +93,11 @@ def record(policy_path, out, env_cfg, seed: int = 0, style: str | None = None, a
 
     env = make_env(env_cfg, seed=seed, num_envs=1)
     actor = load_actor(policy_path, env.action_spec_unbatched, algo)
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
+    if exploration not in ("random", "deterministic"):
+        raise StyleshotError(f"--exploration must be random or deterministic, got '{exploration}'.")
+    torch.manual_seed(seed)
+    mode = ExplorationType.RANDOM if exploration == "random" else ExplorationType.DETERMINISTIC
+    with set_exploration_type(mode):
         td = env.rollout(max_episode_steps(env_cfg), actor, break_when_any_done=True)
     env.close()
     label = style or "unknown"
@@ -107,13 +114,15 @@ def main(argv: list[str] | None = None) -> int:
     rec.add_argument("--out", required=True, help="the demo file to write (.h5)")
     rec.add_argument("--style", help="the demo's label, if known")
     rec.add_argument("--seed", type=int, default=0)
+    rec.add_argument("--exploration", default="random", choices=["random", "deterministic"],
+                     help="sample the actions (default, as the dataset was collected) or take the mode")
     rec.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. env=hopper profile=smoke")
     args = parser.parse_args(argv)
     from styleshot.bench import compose
 
     try:
         cfg = compose(list(args.overrides))
-        path = record(args.policy, args.out, cfg.env, args.seed, args.style)
+        path = record(args.policy, args.out, cfg.env, args.seed, args.style, exploration=args.exploration)
     except StyleshotError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

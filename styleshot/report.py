@@ -189,10 +189,48 @@ def finetune_table(children) -> str:
             + markdown(header, rows) + "\n")
 
 
+def return_bars(children, path: Path) -> Path | None:
+    """Figs. 4/5: per target style, the return of Original RL (`eval/base/return`) and of the
+    fine-tunes (`eval/return`) over seeds, as a bar chart PNG at `path` (None without finished runs)."""
+    from styleshot.plots import return_bars_png
+
+    keys = sorted({k for r in children for k in r.data.params})
+    varying = [k for k in keys if k not in SEED_PARAMS and len({r.data.params.get(k) for r in children}) > 1]
+    rows: dict[str, dict] = {}
+    for r in children:
+        if r.info.status == "FINISHED" and "eval/return" in r.data.metrics:
+            other = [f"{k}={r.data.params.get(k)}" for k in varying if not k.startswith("style.")]
+            label = ", ".join(([r.data.params.get("style.name", "?")] if "style.name" in varying or not other else []) + other)
+            row = rows.setdefault(label, {"label": label, "Original RL": [], "Fine-tune RL": []})
+            row["Fine-tune RL"].append(r.data.metrics["eval/return"])
+            if "eval/base/return" in r.data.metrics:
+                row["Original RL"].append(r.data.metrics["eval/base/return"])
+    if not rows:
+        return None
+    return return_bars_png(list(rows.values()), path, "episode return per target style (mean ± std over seeds)")
+
+
 def markdown(header: list[str], rows: list[list]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
     return "\n".join(lines)
+
+
+def log_report_figure(client, parent, children, out: str | None) -> Path | None:
+    """The return bar chart of a fine-tune sweep: beside `--out` (its stem + `_returns.png`) and
+    logged to the sweep's parent run as `report/returns.png`."""
+    import tempfile
+
+    folder = Path(out).parent if out else Path(tempfile.mkdtemp(prefix="styleshot-report-"))
+    folder.mkdir(parents=True, exist_ok=True)
+    name = f"{Path(out).stem}_returns.png" if out else "returns.png"
+    path = return_bars(children, folder / name)
+    if path is None:
+        return None
+    staged = Path(tempfile.mkdtemp(prefix="styleshot-report-")) / "returns.png"
+    staged.write_bytes(path.read_bytes())
+    client.log_artifact(parent.info.run_id, str(staged), "report")
+    return path
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -215,9 +253,13 @@ def main(argv: list[str] | None = None) -> int:
     text = f"{title}\n\n{markdown(header, rows)}\n"
     if all(r.data.tags.get("styleshot.stage") == "discriminator" for r in children):
         text += "\n" + table1(children)
+    figure = None
     if all(r.data.tags.get("styleshot.stage") == "finetune" for r in children):
         text += "\n" + finetune_table(children)
+        figure = log_report_figure(client, parent, children, args.out)
     print(text)
+    if figure is not None:
+        print(f"wrote {figure} (also logged to the sweep's run as report/returns.png)")
     if args.out:
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)

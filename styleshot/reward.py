@@ -31,6 +31,7 @@ from torchrl.envs import Transform
 from styleshot import StyleshotError
 
 KINDS = ("cos2", "distance")
+OBSERVATION_STYLE = "observation_style"  # reward.observe_style: the observation followed by the running ẑ
 SCORINGS = ("step", "batch")
 
 
@@ -52,11 +53,15 @@ class StyleReward(Transform):
     """Writes `env_reward`, `style_reward` and `style_vector`; mixes `reward` only if `weight` is set.
 
     `embed(obs [N, L, *], act [N, L, *]) -> ẑ [N, d]` is the fitted discriminator's fast path.
+    `observe=True` (reward.observe_style, step scoring only) also writes `observation_style`, the
+    observation followed by the running ẑ of the window that ends at the last action (zeros until it
+    fills), for an actor and critic that see the style so far.
     """
 
     def __init__(self, embed: Callable[[Tensor, Tensor], Tensor], target, window: int = 40,
                  alpha: float = 0.4, kind: str = "cos2", weight: float | None = None,
-                 in_keys: tuple[str, str] = ("observation", "action"), scoring: str = "step"):
+                 in_keys: tuple[str, str] = ("observation", "action"), scoring: str = "step",
+                 observe: bool = False):
         super().__init__(in_keys=[], out_keys=[])
         if window < 2:
             raise StyleshotError(f"reward.window must be at least 2 steps, got {window}.")
@@ -64,7 +69,10 @@ class StyleReward(Transform):
             raise StyleshotError(f"Unknown reward.kind '{kind}': expected one of {', '.join(KINDS)}.")
         if scoring not in SCORINGS:
             raise StyleshotError(f"Unknown reward.scoring '{scoring}': expected one of {', '.join(SCORINGS)}.")
+        if observe and scoring != "step":
+            raise StyleshotError("reward.observe_style=true needs per-step scoring: the policy reads ẑ at every step.")
         target = torch.as_tensor(target, dtype=torch.float32).flatten()
+        self.observe = observe
         self.embed, self.window, self.alpha, self.kind, self.weight = embed, int(window), float(alpha), kind, weight
         self.obs_key, self.action_key, self.scoring = *in_keys, scoring
         self.register_buffer("target", target / target.norm())
@@ -84,6 +92,8 @@ class StyleReward(Transform):
         tensordict_reset.set("env_reward", torch.zeros(*shape, 1))
         tensordict_reset.set("style_reward", torch.zeros(*shape, 1))
         tensordict_reset.set("style_vector", torch.zeros(*shape, self.target.shape[0]))
+        if self.observe:
+            tensordict_reset.set(OBSERVATION_STYLE, torch.cat([tensordict_reset[self.obs_key], tensordict_reset["style_vector"]], -1))
         return tensordict_reset
 
     @torch.no_grad()
@@ -119,6 +129,8 @@ class StyleReward(Transform):
         next_tensordict.set("env_reward", env_reward)
         next_tensordict.set("style_reward", style)
         next_tensordict.set("style_vector", z.reshape(*batch, -1))
+        if self.observe:
+            next_tensordict.set(OBSERVATION_STYLE, torch.cat([next_tensordict[self.obs_key], next_tensordict["style_vector"]], -1))
         if self.weight is not None:
             next_tensordict.set("reward", mix_rewards(env_reward, style, self.weight))
         return next_tensordict
@@ -155,6 +167,9 @@ class StyleReward(Transform):
         observation_spec["style_reward"] = Unbounded(shape=(*shape, 1), dtype=torch.float32, device=device)
         observation_spec["style_vector"] = Bounded(0.0, 1.0, shape=(*shape, self.target.shape[0]),
                                                    dtype=torch.float32, device=device)
+        if self.observe:
+            width = observation_spec[self.obs_key].shape[-1] + self.target.shape[0]
+            observation_spec[OBSERVATION_STYLE] = Unbounded(shape=(*shape, width), dtype=torch.float32, device=device)
         return observation_spec
 
 
@@ -196,6 +211,7 @@ class StyleTraining:
 
     def __init__(self, transform: StyleReward, schedule, on_policy: bool):
         self.transform, self.schedule, self.on_policy = transform, schedule, on_policy
+        self.obs_key = OBSERVATION_STYLE if transform.observe else "observation"  # what actor and critic read
         self.mixer = MixStyleReward(schedule(1))
         if on_policy:
             transform.weight = schedule(1)

@@ -113,6 +113,7 @@ class NullRun:
     def set_tags(self, tags: dict) -> None: ...
     def log_artifact(self, path, artifact_path: str | None = None) -> None: ...
     def log_artifacts(self, path, artifact_path: str | None = None) -> None: ...
+    def metric_history(self, key: str) -> list[tuple[int, float]]: return []
 
 
 class Run:
@@ -147,6 +148,10 @@ class Run:
 
     def log_artifacts(self, path, artifact_path: str | None = None) -> None:
         _retry(lambda: self.client.log_artifacts(self.run_id, str(path), artifact_path))
+
+    def metric_history(self, key: str) -> list[tuple[int, float]]:
+        """(step, value) of every logged value of `key`, by step."""
+        return sorted((m.step, m.value) for m in _retry(lambda: self.client.get_metric_history(self.run_id, key)))
 
     def end(self, status: str) -> None:
         _retry(lambda: self.client.set_terminated(self.run_id, status))
@@ -220,12 +225,12 @@ def start_run(cfg, stage: str, content_key: str | None = None, nested_in_sweep: 
               resume_run_id: str | None = None, name: str | None = None) -> Iterator[Run | NullRun]:
     """A run for one job (or one prerequisite), ended in `finally`: FINISHED, or FAILED on error.
 
-    Its wall time is logged (`wall_time_s`) and printed when it ends.
+    Its wall time, less the prerequisites built inside it, is logged (`wall_time_s`) and printed
+    when it ends.
     """
-    started = time.perf_counter()
     if not cfg.tracking.enabled:
-        yield NullRun()
-        say(f"{stage} finished in {minutes(time.perf_counter() - started)}")
+        with timed(stage):
+            yield NullRun()
         return
     client = open_client(cfg.tracking)
     info = hydra_info() if nested_in_sweep else {}
@@ -248,16 +253,35 @@ def start_run(cfg, stage: str, content_key: str | None = None, nested_in_sweep: 
         run.log_params(flatten(cfg))
     status = "FAILED"
     try:
-        yield run
+        with timed(stage, run) as own:
+            yield run
+        run.log_metrics({"wall_time_s": own()}, step=0)
         status = "FINISHED"
-        wall = time.perf_counter() - started
-        run.log_metrics({"wall_time_s": wall}, step=0)
-        say(f"{stage} finished in {minutes(wall)} (run {run.run_id[:8]})")
     finally:
         if info.get("output_dir") and (Path(info["output_dir"]) / ".hydra").is_dir():
             with contextlib.suppress(Exception):
                 run.log_artifacts(Path(info["output_dir"]) / ".hydra", ".hydra")
         run.end(status)
+
+
+_NESTED_SECONDS: list[float] = []  # per open run: seconds spent building prerequisites inside it
+
+
+@contextlib.contextmanager
+def timed(stage: str, run=None) -> Iterator[Callable[[], float]]:
+    """Time a run's body; yields a getter of its own seconds (prerequisites built inside excluded)."""
+    started, own = time.perf_counter(), [0.0]
+    _NESTED_SECONDS.append(0.0)
+    try:
+        yield lambda: own[0]
+    finally:
+        wall = time.perf_counter() - started
+        own[0] = wall - _NESTED_SECONDS.pop()
+        if _NESTED_SECONDS:
+            _NESTED_SECONDS[-1] += wall
+    where = f" (run {run.run_id[:8]})" if run is not None else ""
+    extra = f", {minutes(wall)} with the prerequisites it built" if wall - own[0] > 1 else ""
+    say(f"{stage} finished in {minutes(own[0])}{extra}{where}")
 
 
 def say(message: str) -> None:

@@ -136,6 +136,11 @@ def test_a_fine_tune_sweep_reports_the_gain_over_original_rl_beside_the_paper(ch
     low, high = (float(x) for x in ci.rstrip("]").split(", "))
     assert low <= float(gain) <= high
     assert cells[8:10] == ["0.9113", "0.2244"]  # the paper's Table 2 row for 0_0_1_1
+    parent = client_for(tmp).search_runs([run.info.experiment_id for run in runs_by_stage(client_for(tmp))["finetune"]][:1],
+                                         filter_string="tags.`styleshot.sweep` = 'true'",
+                                         order_by=["attributes.start_time DESC"], max_results=1)[0]
+    figure = client_for(tmp).list_artifacts(parent.info.run_id, "report")
+    assert [f.path for f in figure] == ["report/returns.png"] and figure[0].file_size > 5_000  # Figs. 4/5
 
 
 def test_stage_evaluate_grades_a_checkpoint_like_the_fine_tune_does(mix_0011):
@@ -144,3 +149,31 @@ def test_stage_evaluate_grades_a_checkpoint_like_the_fine_tune_does(mix_0011):
     for key in ("eval/return", "eval/style_cos", "eval/top2_accuracy", "eval/reward_disc/style_cos"):
         assert metrics[key] == pytest.approx(run.data.metrics[key], abs=1e-6), key  # deterministic rollouts
     assert len(runs_by_stage(client_for(tmp))["evaluate"]) == 1
+
+
+def test_a_fine_tune_logs_its_reward_curves_and_style_vector_plots(mix_0011):
+    tmp, _, _, run = mix_0011
+    plots = {f.path: f.file_size for f in client_for(tmp).list_artifacts(run.info.run_id, "plots")}
+    assert set(plots) == {"plots/training_rewards.png", "plots/style_vector.png"}
+    assert all(size > 5_000 for size in plots.values())  # drawn figures, not empty files
+
+
+def test_observe_style_feeds_the_running_z_hat_to_actor_and_critic_and_evaluates(chain):
+    from styleshot.algos.common import actor_obs_key, load_actor
+    from styleshot.envs import make_env
+
+    tmp = chain[0]
+    cfg, result = in_store(tmp, ["style=mix_0011", "reward.observe_style=true", "finetune.total_frames=100", "seed=7"])
+    policy = load_checkpoint(result["policy"])
+    assert policy["obs_key"] == "observation_style" and policy["obs_dim"] == 11 + 4
+    first = policy["actor"]["module.0.module.0.0.weight"]
+    assert first.shape[-1] == 15 and first[:, 11:].abs().sum() > 0  # the ẑ inputs started at 0 and learned
+    buffer = load_checkpoint(result["checkpoint"])["buffer"]
+    z = buffer["observation_style"][:, 11:]
+    assert torch.equal(buffer["observation_style"][:, :11], buffer["observation"])
+    assert (z.sum(-1) == 0).any() and torch.allclose(z[z.sum(-1) > 0].sum(-1), torch.ones(1))  # zeros, then ẑ
+    env = make_env(cfg.env, seed=0, num_envs=1)
+    assert actor_obs_key(load_actor(result["policy"], env.action_spec_unbatched)) == "observation_style"
+    env.close()
+    _, metrics = in_store(tmp, ["stage=evaluate", f"evaluate.policy={result['policy']}", "style=mix_0011"])
+    assert metrics["eval/return"] > 0 and 0 < metrics["eval/style_cos"] <= 1

@@ -149,3 +149,46 @@ def test_batch_scoring_gives_the_step_scoring_rewards(num_envs):
         assert torch.allclose(s["next", "style_reward"], b["next", "style_reward"], atol=1e-6)
         assert torch.allclose(s["next", "style_vector"], b["next", "style_vector"], atol=1e-6)
     assert sum((b["next", "style_reward"] > 0).sum().item() for b in batches["batch"]) > 0
+
+
+def test_observe_style_appends_the_running_z_hat_to_the_next_observation():
+    t = StyleReward(embed_by_last_obs, target=[1.0, 1.0], window=L, observe=True)
+    reset = t._reset(None, TensorDict({"observation": torch.ones(2, 2)}, batch_size=[2]))
+    assert torch.equal(reset["observation_style"], torch.tensor([[1.0, 1, 0, 0], [1, 1, 0, 0]]))
+    for k in range(L):
+        td = TensorDict({"observation": torch.tensor([[0.0, 5.0], [1.0, 5.0]]), "action": torch.zeros(2, 1)}, batch_size=[2])
+        nxt = t._step(td, TensorDict({"reward": torch.ones(2, 1), "observation": torch.full((2, 2), float(k))}, batch_size=[2]))
+        z = torch.zeros(2, 2) if k < L - 1 else torch.eye(2)  # ẑ of the window that ends at this action
+        assert torch.equal(nxt["observation_style"], torch.cat([torch.full((2, 2), float(k)), z], -1)), k
+    with pytest.raises(StyleshotError, match="observe_style=true needs per-step scoring"):
+        StyleReward(embed_by_last_obs, [1.0, 0.0], observe=True, scoring="batch")
+
+
+def test_widened_networks_act_as_the_base_did_until_they_learn_the_z_hat_inputs():
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from styleshot.algos.common import load_init_state
+    from styleshot.algos.sac import make_sac
+
+    cfg = compose_cfg(["profile=smoke"])
+    embed = lambda obs, act: torch.softmax(obs[:, :, :4].mean(1), dim=-1)  # noqa: E731
+    plain = make_env(cfg.env, seed=0, num_envs=1)
+    observing = make_env(cfg.env, seed=0, num_envs=1, style_reward=StyleReward(embed, [0, 0, 1, 1], window=3, observe=True))
+    torch.manual_seed(0)
+    _, base_loss, *_ = make_sac(cfg.algo, plain)
+    actor, loss, *_ = make_sac(cfg.algo, observing, "observation_style")
+    load_init_state(loss, {"loss": base_loss.state_dict()}, observing, "observation_style")
+    td = observing.rollout(6)  # ẑ is non-zero from step 3 on
+    assert (td["observation_style"][3:, 11:].sum(-1) > 0).all()
+    base_q = base_loss.qvalue_network
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        wide = actor(td.clone())["action"]
+        narrow = base_loss.actor_network(td.clone().exclude("observation_style"))["action"]
+    assert torch.allclose(wide, narrow, atol=1e-6)
+    with loss.qvalue_network_params[0].to_module(loss.qvalue_network):
+        wide_q = loss.qvalue_network(td.clone())["state_action_value"]
+    with base_loss.qvalue_network_params[0].to_module(base_q):
+        narrow_q = base_q(td.clone())["state_action_value"]
+    assert torch.allclose(wide_q, narrow_q, atol=1e-5)
+    plain.close()
+    observing.close()

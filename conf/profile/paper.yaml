@@ -13,6 +13,7 @@ finetune:                # stage=finetune (an iteration is one collector batch)
   sac: {total_frames: 220000, frames_per_batch: 500}
   ppo: {total_frames: 1024000, frames_per_batch: 2048}
   schedule_scale: 1.0    # 440 SAC / 500 PPO iterations
+  learning_starts: 5000  # SAC: the first 10 batches only collect (SB3 zoo's learning_starts scale)
 eval_episodes: 10
 eval_every_frames: 50000
 checkpoint_every_batches: 20

@@ -21,14 +21,14 @@ from styleshot.envs.hopper import max_episode_steps
 
 
 def make_tanh_gaussian_actor(obs_dim: int, action_spec, hidden_sizes, activation=nn.ReLU,
-                             return_log_prob: bool = False) -> ProbabilisticActor:
-    """MLP → (loc, scale) → tanh-squashed Gaussian inside the action bounds (SAC and PPO)."""
+                             return_log_prob: bool = False, obs_key: str = "observation") -> ProbabilisticActor:
+    """MLP on `obs_key` → (loc, scale) → tanh-squashed Gaussian inside the action bounds (SAC and PPO)."""
     act_dim = action_spec.shape[-1]
     net = nn.Sequential(
         MLP(in_features=obs_dim, out_features=2 * act_dim, num_cells=list(hidden_sizes), activation_class=activation),
         NormalParamExtractor(scale_mapping="biased_softplus_1.0"),
     )
-    module = TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"])
+    module = TensorDictModule(net, in_keys=[obs_key], out_keys=["loc", "scale"])
     return ProbabilisticActor(
         module,
         in_keys=["loc", "scale"],
@@ -41,9 +41,44 @@ def make_tanh_gaussian_actor(obs_dim: int, action_spec, hidden_sizes, activation
 
 
 def policy_state(actor, algo_cfg, obs_dim: int, act_dim: int) -> dict:
-    """What later stages load: the actor's weights and the shapes to rebuild it."""
+    """What later stages load: the actor's weights, the shapes to rebuild it and the key it reads."""
     return {"kind": "policy", "algo": algo_cfg.name, "actor": actor.state_dict(), "obs_dim": obs_dim,
-            "act_dim": act_dim, "hidden_sizes": list(algo_cfg.hidden_sizes)}
+            "act_dim": act_dim, "hidden_sizes": list(algo_cfg.hidden_sizes), "obs_key": actor_obs_key(actor)}
+
+
+def actor_obs_key(actor) -> str:
+    """The observation key an actor reads (`observation`, or `observation_style` with observe_style)."""
+    return next(k for k in actor.in_keys if k not in ("loc", "scale"))
+
+
+def widen_inputs(base: dict, target: dict, at: int, extra: int) -> dict:
+    """`base` weights for `target`'s shapes, where some first layers take `extra` more inputs
+    inserted at column `at`: the old columns keep their weights, the new ones start at zero, so
+    the widened network computes exactly what the base did until it learns to use them."""
+    out = {}
+    for key, value in target.items():
+        old = base[key]
+        if old.shape == value.shape:
+            out[key] = old
+        elif old.shape[:-1] == value.shape[:-1] and value.shape[-1] == old.shape[-1] + extra:
+            new = torch.zeros_like(value)
+            new[..., :at] = old[..., :at]
+            new[..., at + extra:] = old[..., at:]
+            out[key] = new
+        else:
+            raise StyleshotError(f"Cannot widen '{key}' from {tuple(old.shape)} to {tuple(value.shape)}: "
+                                 f"expected {extra} more inputs.")
+    return out
+
+
+def load_init_state(loss, init_state: dict, env, obs_key: str) -> None:
+    """Warm-start `loss`'s networks from a base checkpoint; with observe_style (`obs_key` wider than
+    `observation`) the extra ẑ inputs start at zero weight, so the policy first acts as the base did."""
+    extra = env.observation_spec[obs_key].shape[-1] - env.observation_spec["observation"].shape[-1]
+    state = init_state["loss"]
+    if extra:
+        state = widen_inputs(state, loss.state_dict(), env.observation_spec["observation"].shape[-1], extra)
+    loss.load_state_dict(state)
 
 
 def seed_everything(seed: int) -> None:
@@ -122,7 +157,7 @@ def load_actor(policy_path, action_spec, algo: str | None = None):
         from styleshot.algos.sac import make_sac_actor as make_actor
     else:
         from styleshot.algos.ppo import make_ppo_actor as make_actor
-    actor = make_actor(state["obs_dim"], action_spec, state["hidden_sizes"])
+    actor = make_actor(state["obs_dim"], action_spec, state["hidden_sizes"], obs_key=state.get("obs_key", "observation"))
     actor.load_state_dict(state["actor"])
     return actor
 

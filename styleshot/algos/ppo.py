@@ -14,26 +14,27 @@ from torch import nn
 from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 
 from styleshot.algos.common import (atomic_torch_save, episode_metrics, evaluate_policy, finish_training,
-                                    make_tanh_gaussian_actor, policy_state, progress_bar)
+                                    load_init_state, make_tanh_gaussian_actor, policy_state, progress_bar)
 from styleshot.envs.hopper import max_episode_steps
 
 
-def make_ppo_actor(obs_dim: int, action_spec, hidden_sizes) -> ProbabilisticActor:
+def make_ppo_actor(obs_dim: int, action_spec, hidden_sizes, obs_key: str = "observation") -> ProbabilisticActor:
     """Tanh-squashed Gaussian policy that records its log-probability for the PPO ratio."""
-    return make_tanh_gaussian_actor(obs_dim, action_spec, hidden_sizes, activation=nn.Tanh, return_log_prob=True)
+    return make_tanh_gaussian_actor(obs_dim, action_spec, hidden_sizes, activation=nn.Tanh, return_log_prob=True,
+                                    obs_key=obs_key)
 
 
-def make_value(obs_dim: int, hidden_sizes) -> ValueOperator:
+def make_value(obs_dim: int, hidden_sizes, obs_key: str = "observation") -> ValueOperator:
     net = MLP(in_features=obs_dim, out_features=1, num_cells=list(hidden_sizes), activation_class=nn.Tanh)
-    return ValueOperator(net, in_keys=["observation"])
+    return ValueOperator(net, in_keys=[obs_key])
 
 
-def make_ppo(algo_cfg, env):
-    """Actor, critic, `ClipPPOLoss`, `GAE` and optimiser for `env`."""
-    obs_dim = env.observation_spec["observation"].shape[-1]
+def make_ppo(algo_cfg, env, obs_key: str = "observation"):
+    """Actor, critic, `ClipPPOLoss`, `GAE` and optimiser for `env`; the networks read `obs_key`."""
+    obs_dim = env.observation_spec[obs_key].shape[-1]
     action_spec = env.action_spec_unbatched if hasattr(env, "action_spec_unbatched") else env.action_spec
-    actor = make_ppo_actor(obs_dim, action_spec, algo_cfg.hidden_sizes)
-    critic = make_value(obs_dim, algo_cfg.hidden_sizes)
+    actor = make_ppo_actor(obs_dim, action_spec, algo_cfg.hidden_sizes, obs_key)
+    critic = make_value(obs_dim, algo_cfg.hidden_sizes, obs_key)
     loss = instantiate(algo_cfg.loss)(actor_network=actor, critic_network=critic)
     advantage = instantiate(algo_cfg.value_estimator)(value_network=critic)
     optim = instantiate(algo_cfg.optim)(loss.parameters())
@@ -56,16 +57,17 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
     # A style fine-tune grades its own rollouts afterwards (eval/*); the loop's evaluations are its
     # deterministic view.
     eval_prefix = "eval" if style is None else "eval/deterministic"
-    actor, critic, loss, advantage, optim = make_ppo(algo, env)
+    obs_key = style.obs_key if style is not None else "observation"
+    actor, critic, loss, advantage, optim = make_ppo(algo, env, obs_key)
     frames, batches = 0, 0
     if init_state is not None:
-        loss.load_state_dict(init_state["loss"])
+        load_init_state(loss, init_state, env, obs_key)
     if resume_state is not None:
         loss.load_state_dict(resume_state["loss"])
         optim.load_state_dict(resume_state["optim"])
         frames, batches = resume_state["frames"], resume_state["batches"]
         torch.set_rng_state(resume_state["torch_rng"])
-    obs_dim = env.observation_spec["observation"].shape[-1]
+    obs_dim = env.observation_spec[obs_key].shape[-1]
     act_dim = actor.spec["action"].shape[-1]
     ckpt_path = out_dir / "checkpoint.pt"
     base_lr = [g["lr"] for g in optim.param_groups]

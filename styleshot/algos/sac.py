@@ -17,8 +17,9 @@ from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 from torchrl.modules.distributions.utils import safetanh_noeps
 from torchrl.objectives import ValueEstimators
 
-from styleshot.algos.common import (atomic_torch_save, episode_metrics, evaluate_policy, finish_training,
-                                    make_tanh_gaussian_actor, policy_state, progress_bar)
+from styleshot.algos.common import (actor_obs_key, atomic_torch_save, episode_metrics, evaluate_policy,
+                                    finish_training, load_init_state, make_tanh_gaussian_actor, policy_state,
+                                    progress_bar)
 from styleshot.envs.hopper import max_episode_steps
 
 # Keys the SAC loss reads; everything else a batch carries stays out of the replay buffer.
@@ -26,9 +27,14 @@ BUFFER_KEYS = ["observation", "action", ("next", "observation"), ("next", "rewar
                ("next", "done"), ("next", "terminated")]
 
 
-def make_sac_actor(obs_dim: int, action_spec, hidden_sizes) -> ProbabilisticActor:
+def buffer_keys(obs_key: str = "observation") -> list:
+    """BUFFER_KEYS with the networks' observation key (`observation_style` with observe_style)."""
+    return BUFFER_KEYS if obs_key == "observation" else BUFFER_KEYS + [obs_key, ("next", obs_key)]
+
+
+def make_sac_actor(obs_dim: int, action_spec, hidden_sizes, obs_key: str = "observation") -> ProbabilisticActor:
     """Gaussian policy squashed by tanh into the action bounds."""
-    return make_tanh_gaussian_actor(obs_dim, action_spec, hidden_sizes, activation=nn.ReLU)
+    return make_tanh_gaussian_actor(obs_dim, action_spec, hidden_sizes, activation=nn.ReLU, obs_key=obs_key)
 
 
 class TanhGaussianSampler(nn.Module):
@@ -56,12 +62,12 @@ def make_collection_policy(actor: ProbabilisticActor) -> TensorDictModule:
     """The exploration policy the collector runs: `actor`'s network, sampled directly."""
     spec = actor.spec["action"]
     sampler = TanhGaussianSampler(actor.module[0].module, spec.space.low, spec.space.high)
-    return TensorDictModule(sampler, in_keys=["observation"], out_keys=["action"])
+    return TensorDictModule(sampler, in_keys=[actor_obs_key(actor)], out_keys=["action"])
 
 
-def make_qvalue(obs_dim: int, act_dim: int, hidden_sizes) -> ValueOperator:
+def make_qvalue(obs_dim: int, act_dim: int, hidden_sizes, obs_key: str = "observation") -> ValueOperator:
     net = MLP(in_features=obs_dim + act_dim, out_features=1, num_cells=list(hidden_sizes), activation_class=nn.ReLU)
-    return ValueOperator(net, in_keys=["observation", "action"])
+    return ValueOperator(net, in_keys=[obs_key, "action"])
 
 
 def make_sac_loss(algo_cfg, actor, qvalue, action_spec):
@@ -72,12 +78,12 @@ def make_sac_loss(algo_cfg, actor, qvalue, action_spec):
     return loss, target_updater
 
 
-def make_sac(algo_cfg, env):
-    """Actor, loss, target updater, optimiser and replay buffer for `env`."""
-    obs_dim = env.observation_spec["observation"].shape[-1]
+def make_sac(algo_cfg, env, obs_key: str = "observation"):
+    """Actor, loss, target updater, optimiser and replay buffer for `env`; the networks read `obs_key`."""
+    obs_dim = env.observation_spec[obs_key].shape[-1]
     action_spec = env.action_spec_unbatched if hasattr(env, "action_spec_unbatched") else env.action_spec
-    actor = make_sac_actor(obs_dim, action_spec, algo_cfg.hidden_sizes)
-    qvalue = make_qvalue(obs_dim, action_spec.shape[-1], algo_cfg.hidden_sizes)
+    actor = make_sac_actor(obs_dim, action_spec, algo_cfg.hidden_sizes, obs_key)
+    qvalue = make_qvalue(obs_dim, action_spec.shape[-1], algo_cfg.hidden_sizes, obs_key)
     with torch.no_grad():  # fail here, not mid-training, if the actor does not fit the env's specs
         actor(env.fake_tensordict().reshape(-1)[:1].clone())
     loss, target_updater = make_sac_loss(algo_cfg, actor, qvalue, action_spec)
@@ -103,6 +109,9 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
               init_state: dict | None = None, style=None) -> dict:
     """The SAC loop: collect a batch, extend the buffer, `utd_ratio` updates per frame, log, checkpoint.
 
+    Updates start once `init_random_frames` (random actions) and, for fine-tunes,
+    `learning_starts` (the policy's own actions) frames are collected.
+
     `resume_state` continues a checkpoint (weights, optimiser, buffer, counters); `init_state`
     warm-starts from one (actor, critics, targets and α only: a fresh optimiser and buffer).
     `style` (a `styleshot.reward.StyleTraining`) fine-tunes on the style reward: the buffer keeps
@@ -112,14 +121,15 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
     # A style fine-tune grades its own rollouts afterwards (eval/*); the loop's evaluations are its
     # deterministic view.
     eval_prefix = "eval" if style is None else "eval/deterministic"
-    actor, loss, target_updater, optim, buffer = make_sac(algo, env)
-    buffer_keys = BUFFER_KEYS
+    obs_key = style.obs_key if style is not None else "observation"
+    actor, loss, target_updater, optim, buffer = make_sac(algo, env, obs_key)
+    keys = buffer_keys(obs_key)
     if style is not None:
-        buffer_keys = BUFFER_KEYS + [("next", "env_reward"), ("next", "style_reward")]
+        keys = keys + [("next", "env_reward"), ("next", "style_reward")]
         buffer.append_transform(style.mixer)
     frames, batches = 0, 0
     if init_state is not None:
-        loss.load_state_dict(init_state["loss"])
+        load_init_state(loss, init_state, env, obs_key)
     if resume_state is not None:
         loss.load_state_dict(resume_state["loss"])
         optim.load_state_dict(resume_state["optim"])
@@ -128,7 +138,7 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
         frames, batches = resume_state["frames"], resume_state["batches"]
         torch.set_rng_state(resume_state["torch_rng"])
 
-    obs_dim = env.observation_spec["observation"].shape[-1]
+    obs_dim = env.observation_spec[obs_key].shape[-1]
     act_dim = actor.spec["action"].shape[-1]
     ckpt_path = out_dir / "checkpoint.pt"
 
@@ -156,9 +166,9 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
             style_metrics = style.start_iteration(batches, batch) if style is not None else {}
             batch = batch.reshape(-1)
             frames += batch.numel()
-            buffer.extend(batch.select(*buffer_keys))
+            buffer.extend(batch.select(*keys))
             metrics = episode_metrics(batch) | style_metrics
-            if frames >= algo.init_random_frames:
+            if frames >= max(algo.init_random_frames, algo.get("learning_starts", 0)):
                 losses = [sac_update(loss, optim, target_updater, buffer.sample(), algo.max_grad_norm)
                           for _ in range(int(batch.numel() * algo.utd_ratio))]
                 if losses:

@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from styleshot import StyleshotError, tracking
-from styleshot.algos.common import load_actor
+from styleshot.algos.common import actor_obs_key, load_actor
 from styleshot.envs import make_env
 from styleshot.stages import discriminator, finetune
 
@@ -29,7 +29,9 @@ def run(cfg) -> dict:
     actor = load_actor(cfg.evaluate.policy, env.action_spec_unbatched, cfg.algo.name)
     env.close()
     with tracking.start_run(cfg, "evaluate") as run:
-        metrics = finetune.grade(actor, cfg, graders, target, seed, "eval")
+        # An observe_style policy reads the running ẑ of the reward discriminator.
+        observer = finetune.style_observer(cfg, reward_disc, target, actor_obs_key(actor) != "observation")
+        metrics = finetune.grade(actor, cfg, graders, target, seed, "eval", observer)
         run.log_metrics(metrics | info | {f"target/{s}": float(v) for s, v in zip(cfg.env.styles, target)}, step=0)
     print("evaluate: " + ", ".join(f"{k} {v:.3f}" for k, v in metrics.items() if k.count("/") == 1))
     return metrics

@@ -40,8 +40,6 @@ def check(cfg) -> None:
         raise StyleshotError(f"Unknown reward.kind '{cfg.reward.kind}': expected one of {', '.join(KINDS)}.")
     if cfg.reward.scoring not in SCORINGS:
         raise StyleshotError(f"Unknown reward.scoring '{cfg.reward.scoring}': expected one of {', '.join(SCORINGS)}.")
-    if cfg.reward.observe_style:
-        raise StyleshotError("reward.observe_style=true is not built yet: the policy cannot observe ẑ so far.")
     if cfg.discriminator.window != cfg.reward.window:
         raise StyleshotError(f"discriminator.window ({cfg.discriminator.window}) must equal reward.window "
                              f"({cfg.reward.window}): the discriminator scores windows of the reward's length.")
@@ -55,13 +53,15 @@ def check(cfg) -> None:
 
 
 def finetune_cfg(cfg):
-    """`cfg` with the algo budget of `finetune` (no random warm-up) and its optional learning rate."""
+    """`cfg` with the algo budget of `finetune` (no random warm-up; SAC updates start after
+    `finetune.learning_starts` frames of the base policy) and its optional learning rate."""
     ft = copy.deepcopy(cfg)
     with open_dict(ft):
         ft.algo.total_frames = cfg.finetune.total_frames
         ft.algo.frames_per_batch = cfg.finetune.frames_per_batch
         if "init_random_frames" in ft.algo:
             ft.algo.init_random_frames = 0
+            ft.algo.learning_starts = cfg.finetune.learning_starts
         if cfg.finetune.lr is not None:
             ft.algo.optim.lr = cfg.finetune.lr
     return ft
@@ -84,9 +84,11 @@ def target_vector(cfg, model) -> tuple[np.ndarray, dict]:
 
 
 @torch.no_grad()
-def rollout_windows(actor, env_cfg, episodes: int, seed: int, window: int, exploration: str = "random"):
+def rollout_windows(actor, env_cfg, episodes: int, seed: int, window: int, exploration: str = "random",
+                    style_reward=None):
     """Episodes of `actor` (its mode, or sampled actions with exploration="random"): returns, and
-    their `window`-step windows (stride 10)."""
+    their `window`-step windows (stride 10). `style_reward`: the `StyleReward` an observe_style
+    actor reads its running ẑ from."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     from styleshot.envs.hopper import max_episode_steps
@@ -94,7 +96,7 @@ def rollout_windows(actor, env_cfg, episodes: int, seed: int, window: int, explo
     if exploration not in ("deterministic", "random"):
         raise StyleshotError(f"evaluate.exploration must be deterministic or random, got '{exploration}'.")
     seed_everything(seed)
-    env = make_env(env_cfg, seed=seed, num_envs=1)
+    env = make_env(env_cfg, seed=seed, num_envs=1, style_reward=style_reward)
     returns, obs, act = [], [], []
     with set_exploration_type(ExplorationType.DETERMINISTIC if exploration == "deterministic" else ExplorationType.RANDOM):
         for _ in range(episodes):
@@ -128,16 +130,49 @@ def style_metrics(z: torch.Tensor, target: np.ndarray, styles: list[str], prefix
     return out
 
 
-def grade(actor, cfg, graders: dict, target, seed: int, prefix: str) -> dict:
-    """Return and style metrics of `actor` under each grader ({"": eval disc, "reward_disc": ...})."""
+def grade(actor, cfg, graders: dict, target, seed: int, prefix: str, observer=None) -> dict:
+    """Return and style metrics of `actor` under each grader ({"": eval disc, "reward_disc": ...});
+    `observer()` makes the transform an observe_style actor needs."""
     returns, obs, act = rollout_windows(actor, cfg.env, cfg.profile.eval_episodes, seed, cfg.reward.window,
-                                        cfg.evaluate.exploration)
+                                        cfg.evaluate.exploration, observer() if observer else None)
     out = {f"{prefix}/return": float(np.mean(returns)), f"{prefix}/return_std": float(np.std(returns))}
     if obs is None:
         return out
     for name, model in graders.items():
         out |= style_metrics(model.embed(obs, act), target, list(cfg.env.styles), f"{prefix}/{name}".rstrip("/"))
     return out
+
+
+def log_plots(run, final: dict, target: np.ndarray, cfg) -> None:
+    """plots/training_rewards.png (Fig. 16, from the run's logged history) and plots/style_vector.png."""
+    import tempfile
+    from pathlib import Path
+
+    from styleshot.plots import style_vector_png, training_rewards_png
+
+    styles = list(cfg.env.styles)
+    name = cfg.style.get("name", cfg.style.kind)
+    with tempfile.TemporaryDirectory() as tmp:
+        keys = ("train/total_reward", "train/env_reward", "train/style_reward", "train/style_weight")
+        history = {k: run.metric_history(k) for k in keys}
+        if any(history.values()):
+            run.log_artifact(training_rewards_png(history, Path(tmp) / "training_rewards.png", f"style {name}"), "plots")
+        vectors = {label: np.array([final[f"{prefix}/style_vector_{s}"] for s in styles])
+                   for label, prefix in (("fine-tune", "eval"), ("Original RL", "eval/base"))
+                   if f"{prefix}/style_vector_{styles[0]}" in final}
+        if vectors:
+            vectors["target"] = target / target.sum()
+            run.log_artifact(style_vector_png(vectors, styles, Path(tmp) / "style_vector.png",
+                                              f"ẑ (evaluation discriminator), style {name}"), "plots")
+
+
+def style_observer(cfg, reward_disc, target, enabled: bool):
+    """If `enabled` (reward.observe_style): a maker of the per-step `StyleReward` whose running ẑ the
+    actor reads (one per env, as it keeps windows); None otherwise."""
+    if not enabled:
+        return None
+    return lambda: StyleReward(reward_disc.embed, target, cfg.reward.window, cfg.reward.alpha, cfg.reward.kind,
+                               scoring="step", observe=True)
 
 
 def run(cfg) -> dict:
@@ -153,10 +188,12 @@ def run(cfg) -> dict:
     ft = finetune_cfg(cfg)
     with tracking.start_run(cfg, "finetune", resume_run_id=resume_state.get("run_id") if resume_state else None) as run:
         run.log_metrics({f"target/{s}": float(v) for s, v in zip(cfg.env.styles, target)} | target_info, step=0)
+        observer = style_observer(cfg, reward_disc, target, cfg.reward.observe_style)
+        # An actor that observes ẑ needs it at every step, so observe_style scores per step.
         transform = StyleReward(reward_disc.embed, target, cfg.reward.window, cfg.reward.alpha, cfg.reward.kind,
-                                scoring=cfg.reward.scoring)
+                                scoring="step" if observer else cfg.reward.scoring, observe=observer is not None)
         env = make_env(cfg.env, seed=cfg.seed, style_reward=transform)
-        eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1)
+        eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1, style_reward=observer() if observer else None)
         action_spec = eval_env.action_spec_unbatched
         style = StyleTraining(transform, schedule, on_policy=cfg.algo.name == "ppo")
         try:
@@ -167,12 +204,13 @@ def run(cfg) -> dict:
             eval_env.close()
         graders = {"": eval_disc, "reward_disc": reward_disc}
         seed = cfg.seed + 10_000
-        final = grade(result["actor"], cfg, graders, target, seed, "eval")
+        final = grade(result["actor"], cfg, graders, target, seed, "eval", observer)
         base_actor = load_actor(base_ckpt, action_spec, cfg.algo.name)
         final |= grade(base_actor, cfg, graders, target, seed, "eval/base")
         run.log_metrics(final, step=result["frames"])
         run.log_artifact(result["checkpoint"])
         run.log_artifact(result["policy"])
+        log_plots(run, final, target, cfg)
     print(f"finetune: {result['frames']} frames toward {np.round(target, 3).tolist()}: eval/return "
           f"{final['eval/return']:.1f} (base {final['eval/base/return']:.1f}), eval/style_cos "
           f"{final.get('eval/style_cos', float('nan')):.3f} (base {final.get('eval/base/style_cos', float('nan')):.3f})")

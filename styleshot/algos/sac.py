@@ -109,8 +109,8 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
               init_state: dict | None = None, style=None) -> dict:
     """The SAC loop: collect a batch, extend the buffer, `utd_ratio` updates per frame, log, checkpoint.
 
-    Updates start once `init_random_frames` (random actions) and, for fine-tunes,
-    `learning_starts` (the policy's own actions) frames are collected.
+    Updates start once `init_random_frames` (random actions) and, for a style fine-tune,
+    `finetune.learning_starts` (the warm-started policy's own actions) frames are collected.
 
     `resume_state` continues a checkpoint (weights, optimiser, buffer, counters); `init_state`
     warm-starts from one (actor, critics, targets and α only: a fresh optimiser and buffer).
@@ -151,6 +151,7 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
             "run_id": tracker.run_id, "policy": policy_state(actor, algo, obs_dim, act_dim),
         }, ckpt_path)
 
+    learning_starts = max(algo.init_random_frames, cfg.finetune.learning_starts if style is not None else 0)
     remaining = algo.total_frames - frames
     eval_every = cfg.profile.eval_every_frames
     next_eval = (frames // eval_every + 1) * eval_every if eval_every else None
@@ -168,7 +169,7 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
             frames += batch.numel()
             buffer.extend(batch.select(*keys))
             metrics = episode_metrics(batch) | style_metrics
-            if frames >= max(algo.init_random_frames, algo.get("learning_starts", 0)):
+            if frames >= learning_starts:
                 losses = [sac_update(loss, optim, target_updater, buffer.sample(), algo.max_grad_norm)
                           for _ in range(int(batch.numel() * algo.utd_ratio))]
                 if losses:

@@ -53,15 +53,13 @@ def check(cfg) -> None:
 
 
 def finetune_cfg(cfg):
-    """`cfg` with the algo budget of `finetune` (no random warm-up; SAC updates start after
-    `finetune.learning_starts` frames of the base policy) and its optional learning rate."""
+    """`cfg` with the algo budget of `finetune` (no random warm-up) and its optional learning rate."""
     ft = copy.deepcopy(cfg)
     with open_dict(ft):
         ft.algo.total_frames = cfg.finetune.total_frames
         ft.algo.frames_per_batch = cfg.finetune.frames_per_batch
         if "init_random_frames" in ft.algo:
             ft.algo.init_random_frames = 0
-            ft.algo.learning_starts = cfg.finetune.learning_starts
         if cfg.finetune.lr is not None:
             ft.algo.optim.lr = cfg.finetune.lr
     return ft

@@ -19,9 +19,17 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
+def smooth(values: np.ndarray, width: int = 10) -> np.ndarray:
+    """Trailing moving average over up to `width` points (the first points average what there is)."""
+    sums = np.cumsum(np.insert(values, 0, 0.0))
+    counts = np.minimum(np.arange(1, len(values) + 1), width)
+    return (sums[1:] - sums[np.maximum(np.arange(1, len(values) + 1) - width, 0)]) / counts
+
+
 def training_rewards_png(history: dict[str, list[tuple[int, float]]], path: Path, title: str) -> Path:
     """Fig. 16 for one run: (a) composite, env and weighted style reward per step with s_w on a second
-    axis, (b) the env reward alone; x is collected frames. `history` maps `train/<name>` to (step, value)."""
+    axis, (b) the env reward alone; x is collected frames. `history` maps `train/<name>` to (step, value).
+    Each batch's value is drawn faintly, its 10-batch moving average solid."""
     fig, (ax, ax_env) = plt.subplots(1, 2, figsize=(10, 3.6))
     weight = dict(history.get("train/style_weight", []))
     for key, label in (("train/total_reward", "composite"), ("train/env_reward", "env"), ("train/style_reward", "s_w · style")):
@@ -31,7 +39,8 @@ def training_rewards_png(history: dict[str, list[tuple[int, float]]], path: Path
             values = np.array([v for _, v in points])
             if key == "train/style_reward":
                 values = values * np.array([weight.get(s, 1.0) for s in steps])
-            ax.plot(steps, values, label=label, lw=1.2)
+            line, = ax.plot(steps, smooth(values), label=label, lw=1.4)
+            ax.plot(steps, values, color=line.get_color(), lw=0.6, alpha=0.3)
     if weight:
         twin = ax.twinx()
         twin.plot(list(weight), list(weight.values()), color="grey", ls="--", lw=1, label="s_w")
@@ -43,7 +52,9 @@ def training_rewards_png(history: dict[str, list[tuple[int, float]]], path: Path
     ax.legend(loc="lower right", fontsize=8)
     env = history.get("train/env_reward", [])
     if env:
-        ax_env.plot([s for s, _ in env], [v for _, v in env], color="tab:orange", lw=1.2)
+        values = np.array([v for _, v in env])
+        ax_env.plot([s for s, _ in env], values, color="tab:orange", lw=0.6, alpha=0.3)
+        ax_env.plot([s for s, _ in env], smooth(values), color="tab:orange", lw=1.4)
     ax_env.set_xlabel("frames")
     ax_env.set_ylabel("env reward per step")
     ax_env.set_title("(b) environment reward")

@@ -177,3 +177,21 @@ def test_observe_style_feeds_the_running_z_hat_to_actor_and_critic_and_evaluates
     env.close()
     _, metrics = in_store(tmp, ["stage=evaluate", f"evaluate.policy={result['policy']}", "style=mix_0011"])
     assert metrics["eval/return"] > 0 and 0 < metrics["eval/style_cos"] <= 1
+
+
+@pytest.mark.parametrize("observe", [False, True])
+def test_a_ppo_fine_tune_mixes_at_collection_and_is_graded_the_same_way(chain, observe):
+    tmp = chain[0]
+    cfg, result = in_store(tmp, ["style=mix_0011", "algo=ppo", f"reward.observe_style={str(observe).lower()}", "seed=11"])
+    (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"]
+              if r.data.params["algo.name"] == "ppo" and r.data.params["reward.observe_style"] == str(observe)]
+    history = {k: [m.value for m in sorted(client_for(tmp).get_metric_history(run.info.run_id, k), key=lambda m: m.step)]
+               for k in ("train/style_weight", "train/env_reward", "train/style_reward", "train/total_reward")}
+    assert len(history["train/style_weight"]) == cfg.finetune.total_frames // cfg.finetune.frames_per_batch
+    for env_r, style_r, weight, total in zip(*(history[k] for k in ("train/env_reward", "train/style_reward",
+                                                                   "train/style_weight", "train/total_reward"))):
+        assert total == pytest.approx(env_r + weight * style_r, abs=1e-5)
+    assert max(history["train/style_reward"]) > 0
+    policy = load_checkpoint(result["policy"], "ppo")
+    assert policy["obs_key"] == ("observation_style" if observe else "observation")
+    assert {"eval/style_cos", "eval/base/style_cos", "eval/top2_accuracy"} <= set(run.data.metrics)

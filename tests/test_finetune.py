@@ -181,8 +181,10 @@ def test_observe_style_feeds_the_running_z_hat_to_actor_and_critic_and_evaluates
 
 @pytest.mark.parametrize("observe", [False, True])
 def test_a_ppo_fine_tune_mixes_at_collection_and_is_graded_the_same_way(chain, observe):
-    tmp = chain[0]
+    tmp, sac_cfg, _ = chain
+    before = {s: experts.content_key(sac_cfg, s) for s in STYLES}
     cfg, result = in_store(tmp, ["style=mix_0011", "algo=ppo", f"reward.observe_style={str(observe).lower()}", "seed=11"])
+    assert {s: experts.content_key(cfg, s) for s in STYLES} == before  # the same SAC experts and discriminators
     (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"]
               if r.data.params["algo.name"] == "ppo" and r.data.params["reward.observe_style"] == str(observe)]
     history = {k: [m.value for m in sorted(client_for(tmp).get_metric_history(run.info.run_id, k), key=lambda m: m.step)]

@@ -9,7 +9,9 @@ unshaped env, so the experts can be seen to differ.
 
 from __future__ import annotations
 
+import copy
 import functools
+from pathlib import Path
 
 import torch
 from omegaconf import OmegaConf, open_dict
@@ -21,10 +23,27 @@ from styleshot.envs.hopper import ANGLE, X_VEL, Z, max_episode_steps
 from styleshot.stages import pretrain
 
 CODE_VERSION = "1"
+SAC_CONFIG = Path(__file__).resolve().parents[2] / "conf" / "algo" / "sac.yaml"
+
+
+def with_sac(cfg):
+    """`cfg` with algo=sac: the experts (and so the dataset and discriminators) are SAC fine-tunes
+    of the SAC base policy whatever algorithm the job itself trains (a PPO fine-tune reuses them)."""
+    if cfg.algo.name == "sac":
+        return cfg
+    from styleshot.config import SACConfig
+
+    node = OmegaConf.load(SAC_CONFIG)
+    node.pop("defaults", None)
+    out = copy.deepcopy(cfg)
+    with open_dict(out):
+        out.algo = OmegaConf.merge(OmegaConf.structured(SACConfig), node)
+    return out
 
 
 def expert_cfg(cfg, style: str):
     """The prerequisite config of one expert: SAC, `pipeline.seed`, the expert budget, no warm-up."""
+    cfg = with_sac(cfg)
     ecfg = pretrain.prerequisite_cfg(cfg)
     with open_dict(ecfg):
         ecfg.algo.total_frames = cfg.profile.expert_frames
@@ -35,6 +54,7 @@ def expert_cfg(cfg, style: str):
 
 def content_key(cfg, style: str) -> str:
     ecfg = expert_cfg(cfg, style)
+    cfg = with_sac(cfg)
     sub = {"style": style, "shaping": OmegaConf.to_container(cfg.env.shaping[style]),
            "algo": OmegaConf.to_container(ecfg.algo, resolve=True), "seed": ecfg.seed}
     base = pretrain.content_key(pretrain.prerequisite_cfg(cfg), cfg.pipeline.seed)
@@ -43,7 +63,7 @@ def content_key(cfg, style: str) -> str:
 
 def base_checkpoint(cfg):
     """A loader of the base policy's training state, run at most once (only if an expert is missing)."""
-    return functools.cache(lambda: load_checkpoint(pretrain.ensure(cfg, "checkpoint.pt"), "sac"))
+    return functools.cache(lambda: load_checkpoint(pretrain.ensure(with_sac(cfg), "checkpoint.pt"), "sac"))
 
 
 def ensure(cfg, style: str, base=None):

@@ -80,7 +80,7 @@ def return_bars_png(rows: list[dict], path: Path, title: str) -> Path:
 
     `rows`: [{"label": style, "Original RL": [returns], "Fine-tune RL": [returns]}, ...]."""
     methods = [m for m in rows[0] if m != "label"] if rows else []
-    fig, ax = plt.subplots(figsize=(max(4.5, 1.3 * len(rows) + 2), 3.6))
+    fig, ax = plt.subplots(figsize=(max(5.5, 1.4 * len(rows) + 2), 3.8))
     width = 0.8 / max(len(methods), 1)
     for k, method in enumerate(methods):
         means = [np.mean(r[method]) if r[method] else np.nan for r in rows]

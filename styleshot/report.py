@@ -207,7 +207,7 @@ def return_bars(children, path: Path) -> Path | None:
                 row["Original RL"].append(r.data.metrics["eval/base/return"])
     if not rows:
         return None
-    return return_bars_png(list(rows.values()), path, "episode return per target style (mean ± std over seeds)")
+    return return_bars_png(list(rows.values()), path, "episode return, mean ± std over seeds")
 
 
 def markdown(header: list[str], rows: list[list]) -> str:

@@ -197,3 +197,13 @@ def test_a_ppo_fine_tune_mixes_at_collection_and_is_graded_the_same_way(chain, o
     policy = load_checkpoint(result["policy"], "ppo")
     assert policy["obs_key"] == ("observation_style" if observe else "observation")
     assert {"eval/style_cos", "eval/base/style_cos", "eval/top2_accuracy"} <= set(run.data.metrics)
+
+
+def test_a_fine_tune_repeats_exactly_with_its_seed(chain):
+    tmp = chain[0]
+    _, first = in_store(tmp, ["style=mix_0011", "finetune.total_frames=60", "seed=5"])
+    torch.rand(1000)  # what ran before in the process must not change the fine-tune
+    _, second = in_store(tmp, ["style=mix_0011", "finetune.total_frames=60", "seed=5"])
+    a, b = load_checkpoint(first["policy"])["actor"], load_checkpoint(second["policy"])["actor"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert first["final"] == second["final"]

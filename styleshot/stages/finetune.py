@@ -190,6 +190,7 @@ def run(cfg) -> dict:
         # An actor that observes ẑ needs it at every step, so observe_style scores per step.
         transform = StyleReward(reward_disc.embed, target, cfg.reward.window, cfg.reward.alpha, cfg.reward.kind,
                                 scoring="step" if observer else cfg.reward.scoring, observe=observer is not None)
+        seed_everything(cfg.seed)  # whatever ran before in this process (prerequisites, a sweep) must not matter
         env = make_env(cfg.env, seed=cfg.seed, style_reward=transform)
         eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1, style_reward=observer() if observer else None)
         action_spec = eval_env.action_spec_unbatched

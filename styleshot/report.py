@@ -227,9 +227,10 @@ def log_report_figure(client, parent, children, out: str | None) -> Path | None:
     path = return_bars(children, folder / name)
     if path is None:
         return None
-    staged = Path(tempfile.mkdtemp(prefix="styleshot-report-")) / "returns.png"
-    staged.write_bytes(path.read_bytes())
-    client.log_artifact(parent.info.run_id, str(staged), "report")
+    with tempfile.TemporaryDirectory(prefix="styleshot-report-") as tmp:
+        staged = Path(tmp) / "returns.png"
+        staged.write_bytes(path.read_bytes())
+        client.log_artifact(parent.info.run_id, str(staged), "report")
     return path
 
 

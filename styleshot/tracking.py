@@ -7,7 +7,8 @@
 - Hydra skips `on_multirun_end` when a job fails, so `close_open_sweeps()` also runs from
   `styleshot.run`'s `finally` (and atexit): the parent always ends, FAILED if any child did.
 - Stage outputs are found by a content key (a Merkle hash, tag `styleshot.content_key`) and
-  prerequisites are built once, under a file lock, as top-level runs.
+  prerequisites are built once, under a file lock, as top-level runs; their artifacts are
+  downloaded once into `downloads/` beside the locks (`mlruns/downloads/` for the default store).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import fcntl
 import hashlib
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -353,12 +355,29 @@ def ensure(cfg, stage: str, key: str, artifact: str, build: Callable[[Run | Null
         else:
             say(f"{stage} {key[:8]}: not in the store, building it")
             out_dir = Path(tempfile.mkdtemp(prefix=f"styleshot-{stage}-"))
-            with start_run(cfg, stage, content_key=key, nested_in_sweep=False,
-                           name=f"{stage}-{cfg.env.name}-{key[:8]}") as run:
-                build(run, out_dir)
+            try:
+                with start_run(cfg, stage, content_key=key, nested_in_sweep=False,
+                               name=f"{stage}-{cfg.env.name}-{key[:8]}") as run:
+                    build(run, out_dir)
+            finally:
+                shutil.rmtree(out_dir, ignore_errors=True)  # what matters was logged to the run
             found = _retry(lambda: client.get_run(run.run_id))
-    dst = Path(tempfile.mkdtemp(prefix=f"styleshot-{key[:8]}-"))
-    return Path(_retry(lambda: client.download_artifacts(found.info.run_id, artifact, str(dst))))
+        return cached_artifact(client, cfg.tracking, found.info.run_id, artifact)
+
+
+def cached_artifact(client, tcfg, run_id: str, artifact: str) -> Path:
+    """A local copy of a finished run's `artifact`, downloaded once per store and machine into
+    `downloads/<run id>/` beside the locks (a finished run's artifacts never change), so jobs and
+    sweeps do not leave a copy of every checkpoint behind them."""
+    target = lock_dir(tcfg).parent / "downloads" / run_id / artifact
+    if not target.exists():
+        target.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=".part-", dir=target.parent))
+        try:
+            os.replace(_retry(lambda: client.download_artifacts(run_id, artifact, str(staging))), target)
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)
+    return target
 
 
 # ---------------------------------------------------------------- sweeps

@@ -31,8 +31,16 @@ def test_prerequisite_key_uses_pipeline_seed_not_job_seed():
     assert pretrain.content_key(compose_cfg(["profile=quick"]), 42) != pretrain.content_key(compose_cfg(SMOKE), 42)
 
 
+def build_folders() -> set:
+    import tempfile
+    from pathlib import Path
+
+    return set(Path(tempfile.gettempdir()).glob("styleshot-pretrain-*"))
+
+
 def test_second_identical_request_reuses_the_first_run(in_tmp):
     cfg = compose_cfg(["seed=5", *SMOKE, *store_overrides(in_tmp)])
+    before = build_folders()
     first = pretrain.ensure(cfg)
     client = client_for(in_tmp)
     (run,) = all_runs(client)
@@ -43,6 +51,10 @@ def test_second_identical_request_reuses_the_first_run(in_tmp):
     assert len(all_runs(client)) == 1
     a, b = torch.load(first, weights_only=True), torch.load(second, weights_only=True)
     assert all(torch.equal(a["actor"][k], b["actor"][k]) for k in a["actor"])
+    # One local copy per artifact, in the store's downloads/ folder; the build's own folder is gone.
+    assert first == second == in_tmp / "mlruns" / "downloads" / run.info.run_id / "policy.pt"
+    assert sorted(p.name for p in first.parent.iterdir()) == ["policy.pt"]
+    assert build_folders() == before
 
 
 def test_parallel_requests_build_once(in_tmp):

@@ -84,7 +84,7 @@ def return_bars_png(rows: list[dict], path: Path, title: str) -> Path:
     width = 0.8 / max(len(methods), 1)
     for k, method in enumerate(methods):
         means = [np.mean(r[method]) if r[method] else np.nan for r in rows]
-        stds = [np.std(r[method]) if r[method] else 0.0 for r in rows]
+        stds = [np.std(r[method], ddof=1) if len(r[method]) > 1 else 0.0 for r in rows]  # as the tables
         ax.bar(np.arange(len(rows)) + (k - (len(methods) - 1) / 2) * width, means, width, yerr=stds, capsize=3, label=method)
     ax.set_xticks(range(len(rows)), [r["label"] for r in rows], rotation=20)
     ax.set_ylabel("average episode return")

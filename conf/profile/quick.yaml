@@ -1,5 +1,5 @@
-# A laptop: the whole chain (`make run`) in under 30 minutes on 2 CPU cores: 60k SAC steps of
-# pretraining, 10k per expert, a 22k-step fine-tune; about 122k SAC updates in all.
+# A laptop: the whole chain (`make run`) in about 30 minutes on 2 CPU cores (30 min 14 s measured,
+# install included): 60k SAC steps of pretraining, 10k per expert, a 22k-step fine-tune.
 defaults:
   - profile_schema
   - _self_

@@ -27,7 +27,7 @@ def in_store(tmp, overrides):
 def mix_0011(chain):
     tmp = chain[0]
     cfg, result = in_store(tmp, ["style=mix_0011"])
-    (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params["style.name"] == "mix_0011"]
+    (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params.get("style.name") == "mix_0011"]
     return tmp, cfg, result, run
 
 
@@ -79,7 +79,7 @@ def test_a_demo_round_trip_infers_its_target_and_fine_tunes_toward_it(chain, tmp
                   cwd=tmp_path, module="styleshot.demo")
     assert out.returncode == 0, out.stderr
     dcfg, result = in_store(tmp, ["style=demo", f"style.demo={demo}", "finetune.total_frames=60"])
-    (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params["style.name"] == "demo"]
+    (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params.get("style.name") == "demo"]
     m = run.data.metrics
     z = np.array([m[f"demo/style_vector_{s}"] for s in STYLES])
     assert z.sum() == pytest.approx(1.0, abs=1e-5) and 0 < m["demo/confidence"] <= 1
@@ -186,7 +186,7 @@ def test_a_ppo_fine_tune_mixes_at_collection_and_is_graded_the_same_way(chain, o
     cfg, result = in_store(tmp, ["style=mix_0011", "algo=ppo", f"reward.observe_style={str(observe).lower()}", "seed=11"])
     assert {s: experts.content_key(cfg, s) for s in STYLES} == before  # the same SAC experts and discriminators
     (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"]
-              if r.data.params["algo.name"] == "ppo" and r.data.params["reward.observe_style"] == str(observe)]
+              if r.data.params.get("algo.name") == "ppo" and r.data.params.get("reward.observe_style") == str(observe)]
     history = {k: [m.value for m in sorted(client_for(tmp).get_metric_history(run.info.run_id, k), key=lambda m: m.step)]
                for k in ("train/style_weight", "train/env_reward", "train/style_reward", "train/total_reward")}
     assert len(history["train/style_weight"]) == cfg.finetune.total_frames // cfg.finetune.frames_per_batch

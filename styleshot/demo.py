@@ -91,10 +91,10 @@ def record(policy_path, out, env_cfg, seed: int = 0, style: str | None = None, a
     from styleshot.envs.hopper import max_episode_steps
     from styleshot.algos.common import load_actor
 
-    env = make_env(env_cfg, seed=seed, num_envs=1)
-    actor = load_actor(policy_path, env.action_spec_unbatched, algo)
     if exploration not in ("random", "deterministic"):
         raise StyleshotError(f"--exploration must be random or deterministic, got '{exploration}'.")
+    env = make_env(env_cfg, seed=seed, num_envs=1)
+    actor = load_actor(policy_path, env.action_spec_unbatched, algo)
     torch.manual_seed(seed)
     mode = ExplorationType.RANDOM if exploration == "random" else ExplorationType.DETERMINISTIC
     with set_exploration_type(mode):

@@ -12,7 +12,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 
-def _save(fig, path: Path) -> Path:
+def save_figure(fig, path: Path) -> Path:
+    """Lay out, write at 110 dpi and close `fig`."""
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -58,7 +59,7 @@ def training_rewards_png(history: dict[str, list[tuple[int, float]]], path: Path
     ax_env.set_xlabel("frames")
     ax_env.set_ylabel("env reward per step")
     ax_env.set_title("(b) environment reward")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def style_vector_png(vectors: dict[str, np.ndarray], styles: list[str], path: Path, title: str) -> Path:
@@ -72,7 +73,7 @@ def style_vector_png(vectors: dict[str, np.ndarray], styles: list[str], path: Pa
     ax.set_ylim(0, 1)
     ax.set_title(title)
     ax.legend(fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def return_bars_png(rows: list[dict], path: Path, title: str) -> Path:
@@ -90,4 +91,4 @@ def return_bars_png(rows: list[dict], path: Path, title: str) -> Path:
     ax.set_ylabel("average episode return")
     ax.set_title(title)
     ax.legend(fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)

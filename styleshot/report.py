@@ -71,11 +71,15 @@ def fmt(values: list[float]) -> str:
     return f"{mean:.4g} ± {std:.2g}"
 
 
+def varying_params(children) -> list[str]:
+    """The params (the seeds excluded) whose values differ across `children`, sorted."""
+    keys = sorted({k for r in children for k in r.data.params})
+    return [k for k in keys if k not in SEED_PARAMS and len({r.data.params.get(k) for r in children}) > 1]
+
+
 def sweep_table(children, metrics: list[str] | None = None) -> tuple[list[str], list[list], list[dict]]:
     """(header, markdown rows, csv rows) of children grouped by their varying non-seed params."""
-    keys = sorted({k for r in children for k in r.data.params})
-    varying = [k for k in keys if k not in SEED_PARAMS
-               and len({r.data.params.get(k) for r in children}) > 1]
+    varying = varying_params(children)
     if metrics is None:
         present = {k for r in children for k in r.data.metrics}
         metrics = [m for m in DEFAULT_METRICS if m in present] + sorted(
@@ -126,8 +130,7 @@ def fmt_count(values: list[float]) -> str:
 
 def table1(children, split: str = "test") -> str:
     """Table 1 per group of discriminator runs (mean ± std over seeds), beside the paper's rows."""
-    keys = sorted({k for r in children for k in r.data.params})
-    varying = [k for k in keys if k not in SEED_PARAMS and len({r.data.params.get(k) for r in children}) > 1]
+    varying = varying_params(children)
     groups: dict[tuple, list] = {}
     for r in children:
         if r.info.status == "FINISHED":
@@ -161,8 +164,7 @@ def finetune_table(children) -> str:
     """Fine-tunes per group (mean ± std over seeds) beside the Original-RL control (`eval/base/*`,
     the same seed's base policy under the same grader), the gain's paired-bootstrap 95% CI over
     seeds, and the paper's Table 2 / Table 5 numbers where the group is one of their rows."""
-    keys = sorted({k for r in children for k in r.data.params})
-    varying = [k for k in keys if k not in SEED_PARAMS and len({r.data.params.get(k) for r in children}) > 1]
+    varying = varying_params(children)
     groups: dict[tuple, list] = {}
     for r in children:
         if r.info.status == "FINISHED" and "eval/return" in r.data.metrics:
@@ -194,8 +196,7 @@ def return_bars(children, path: Path) -> Path | None:
     fine-tunes (`eval/return`) over seeds, as a bar chart PNG at `path` (None without finished runs)."""
     from styleshot.plots import return_bars_png
 
-    keys = sorted({k for r in children for k in r.data.params})
-    varying = [k for k in keys if k not in SEED_PARAMS and len({r.data.params.get(k) for r in children}) > 1]
+    varying = varying_params(children)
     rows: dict[str, dict] = {}
     for r in children:
         if r.info.status == "FINISHED" and "eval/return" in r.data.metrics:

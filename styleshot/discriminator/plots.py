@@ -10,14 +10,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from styleshot.plots import save_figure  # noqa: E402
+
 MAX_TSNE_POINTS = 2000
 
-
-def _save(fig, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
 
 
 def confusion_matrix_png(matrix: np.ndarray, styles: list[str], title: str, path: Path) -> Path:
@@ -33,7 +29,7 @@ def confusion_matrix_png(matrix: np.ndarray, styles: list[str], title: str, path
     ax.set_xlabel("predicted")
     ax.set_ylabel("true")
     ax.set_title(title)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def tsne_png(embeddings: np.ndarray, labels: np.ndarray, styles: list[str], seed: int, path: Path) -> Path:
@@ -52,7 +48,7 @@ def tsne_png(embeddings: np.ndarray, labels: np.ndarray, styles: list[str], seed
         ax.scatter(*xy[labels == k].T, s=6, alpha=0.7, label=style)
     ax.legend(markerscale=3)
     ax.set_title("t-SNE of style embeddings (test windows)")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def balls_png(features: np.ndarray, labels: np.ndarray, centers: np.ndarray, radii: np.ndarray,
@@ -77,4 +73,4 @@ def balls_png(features: np.ndarray, labels: np.ndarray, centers: np.ndarray, rad
     ax.autoscale_view()
     ax.legend()
     ax.set_title(f"{len(centers)} granular balls (PCA plane of the train windows)")
-    return _save(fig, path)
+    return save_figure(fig, path)

@@ -53,8 +53,8 @@ def expert_cfg(cfg, style: str):
 
 
 def content_key(cfg, style: str) -> str:
-    ecfg = expert_cfg(cfg, style)
     cfg = with_sac(cfg)
+    ecfg = expert_cfg(cfg, style)
     sub = {"style": style, "shaping": OmegaConf.to_container(cfg.env.shaping[style]),
            "algo": OmegaConf.to_container(ecfg.algo, resolve=True), "seed": ecfg.seed}
     base = pretrain.content_key(pretrain.prerequisite_cfg(cfg), cfg.pipeline.seed)

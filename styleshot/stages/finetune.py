@@ -188,8 +188,8 @@ def run(cfg) -> dict:
         run.log_metrics({f"target/{s}": float(v) for s, v in zip(cfg.env.styles, target)} | target_info, step=0)
         observer = style_observer(cfg, reward_disc, target, cfg.reward.observe_style)
         # An actor that observes ẑ needs it at every step, so observe_style scores per step.
-        transform = StyleReward(reward_disc.embed, target, cfg.reward.window, cfg.reward.alpha, cfg.reward.kind,
-                                scoring="step" if observer else cfg.reward.scoring, observe=observer is not None)
+        transform = observer() if observer else StyleReward(reward_disc.embed, target, cfg.reward.window,
+                                                            cfg.reward.alpha, cfg.reward.kind, scoring=cfg.reward.scoring)
         seed_everything(cfg.seed)  # whatever ran before in this process (prerequisites, a sweep) must not matter
         env = make_env(cfg.env, seed=cfg.seed, style_reward=transform)
         eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1, style_reward=observer() if observer else None)

@@ -207,3 +207,23 @@ def test_a_fine_tune_repeats_exactly_with_its_seed(chain):
     a, b = load_checkpoint(first["policy"])["actor"], load_checkpoint(second["policy"])["actor"]
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert first["final"] == second["final"]
+
+
+def history_of(tmp, run, key):
+    return np.array([m.value for m in sorted(client_for(tmp).get_metric_history(run.info.run_id, key), key=lambda m: m.step)])
+
+
+def test_the_style_reward_rises_over_a_smoke_fine_tune(chain):
+    """A learning test: 3,000 frames toward energy at a constant weight, α = 20 so the style reward
+    outweighs the env's (measured at seed 42: the last fifth's mean style reward is 1.8× the first's;
+    the same run at weight 0 fell to 0.4× — see experiments/RESULTS.md)."""
+    tmp = chain[0]
+    in_store(tmp, ["style=energy", "schedule=constant", "schedule.w=1.0", "reward.alpha=20",
+                   "finetune.total_frames=3000", "seed=42"])
+    (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"]
+              if r.data.params.get("style.name") == "energy" and r.data.params.get("reward.alpha") == "20.0"]
+    style = history_of(tmp, run, "train/style_reward")
+    fifth = len(style) // 5
+    assert style[-fifth:].mean() > 1.3 * style[:fifth].mean()
+    m = run.data.metrics
+    assert m["eval/reward_disc/style_cos"] > m["eval/base/reward_disc/style_cos"] + 0.05  # the policy, not the noise

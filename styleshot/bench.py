@@ -367,9 +367,54 @@ def bench_reward_overhead(cfg, trials: int, frames: int = 2000, discriminator: s
     return result
 
 
+# ------------------------------------------------------------------ overcooked_env
+
+def bench_overcooked_env(cfg, trials: int, steps: int = 2000) -> dict:
+    """The TorchRL-wrapped PettingZoo Overcooked env vs the raw `overcooked` env stepping and
+    computing the package's lossless encoding for both players, on the same random joint actions."""
+    import warnings
+
+    import numpy as np
+    from overcooked import Action, OvercookedEnv
+
+    from styleshot.envs import make_env
+
+    env_cfg = cfg.env if cfg.env.name == "overcooked" else compose(["env=overcooked"]).env
+    actions = torch.as_tensor(np.random.default_rng(0).integers(6, size=(steps, 2)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        env = make_env(env_cfg, seed=0)
+    td = env.reset()
+    mdp = env._env.mdp  # the same MDP, driven directly
+    joint = [tuple(Action.ALL_ACTIONS[a] for a in row) for row in actions.tolist()]
+
+    def ours():
+        nonlocal td
+        t = time.perf_counter()
+        for a in actions:
+            td.set(("player", "action"), a)
+            td = env.step_and_maybe_reset(td)[1]
+        return steps / (time.perf_counter() - t)
+
+    raw = OvercookedEnv.from_mdp(mdp, horizon=int(env_cfg.horizon), info_level=0)
+
+    def baseline():
+        t = time.perf_counter()
+        for ja in joint:
+            if raw.is_done():
+                raw.reset(regen_mdp=False)
+            raw.step(ja)
+            mdp.lossless_state_encoding(raw.state, horizon=raw.horizon)
+        return steps / (time.perf_counter() - t)
+
+    ours(), baseline()  # warm-up: motion planners, caches
+    return interleaved("overcooked_env", ours, baseline, trials, "joint steps/s", layout=env_cfg.layout,
+                       horizon=int(env_cfg.horizon))
+
+
 BENCHES = {"sac_update": bench_sac_update, "collector": bench_collector,
            "discriminator_infer": bench_discriminator_infer, "discriminator_fit": bench_discriminator_fit,
-           "reward_overhead": bench_reward_overhead}
+           "reward_overhead": bench_reward_overhead, "overcooked_env": bench_overcooked_env}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -33,6 +33,17 @@ class HopperEnvConfig:
 
 
 @dataclass
+class OvercookedEnvConfig:
+    name: str = "overcooked"
+    layout: str = "cramped_room"   # any layout the `overcooked` package ships
+    horizon: int = 400
+    styles: List[str] = field(default_factory=lambda: list(OVERCOOKED_STYLES))
+    observation: str = "flat"      # flat: the lossless encoding flattened for an MLP; grid: W x H x 26
+    shaping_factor: float = 1.0    # weight of the package's shaped rewards in the team reward
+    num_envs: int = 1
+
+
+@dataclass
 class SACConfig:
     name: str = "sac"
     total_frames: int = MISSING
@@ -187,6 +198,7 @@ def register_configs() -> None:
     cs = ConfigStore.instance()
     cs.store(name="config_schema", node=Config)
     cs.store(group="env", name="hopper_schema", node=HopperEnvConfig)
+    cs.store(group="env", name="overcooked_schema", node=OvercookedEnvConfig)
     cs.store(group="algo", name="sac_schema", node=SACConfig)
     cs.store(group="algo", name="ppo_schema", node=PPOConfig)
     cs.store(group="style", name="style_schema", node=StyleConfig)

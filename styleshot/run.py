@@ -20,6 +20,7 @@ from styleshot.config import register_configs
 register_configs()
 
 STAGES = ("pretrain", "experts", "collect", "discriminator", "finetune", "evaluate")
+OVERCOOKED_STAGES: tuple[str, ...] = ()  # its env is built; its PPO team, partner styles and fine-tune come next
 
 
 def move_multirun_flag_first(argv: list[str]) -> list[str]:
@@ -54,8 +55,15 @@ def validate(cfg: DictConfig) -> None:
 
     if cfg.stage not in STAGES:
         raise StyleshotError(f"Unknown stage '{cfg.stage}': expected one of {', '.join(STAGES)}.")
+    if cfg.env.name == "overcooked":
+        from styleshot.envs.overcooked import check_settings
+
+        check_settings(cfg.env.layout, cfg.env.horizon, cfg.env.observation)
     if cfg.style.kind in ("mix", "named", "vector"):
         resolve_target(cfg.style, cfg.env.styles)
+    if cfg.env.name == "overcooked" and cfg.stage not in OVERCOOKED_STAGES:
+        raise StyleshotError(f"stage={cfg.stage} does not run on env=overcooked yet: only its PettingZoo env "
+                             "(styleshot.envs.overcooked) is built so far.")
     if cfg.resume and not os.path.isfile(cfg.resume):
         raise StyleshotError(f"Checkpoint '{cfg.resume}' does not exist: expected a checkpoint.pt written by styleshot.")
 

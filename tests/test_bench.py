@@ -43,3 +43,10 @@ def test_reward_overhead_scores_windows_and_reports_its_ratio(scoring):
     assert out["name"] == "reward_overhead" and out["scoring"] == scoring and out["frames_per_batch"] == 20
     assert out["ratio"] == pytest.approx(out["value"] / out["baseline"], rel=1e-2)
     assert out["scored_fraction"] > 0.3  # windows filled, so the styled collector really scored them
+
+
+def test_overcooked_env_bench_times_the_wrapped_env_against_the_raw_game():
+    out = bench.bench_overcooked_env(bench.compose(["profile=smoke"]), trials=3, steps=300)
+    assert out["name"] == "overcooked_env" and out["layout"] == "cramped_room" and out["horizon"] == 400
+    assert out["ratio"] == pytest.approx(out["value"] / out["baseline"], rel=1e-2)
+    assert 0 < out["ratio"] < 1.5  # the wrapped env does the raw game's work and more

@@ -37,7 +37,7 @@ def test_bad_input_is_one_sentence(args, message, tmp_path):
 
 
 @pytest.mark.parametrize("args,message", [
-    (["env=nope"], "error: Unknown env 'nope': expected one of hopper."),
+    (["env=nope"], "error: Unknown env 'nope': expected one of hopper, overcooked."),
     (["algo=nope"], "error: Unknown algo 'nope': expected one of ppo, sac."),
     (["style=nope"], "error: Unknown style 'nope': expected one of cooperative, demo,"),
     (["-m", "algo=sac,nope"], "error: Unknown algo 'nope': expected one of ppo, sac."),

@@ -1,4 +1,4 @@
-"""Environments: Hopper-v5 (MuJoCo, gymnasium) now; Overcooked (PettingZoo) in its own issue."""
+"""Environments: Hopper-v5 (MuJoCo, gymnasium) and Overcooked (PettingZoo over the `overcooked` package)."""
 
 from styleshot.envs.hopper import make_hopper_env
 
@@ -6,8 +6,15 @@ from styleshot.envs.hopper import make_hopper_env
 def make_env(env_cfg, seed: int, num_envs: int | None = None, shaping: str | None = None, style_reward=None):
     """Build the TorchRL env named by `env_cfg.name`, seeded (`shaping`: a style's expert reward;
     `style_reward`: a `StyleReward` transform for fine-tuning)."""
-    if env_cfg.name == "hopper":
-        return make_hopper_env(env_cfg, seed=seed, num_envs=num_envs, shaping=shaping, style_reward=style_reward)
     from styleshot import StyleshotError
 
-    raise StyleshotError(f"Unknown env '{env_cfg.name}': expected hopper.")
+    if env_cfg.name == "hopper":
+        return make_hopper_env(env_cfg, seed=seed, num_envs=num_envs, shaping=shaping, style_reward=style_reward)
+    if env_cfg.name == "overcooked":
+        from styleshot.envs.overcooked import make_overcooked_torchrl
+
+        if (num_envs or 1) > 1 or shaping is not None or style_reward is not None:
+            raise StyleshotError("env=overcooked takes one game per TorchRL env, without shaping or a style reward, for now.")
+        return make_overcooked_torchrl(seed=seed, layout=env_cfg.layout, horizon=env_cfg.horizon,
+                                       shaping_factor=env_cfg.shaping_factor, observation=env_cfg.observation)
+    raise StyleshotError(f"Unknown env '{env_cfg.name}': expected hopper or overcooked.")

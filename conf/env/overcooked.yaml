@@ -1,0 +1,13 @@
+# Overcooked (PettingZoo over the `overcooked` package, paper §4.1): two chefs, player 0 is the one
+# styleshot fine-tunes. `styles` orders the dimensions of every style vector (App. B / C.1).
+defaults:
+  - overcooked_schema
+  - _self_
+
+name: overcooked
+layout: cramped_room        # any layout the package ships (styleshot.envs.overcooked.layouts())
+horizon: 400                # steps per episode (the episode truncates there)
+styles: [selfish, cooperative, enjoyable, efficient]
+observation: flat           # each player's lossless encoding (W x H x 26), flattened; or grid
+shaping_factor: 1.0         # team reward = deliveries (20 each) + this x the package's shaped rewards
+num_envs: 1

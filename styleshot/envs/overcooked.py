@@ -1,0 +1,265 @@
+"""Overcooked as a PettingZoo `ParallelEnv` over the `overcooked` package (paper §4.1, App. B).
+
+The dynamics, layouts, rewards and lossless encoding are the package's (`OvercookedEnv.step`);
+this module only adds the PettingZoo API around them:
+
+- agents `player_0` and `player_1`; `env.agents[i]` is player i; action k is `Action.ALL_ACTIONS[k]`
+  (↑ ↓ → ← stay interact), all six always legal, so there is no action mask;
+- observations: each player's lossless grid encoding (`mdp.lossless_state_encoding`, W×H×26, so
+  5×4×26 on cramped_room), `observation="grid"`, or flattened for an MLP (`"flat"`, the default);
+- rewards: one team reward for both players, the sparse delivery reward (20 a soup) plus
+  `shaping_factor` × the package's shaped rewards of both players (onion in pot 3, dish pickup 3,
+  soup pickup 5); the factor is set, and annealed by the trainer, with `set_shaping_factor`;
+- the episode truncates at `horizon` steps (no terminal states);
+- `info[agent]`, the numbers the style features read, all fixed-shape arrays:
+  position, partner_position, orientation (index of `Direction.ALL_DIRECTIONS`), held and
+  partner_held (index of `HELD`), blocked (a move that left the player where it was),
+  collision (the package's collision rule fired, for both players), events (this player's
+  `EVENT_TYPES` flags this step), sparse_reward and shaped_reward (this player's own).
+
+The package pickles motion planners into its own site-packages folder; `use_planner_cache` is
+the one place that points it at ours (`STYLESHOT_CACHE`, default ~/.cache/styleshot).
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from pathlib import Path
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from styleshot import StyleshotError
+
+AGENTS = ("player_0", "player_1")
+NUM_ACTIONS = 6
+HELD = ("nothing", "onion", "tomato", "dish", "soup")
+
+
+@functools.lru_cache(maxsize=1)
+def layouts() -> tuple[str, ...]:
+    """Every two-chef layout the `overcooked` package ships (four of its test layouts have one or three)."""
+    from overcooked.static import LAYOUTS_DIR
+    from overcooked.utils import read_layout_dict
+
+    names = sorted(p.stem for p in Path(LAYOUTS_DIR).glob("*.layout"))
+    return tuple(n for n in names if sum(c.isdigit() for c in read_layout_dict(n)["grid"]) == 2)
+
+
+def planner_cache() -> Path:
+    return Path(os.environ.get("STYLESHOT_CACHE", Path.home() / ".cache" / "styleshot")) / "overcooked_planners"
+
+
+def use_planner_cache() -> Path:
+    """Point the package's motion-planner pickles at our cache folder (the one patch we make): the
+    planners are written by `overcooked.planning.planners` and read by `overcooked.data.planners`."""
+    import overcooked.data.planners as reader
+    import overcooked.planning.planners as writer
+
+    folder = planner_cache()
+    folder.mkdir(parents=True, exist_ok=True)
+    reader.PLANNERS_DIR = writer.PLANNERS_DIR = str(folder)
+    return folder
+
+
+def event_types() -> list[str]:
+    from overcooked.mdp.overcooked_mdp import EVENT_TYPES
+
+    return list(EVENT_TYPES)
+
+
+def _game(mdp, horizon: int):
+    """The package's `OvercookedEnv` on `mdp`, keeping each step's MDP infos (event flags included),
+    which its `step` otherwise folds into per-episode stats."""
+    from overcooked import OvercookedEnv
+
+    class EventKeepingEnv(OvercookedEnv):
+        def _update_game_stats(self, infos):
+            self.last_mdp_infos = infos
+            super()._update_game_stats(infos)
+
+    return EventKeepingEnv(mdp_generator_fn=lambda *_, **__: mdp, horizon=horizon, info_level=0)
+
+
+def check_settings(layout: str, horizon: int, observation: str = "flat") -> None:
+    """One sentence for an unknown layout, a horizon ≤ 0 or an unknown observation kind."""
+    if layout not in layouts():
+        raise StyleshotError(f"Unknown Overcooked layout '{layout}': expected one of {', '.join(layouts())}.")
+    if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon <= 0:
+        raise StyleshotError(f"env.horizon must be a positive number of steps, got {horizon}.")
+    if observation not in ("flat", "grid"):
+        raise StyleshotError(f"Unknown Overcooked observation '{observation}': expected flat or grid.")
+
+
+class OvercookedParallelEnv(ParallelEnv):
+    """Two chefs on one `overcooked` layout, as a PettingZoo parallel env (see the module doc)."""
+
+    metadata = {"name": "styleshot_overcooked_v0", "render_modes": [], "is_parallelizable": True}
+
+    def __init__(self, layout: str = "cramped_room", horizon: int = 400, shaping_factor: float = 1.0,
+                 observation: str = "flat", old_dynamics: bool = False):
+        from overcooked import OvercookedGridworld
+
+        check_settings(layout, horizon, observation)
+        use_planner_cache()
+        self.layout, self.horizon, self.observation = layout, int(horizon), observation
+        self.mdp = OvercookedGridworld.from_layout_name(layout, old_dynamics=old_dynamics)
+        self.base_env = _game(self.mdp, self.horizon)
+        self.shaping_factor = float(shaping_factor)
+        self.possible_agents = list(AGENTS)
+        self.agents: list[str] = []
+        self.events = event_types()
+        grid = tuple(int(n) for n in self.mdp.lossless_state_encoding_shape)
+        self._obs_shape = grid if observation == "grid" else (int(np.prod(grid)),)
+
+    @functools.lru_cache(maxsize=None)
+    def observation_space(self, agent):
+        return spaces.Box(0.0, np.inf, shape=self._obs_shape, dtype=np.float32)
+
+    @functools.lru_cache(maxsize=None)
+    def action_space(self, agent):
+        return spaces.Discrete(NUM_ACTIONS)
+
+    def set_shaping_factor(self, factor: float) -> None:
+        self.shaping_factor = float(factor)
+
+    @property
+    def game_state(self):
+        """The package's `OvercookedState` now."""
+        return self.base_env.state
+
+    def _observations(self) -> dict:
+        encodings = self.mdp.lossless_state_encoding(self.base_env.state, horizon=self.horizon)
+        return {agent: np.asarray(enc, dtype=np.float32).reshape(self._obs_shape)
+                for agent, enc in zip(self.possible_agents, encodings)}
+
+    def _infos(self, joint_action=None, before=None, mdp_infos=None) -> dict:
+        """`info` per agent after a reset, or after `joint_action` took state `before` to the current one."""
+        from overcooked.mdp.actions import Direction
+
+        state = self.base_env.state
+        positions = state.player_positions
+        held = [HELD.index(p.held_object.name) if p.held_object is not None else 0 for p in state.players]
+        blocked, collision = [0.0, 0.0], 0.0
+        events = np.zeros((2, len(self.events)), dtype=np.float32)
+        sparse, shaped = [0.0, 0.0], [0.0, 0.0]
+        if joint_action is not None:
+            old_positions = before.player_positions
+            intended = tuple(self.mdp._move_if_direction(p.position, p.orientation, a)[0]
+                             for p, a in zip(before.players, joint_action))  # the package's move, before collisions
+            collision = float(self.mdp.is_transition_collision(old_positions, intended))
+            blocked = [float(a in Direction.ALL_DIRECTIONS and new == old)
+                       for a, old, new in zip(joint_action, old_positions, positions)]
+            flags = mdp_infos["event_infos"]
+            events = np.array([flags[name] for name in self.events], dtype=np.float32).T
+            sparse, shaped = mdp_infos["sparse_reward_by_agent"], mdp_infos["shaped_reward_by_agent"]
+        infos = {}
+        for i, agent in enumerate(self.possible_agents):
+            infos[agent] = {
+                "position": np.asarray(positions[i], dtype=np.float32),
+                "partner_position": np.asarray(positions[1 - i], dtype=np.float32),
+                "orientation": np.float32(Direction.ALL_DIRECTIONS.index(state.players[i].orientation)),
+                "held": np.float32(held[i]),
+                "partner_held": np.float32(held[1 - i]),
+                "blocked": np.float32(blocked[i]),
+                "collision": np.float32(collision),
+                "events": events[i],
+                "sparse_reward": np.float32(sparse[i]),
+                "shaped_reward": np.float32(shaped[i]),
+            }
+        return infos
+
+    def reset(self, seed=None, options=None):
+        """The layout's standard start state (Overcooked is deterministic; `seed` changes nothing)."""
+        self.base_env.reset(regen_mdp=False)
+        self.agents = list(self.possible_agents)
+        return self._observations(), self._infos()
+
+    def joint_action(self, actions: dict) -> tuple:
+        """The package's joint action for `{agent: index}`; anything but an integer 0-5 is refused."""
+        from overcooked import Action
+
+        joint = []
+        for agent in self.possible_agents:
+            a = actions.get(agent) if isinstance(actions, dict) else None
+            value = np.asarray(a).item() if a is not None and np.asarray(a).size == 1 else a
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or not 0 <= value < NUM_ACTIONS:
+                raise StyleshotError(f"The Overcooked action of {agent} must be an integer in 0-5, got {a!r}.")
+            joint.append(Action.ALL_ACTIONS[int(value)])
+        return tuple(joint)
+
+    def step(self, actions: dict):
+        if not self.agents:
+            raise StyleshotError("This Overcooked episode is over (or was never reset): call reset() before step().")
+        joint = self.joint_action(actions)
+        before = self.base_env.state
+        _, sparse, done, info = self.base_env.step(joint)
+        team = float(sparse) + self.shaping_factor * float(sum(info["shaped_r_by_agent"]))
+        observations, infos = self._observations(), self._infos(joint, before, self.base_env.last_mdp_infos)
+        rewards = {agent: team for agent in self.agents}
+        terminations = {agent: False for agent in self.agents}
+        truncations = {agent: bool(done) for agent in self.agents}
+        if done:
+            self.agents = []
+        return observations, rewards, terminations, truncations, infos
+
+    def render(self):
+        return None
+
+    def close(self):
+        pass
+
+
+def _team_wrapper_class():
+    """`TeamPettingZooWrapper`, built on first use so importing this module does not import TorchRL."""
+    import torch
+    from tensordict import TensorDict
+    from torchrl.envs import PettingZooWrapper
+
+    class TeamPettingZooWrapper(PettingZooWrapper):
+        """TorchRL's `PettingZooWrapper` for a parallel env whose agents all act at every step and
+        end together (Overcooked): the same specs and keys, filled by stacking each key's arrays
+        once per step rather than per agent and per key (TorchRL's generic loop costs 6× the game)."""
+
+        def _group(self, agents, observations, infos, extra: dict) -> TensorDict:
+            info = {key: torch.from_numpy(np.stack([infos[a][key] for a in agents]).astype(np.float32, copy=False))
+                    for key in infos[agents[0]]}
+            return TensorDict({"observation": torch.from_numpy(np.stack([observations[a] for a in agents])),
+                               "info": TensorDict(info, batch_size=[len(agents)]), **extra},
+                              batch_size=[len(agents)])
+
+        def _reset(self, tensordict=None, **kwargs):
+            observations, infos = self._env.reset(**kwargs)
+            n = {group: len(agents) for group, agents in self.group_map.items()}
+            false = {group: torch.zeros(n[group], 1, dtype=torch.bool) for group in n}
+            out = {group: self._group(agents, observations, infos, {"done": false[group], "terminated": false[group],
+                                                                   "truncated": false[group]})
+                   for group, agents in self.group_map.items()}
+            no = torch.zeros(1, dtype=torch.bool)
+            return TensorDict({**out, "done": no, "terminated": no.clone(), "truncated": no.clone()}, batch_size=[])
+
+        def _step(self, tensordict):
+            actions = {}
+            for group, agents in self.group_map.items():
+                actions.update(zip(agents, tensordict.get((group, "action")).tolist()))
+            observations, rewards, terminations, truncations, infos = self._env.step(actions)
+            out = {}
+            for group, agents in self.group_map.items():
+                term = torch.tensor([[terminations[a]] for a in agents])
+                trunc = torch.tensor([[truncations[a]] for a in agents])
+                out[group] = self._group(agents, observations, infos, {
+                    "reward": torch.tensor([[rewards[a]] for a in agents], dtype=torch.float32),
+                    "terminated": term, "truncated": trunc, "done": term | trunc})
+            term, trunc = any(terminations.values()), any(truncations.values())
+            return TensorDict({**out, "terminated": torch.tensor([term]), "truncated": torch.tensor([trunc]),
+                               "done": torch.tensor([term or trunc])}, batch_size=[])
+
+    return TeamPettingZooWrapper
+
+
+def make_overcooked_torchrl(seed: int | None = None, **env_kwargs):
+    """The TorchRL env over `OvercookedParallelEnv(**env_kwargs)`: one group `player` of both agents,
+    categorical actions, `("player", "info", key)` for every info key."""
+    return _team_wrapper_class()(OvercookedParallelEnv(**env_kwargs), categorical_actions=True, seed=seed)

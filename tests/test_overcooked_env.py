@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from styleshot import StyleshotError
-from styleshot.envs.overcooked import AGENTS, HELD, OvercookedParallelEnv, event_types, layouts, make_overcooked_torchrl
+from styleshot.envs.overcooked import (AGENTS, FIELD, HELD, RECORD_FIELDS, OvercookedParallelEnv, event_types, layouts,
+                                       make_overcooked_torchrl, record_fields)
 
 N, S, E, W, STAY, INTERACT = range(6)
 
@@ -35,7 +36,7 @@ def one_soup_by_player_0():
     plan += [W, S, S, INTERACT, N, E, N]  # a dish, back facing the pot
     for a in plan:
         yield a
-    while (yield INTERACT)["held"] != HELD.index("soup"):
+    while (yield INTERACT)["held"] != HELD.index("soup"):  # told player 0's record fields
         pass
     for a in [S, E, S, INTERACT]:  # to the serving window, deliver
         yield a
@@ -53,8 +54,10 @@ def step_both(env, raw_mdp, raw, actions):
         assert np.array_equal(obs[agent], np.asarray(enc, dtype=np.float32).reshape(-1))
         assert rewards[agent] == pytest.approx(sparse + 0.5 * sum(raw_info["shaped_r_by_agent"]))
         assert trunc[agent] == done and term[agent] is False
-    assert [infos[a]["sparse_reward"] for a in AGENTS] == list(raw_info["sparse_r_by_agent"])
-    return sparse, infos, done
+    fields = {a: record_fields(infos[a]["record"]) for a in AGENTS}
+    assert [fields[a]["sparse_reward"] for a in AGENTS] == list(raw_info["sparse_r_by_agent"])
+    assert [fields[a]["shaped_reward"] for a in AGENTS] == list(raw_info["shaped_r_by_agent"])
+    return sparse, fields, done
 
 
 @pytest.mark.parametrize("layout", ["cramped_room", "coordination_ring", "forced_coordination"])
@@ -84,12 +87,14 @@ def test_a_scripted_soup_is_delivered_identically_and_its_events_reported():
             break
     assert total == 20  # one soup, delivered by player 0
     last = seen[-1]
-    assert last["events"][events.index("soup_delivery")] == 1 and last["sparse_reward"] == 20
-    assert sum(i["events"][events.index("potting_onion")] for i in seen) == 3
+    assert last["event_soup_delivery"] == 1 and last["sparse_reward"] == 20
+    assert sum(i["event_soup_delivery"] for i in seen) == 1 and sum(i["event_potting_onion"] for i in seen) == 3
+    assert sum(i["event_dish_pickup"] for i in seen) == 1 and sum(i["event_soup_pickup"] for i in seen) == 1
     assert seen[1]["blocked"] == 1 and seen[0]["blocked"] == 0  # walked into the onion dispenser; moved
     assert seen[2]["held"] == HELD.index("onion") and last["held"] == HELD.index("nothing")
     assert all(i["collision"] == 0 for i in seen)
-    assert list(seen[0]["position"]) == [1, 1] and list(seen[0]["partner_position"]) == [3, 1]
+    assert (seen[0]["x"], seen[0]["y"], seen[0]["partner_x"], seen[0]["partner_y"]) == (1, 1, 3, 1)
+    assert len(RECORD_FIELDS) == 11 + len(events)
 
 
 def test_a_collision_is_reported_for_both_players_and_blocks_both():
@@ -97,8 +102,9 @@ def test_a_collision_is_reported_for_both_players_and_blocks_both():
     env.reset()
     env.step({"player_0": N, "player_1": W})  # p0 (1,2) -> (1,1); p1 (3,1) -> (2,1)
     _, _, _, _, infos = env.step({"player_0": E, "player_1": W})  # they would swap places: both stay
-    assert all(infos[a]["collision"] == 1 and infos[a]["blocked"] == 1 for a in AGENTS)
-    assert list(infos["player_0"]["position"]) == [1, 1] and list(infos["player_1"]["position"]) == [2, 1]
+    f = {a: record_fields(infos[a]["record"]) for a in AGENTS}
+    assert all(f[a]["collision"] == 1 and f[a]["blocked"] == 1 for a in AGENTS)
+    assert (f["player_0"]["x"], f["player_0"]["y"], f["player_1"]["x"], f["player_1"]["y"]) == (1, 1, 2, 1)
 
 
 def test_it_passes_the_pettingzoo_parallel_api_test():
@@ -124,9 +130,10 @@ def test_the_torchrl_env_passes_check_env_specs_and_carries_the_info():
     done = rollout["next", "done"].squeeze(-1)
     assert done.nonzero().flatten().tolist() == [29]  # the horizon, then an automatic reset
     assert torch.equal(rollout["next", "player", "reward"][:, 0], rollout["next", "player", "reward"][:, 1])  # one team reward
-    info = rollout["next", "player", "info"]
-    assert info["events"].shape == (40, 2, len(event_types())) and info["position"].shape == (40, 2, 2)
-    assert torch.equal(info["partner_position"][:, 0], info["position"][:, 1])
+    record = rollout["next", "player", "info", "record"]
+    assert record.shape == (40, 2, len(RECORD_FIELDS)) and list(rollout["next", "player", "info"].keys()) == ["record"]
+    xy, partner_xy = [FIELD["x"], FIELD["y"]], [FIELD["partner_x"], FIELD["partner_y"]]
+    assert torch.equal(record[:, 0, partner_xy], record[:, 1, xy])
 
 
 def test_motion_planners_are_cached_in_our_folder_not_in_site_packages(tmp_path):

@@ -11,11 +11,13 @@ this module only adds the PettingZoo API around them:
   `shaping_factor` × the package's shaped rewards of both players (onion in pot 3, dish pickup 3,
   soup pickup 5); the factor is set, and annealed by the trainer, with `set_shaping_factor`;
 - the episode truncates at `horizon` steps (no terminal states);
-- `info[agent]`, the numbers the style features read, all fixed-shape arrays:
-  position, partner_position, orientation (index of `Direction.ALL_DIRECTIONS`), held and
-  partner_held (index of `HELD`), blocked (a move that left the player where it was),
-  collision (the package's collision rule fired, for both players), events (this player's
-  `EVENT_TYPES` flags this step), sparse_reward and shaped_reward (this player's own).
+- `info[agent]["record"]`, one float32 vector of what the style features read, its columns named
+  by `RECORD_FIELDS` (`record_fields(record)` gives them by name): x, y and partner_x, partner_y,
+  orientation (index of `Direction.ALL_DIRECTIONS`), held and partner_held (index of `HELD`),
+  blocked (a move that left the player where it was), collision (the package's collision rule
+  fired, for both players), sparse_reward and shaped_reward (this player's own), then one
+  `event_<name>` flag per `EVENT_TYPES` entry (soup_delivery, potting_onion, ...) for this step.
+  One vector, not a dict of keys, so TorchRL writes one tensor per step.
 
 The package pickles motion planners into its own site-packages folder; `use_planner_cache` is
 the one place that points it at ours (`STYLESHOT_CACHE`, default ~/.cache/styleshot).
@@ -70,6 +72,17 @@ def event_types() -> list[str]:
     return list(EVENT_TYPES)
 
 
+RECORD_STATE = ("x", "y", "partner_x", "partner_y", "orientation", "held", "partner_held", "blocked",
+                "collision", "sparse_reward", "shaped_reward")
+RECORD_FIELDS: tuple[str, ...] = RECORD_STATE + tuple(f"event_{e}" for e in event_types())
+FIELD = {name: i for i, name in enumerate(RECORD_FIELDS)}  # column of each field in a record
+
+
+def record_fields(record) -> dict:
+    """A record's columns by name (the last axis of `record` is the record)."""
+    return {name: record[..., i] for i, name in enumerate(RECORD_FIELDS)}
+
+
 def _game(mdp, horizon: int):
     """The package's `OvercookedEnv` on `mdp`, keeping each step's MDP infos (event flags included),
     which its `step` otherwise folds into per-episode stats."""
@@ -111,6 +124,7 @@ class OvercookedParallelEnv(ParallelEnv):
         self.possible_agents = list(AGENTS)
         self.agents: list[str] = []
         self.events = event_types()
+        assert len(RECORD_FIELDS) == len(RECORD_STATE) + len(self.events)
         grid = tuple(int(n) for n in self.mdp.lossless_state_encoding_shape)
         self._obs_shape = grid if observation == "grid" else (int(np.prod(grid)),)
 
@@ -157,18 +171,9 @@ class OvercookedParallelEnv(ParallelEnv):
             sparse, shaped = mdp_infos["sparse_reward_by_agent"], mdp_infos["shaped_reward_by_agent"]
         infos = {}
         for i, agent in enumerate(self.possible_agents):
-            infos[agent] = {
-                "position": np.asarray(positions[i], dtype=np.float32),
-                "partner_position": np.asarray(positions[1 - i], dtype=np.float32),
-                "orientation": np.float32(Direction.ALL_DIRECTIONS.index(state.players[i].orientation)),
-                "held": np.float32(held[i]),
-                "partner_held": np.float32(held[1 - i]),
-                "blocked": np.float32(blocked[i]),
-                "collision": np.float32(collision),
-                "events": events[i],
-                "sparse_reward": np.float32(sparse[i]),
-                "shaped_reward": np.float32(shaped[i]),
-            }
+            state_part = (*positions[i], *positions[1 - i], Direction.ALL_DIRECTIONS.index(state.players[i].orientation),
+                          held[i], held[1 - i], blocked[i], collision, sparse[i], shaped[i])
+            infos[agent] = {"record": np.concatenate([np.asarray(state_part, dtype=np.float32), events[i]])}
         return infos
 
     def reset(self, seed=None, options=None):

@@ -1,4 +1,4 @@
-"""Segment features for the Hopper style discriminator, written once in torch.
+"""Segment features for the style discriminator (Hopper and Overcooked), written once in torch.
 
 The same code serves the offline dataset (windows cut from recorded trajectories) and the online
 reward (one window per env, many envs at once), so everything is batched over windows and every
@@ -10,6 +10,8 @@ z velocity, torso angular velocity, thigh/leg/foot angular velocities. Actions: 
 """
 
 from __future__ import annotations
+
+import functools
 
 import torch
 from torch import Tensor
@@ -108,6 +110,66 @@ def hopper_features(obs: Tensor, act: Tensor) -> Tensor:
         spectral.flatten(start_dim=1),
     ], dim=-1)
     assert out.shape[-1] == HOPPER_FEATURE_DIM
+    return out
+
+
+# ------------------------------------------------------------------ Overcooked
+
+@functools.lru_cache(maxsize=1)
+def overcooked_feature_names() -> tuple[str, ...]:
+    """The columns of `overcooked_features` (a function: the event names come from the `overcooked`
+    package, which Hopper runs need not import)."""
+    from styleshot.envs.overcooked import HELD, event_types
+
+    names = [f"act_{a}" for a in ("up", "down", "right", "left", "stay", "interact")]
+    names += ["idle_ratio", "moved_ratio", "blocked_rate", "collision_rate"]
+    names += ["partner_dist_mean", "partner_dist_std", "partner_dist_min", "partner_dist_max"]
+    names += [f"held_{h}" for h in HELD]
+    names += ["sparse_reward_rate", "shaped_reward_rate"] + [f"event_{e}_rate" for e in event_types()]
+    return tuple(names)
+
+
+def overcooked_features(records: Tensor, act: Tensor) -> Tensor:
+    """Features [B, F] (float32) of the controlled player's windows: records [B, L, len(RECORD_FIELDS)]
+    (its `info["record"]` at each step, styleshot.envs.overcooked) and actions [B, L] or [B, L, 1]
+    (indices 0-5).
+
+    Action-type histogram; idle (nothing about the player changed: place, facing, what it holds)
+    and moved ratios; blocked-move and collision rates; Manhattan distance to the partner (mean,
+    std, min, max); the share of steps holding each object; reward and task-event rates.
+    """
+    from styleshot.envs.overcooked import FIELD, HELD, RECORD_FIELDS, RECORD_STATE
+
+    if not isinstance(records, Tensor) or records.ndim != 3 or records.shape[-1] != len(RECORD_FIELDS):
+        shape = list(records.shape) if isinstance(records, Tensor) else type(records).__name__
+        raise ValueError(f"Overcooked records must have shape [batch, window, {len(RECORD_FIELDS)}], got {shape}.")
+    act = act.reshape(act.shape[0], act.shape[1]) if isinstance(act, Tensor) and act.ndim == 3 else act
+    if not isinstance(act, Tensor) or act.shape != records.shape[:2]:
+        raise ValueError(f"Overcooked actions must have shape [batch, window] matching the records {list(records.shape[:2])}.")
+    if records.shape[1] < 2:
+        raise ValueError(f"The window must have at least 2 steps, got {records.shape[1]}.")
+    if not torch.isfinite(records).all():
+        raise ValueError("records contain NaN or inf values.")
+    rec = records.to(torch.float32)
+    col = lambda name: rec[..., FIELD[name]]  # noqa: E731
+    actions = act.long().clamp(0, 5)
+    histogram = torch.nn.functional.one_hot(actions, 6).float().mean(dim=1)
+    where = rec[..., [FIELD["x"], FIELD["y"]]]
+    self_state = rec[..., [FIELD["x"], FIELD["y"], FIELD["orientation"], FIELD["held"]]]
+    idle = (self_state.diff(dim=1).abs().sum(-1) == 0).float().mean(dim=1)
+    moved = (where.diff(dim=1).abs().sum(-1) > 0).float().mean(dim=1)
+    dist = (where - rec[..., [FIELD["partner_x"], FIELD["partner_y"]]]).abs().sum(-1)
+    held = torch.nn.functional.one_hot(col("held").long().clamp(0, len(HELD) - 1), len(HELD)).float().mean(dim=1)
+    events = rec[..., len(RECORD_STATE):].mean(dim=1)
+    out = torch.cat([
+        histogram,
+        torch.stack([idle, moved, col("blocked").mean(1), col("collision").mean(1),
+                     dist.mean(1), dist.std(1, correction=0), dist.amin(1), dist.amax(1)], dim=-1),
+        held,
+        torch.stack([col("sparse_reward").mean(1), col("shaped_reward").mean(1)], dim=-1),
+        events,
+    ], dim=-1)
+    assert out.shape[-1] == len(overcooked_feature_names())
     return out
 
 

@@ -45,3 +45,49 @@ def test_the_bias_is_a_parameter():
 def test_an_unknown_partner_style_gets_one_sentence():
     with pytest.raises(StyleshotError, match=r"^Unknown Overcooked partner style 'smooth': expected one of selfish, cooperative, enjoyable, efficient\.$"):
         make_style_agent("smooth", OvercookedParallelEnv())
+
+
+def style_windows(style: str, seed: int = 0, window: int = 40):
+    import torch
+
+    from styleshot.features import sliding_windows
+
+    env = OvercookedParallelEnv()
+    out = play_episode(env, [make_style_agent(style, env, 0, seed).act, make_style_agent("efficient", env, 1, seed + 1).act])
+    records, actions = torch.as_tensor(out["records"]), torch.as_tensor(out["actions"]).unsqueeze(-1)
+    return sliding_windows(records, window, 20), sliding_windows(actions, window, 20)
+
+
+def test_overcooked_features_tell_the_styles_apart():
+    import torch
+
+    from styleshot.features import overcooked_feature_names, overcooked_features
+
+    names = overcooked_feature_names()
+    col = {n: i for i, n in enumerate(names)}
+    feats = {s: overcooked_features(*style_windows(s)) for s in STYLE_BIASES}
+    assert all(f.shape == (19, len(names)) and torch.isfinite(f).all() for f in feats.values())
+    assert len(set(names)) == len(names)
+    mean = {s: f.mean(0) for s, f in feats.items()}
+    assert mean["selfish"][col["collision_rate"]] > 2 * max(mean[s][col["collision_rate"]] for s in ("cooperative", "efficient"))
+    assert mean["enjoyable"][col["shaped_reward_rate"]] < mean["efficient"][col["shaped_reward_rate"]] / 4  # gets little done
+    assert mean["cooperative"][col["act_stay"]] > 1.3 * mean["efficient"][col["act_stay"]]  # waits for its partner
+    assert mean["efficient"][col["event_soup_delivery_rate"]] > 2 * mean["enjoyable"][col["event_soup_delivery_rate"]]
+
+
+def test_overcooked_features_of_a_hand_built_window():
+    import torch
+
+    from styleshot.envs.overcooked import FIELD, RECORD_FIELDS
+    from styleshot.features import overcooked_feature_names, overcooked_features
+
+    rec = torch.zeros(1, 10, len(RECORD_FIELDS))
+    rec[..., FIELD["partner_x"]] = 3.0  # the partner 3 tiles away, the player never moves
+    rec[0, 4, FIELD["blocked"]] = 1.0
+    rec[0, 9, FIELD["event_soup_delivery"]] = 1.0
+    f = dict(zip(overcooked_feature_names(), overcooked_features(rec, torch.full((1, 10), STAY))[0].tolist()))
+    assert f["act_stay"] == 1 and f["idle_ratio"] == 1 and f["moved_ratio"] == 0 and f["blocked_rate"] == pytest.approx(0.1)
+    assert f["partner_dist_mean"] == 3 and f["partner_dist_std"] == 0 and f["held_nothing"] == 1
+    assert f["event_soup_delivery_rate"] == pytest.approx(0.1)
+    with pytest.raises(ValueError, match=r"^Overcooked records must have shape \[batch, window, 36\]"):
+        overcooked_features(rec[..., :11], torch.zeros(1, 10))

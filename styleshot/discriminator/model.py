@@ -21,10 +21,13 @@ from torch import Tensor
 from styleshot import StyleshotError
 from styleshot.atomic import atomic_path
 from styleshot.discriminator.baselines import DISCRIMINATORS
-from styleshot.features import HOPPER_FEATURE_NAMES, Standardizer, hopper_features
+from styleshot.features import (HOPPER_FEATURE_NAMES, Standardizer, hopper_features, overcooked_feature_names,
+                                overcooked_features)
 
-FEATURES: dict[str, tuple[Callable[[Tensor, Tensor], Tensor], list[str]]] = {
-    "hopper": (hopper_features, HOPPER_FEATURE_NAMES),
+# env -> (window features, a function giving their column names)
+FEATURES: dict[str, tuple[Callable[[Tensor, Tensor], Tensor], Callable[[], Any]]] = {
+    "hopper": (hopper_features, lambda: HOPPER_FEATURE_NAMES),
+    "overcooked": (overcooked_features, overcooked_feature_names),
 }
 MODEL_FILE, META_FILE = "model.skops", "meta.json"
 
@@ -72,7 +75,7 @@ class StyleDiscriminator:
         directory.mkdir(parents=True, exist_ok=True)
         self.estimator.save(directory / MODEL_FILE)
         meta = {**self.meta, "env": self.env, "styles": list(self.styles), "window": self.window,
-                "name": self.name, "feature_names": FEATURES[self.env][1],
+                "name": self.name, "feature_names": list(FEATURES[self.env][1]()),
                 "standardizer": {"mean": self.standardizer.mean.tolist(), "std": self.standardizer.std.tolist(),
                                  "eps": self.standardizer.eps}}
         with atomic_path(directory / META_FILE) as tmp:

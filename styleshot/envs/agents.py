@@ -170,22 +170,27 @@ def make_style_agent(style: str, env, player: int = 0, seed: int = 0) -> RuleAge
 
 
 def play_episode(env, policies) -> dict:
-    """One episode with `policies[i]()` → player i's action; per-player stats of what happened."""
+    """One episode with `policies[i]()` → player i's action: per-player stats of what happened, and
+    player 0's trajectory (`records` [T, len(RECORD_FIELDS)], `actions` [T]) for the style features."""
     from styleshot.envs.overcooked import FIELD
 
     env.reset()
     soups, idle, collisions, steps = [0, 0], [0, 0], 0, 0
+    records, taken = [], []
     while env.agents:
         actions = {agent: policy() for agent, policy in zip(env.possible_agents, policies)}
         before = env.game_state
         _, _, _, _, infos = env.step(actions)
+        records.append(infos["player_0"]["record"])
+        taken.append(actions["player_0"])
         after = env.game_state
         steps += 1
         collisions += int(infos["player_0"]["record"][FIELD["collision"]])
         for i, agent in enumerate(env.possible_agents):
             soups[i] += int(infos[agent]["record"][FIELD["event_soup_delivery"]])
             idle[i] += int(before.players[i] == after.players[i])
-    return {"soups": soups, "idle_ratio": [n / steps for n in idle], "collisions": collisions, "steps": steps}
+    return {"soups": soups, "idle_ratio": [n / steps for n in idle], "collisions": collisions, "steps": steps,
+            "records": np.stack(records), "actions": np.asarray(taken, dtype=np.int64)}
 
 
 def style_report(layout: str = "cramped_room", episodes: int = 3, horizon: int = 400, seed: int = 0,

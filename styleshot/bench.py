@@ -372,20 +372,17 @@ def bench_reward_overhead(cfg, trials: int, frames: int = 2000, discriminator: s
 def bench_overcooked_env(cfg, trials: int, steps: int = 2000) -> dict:
     """The TorchRL-wrapped PettingZoo Overcooked env vs the raw `overcooked` env stepping and
     computing the package's lossless encoding for both players, on the same random joint actions."""
-    import warnings
-
     import numpy as np
     from overcooked import Action, OvercookedEnv
 
     from styleshot.envs import make_env
+    from styleshot.envs.overcooked import pettingzoo_env
 
     env_cfg = cfg.env if cfg.env.name == "overcooked" else compose(["env=overcooked"]).env
     actions = torch.as_tensor(np.random.default_rng(0).integers(6, size=(steps, 2)))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        env = make_env(env_cfg, seed=0)
+    env = make_env(env_cfg, seed=0)
     td = env.reset()
-    mdp = env._env.mdp  # the same MDP, driven directly
+    mdp = pettingzoo_env(env).mdp  # the same MDP, driven directly
     joint = [tuple(Action.ALL_ACTIONS[a] for a in row) for row in actions.tolist()]
 
     def ours():

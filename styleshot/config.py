@@ -73,6 +73,11 @@ class PPOConfig:
     hidden_sizes: List[int] = field(default_factory=lambda: [64, 64])
     max_grad_norm: Optional[float] = 0.5
     anneal_lr: bool = False
+    # Multi-agent envs (Overcooked): one network for all agents or one each; a critic that sees every
+    # agent's observation (MAPPO) or its own (IPPO); frames over which shaped rewards fade to 0.
+    share_params: bool = True
+    centralised_critic: bool = True
+    shaping_anneal_frames: Optional[int] = None
     loss: Any = MISSING
     value_estimator: Any = MISSING
     optim: Any = MISSING

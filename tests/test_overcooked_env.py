@@ -179,13 +179,14 @@ def test_env_overcooked_composes_into_the_torchrl_env():
     env = make_env(cfg.env, seed=0)
     td = env.rollout(25)
     assert td["next", "done"][-1].item() and td["player", "observation"].shape == (25, 2, 5 * 5 * 26)
+    assert td["next", "step_count"][-1].item() == 25 and td["next", "player", "episode_reward"].shape == (25, 2, 1)
 
 
 @pytest.mark.parametrize("overrides, message", [
     (["env.layout=cramped_kitchen"], "Unknown Overcooked layout 'cramped_kitchen': expected one of"),
     (["env.horizon=0"], "env.horizon must be a positive number of steps, got 0."),
     (["style=smooth"], "Unknown style 'smooth' for this env: expected one of selfish, cooperative, enjoyable, efficient."),
-    (["stage=pretrain", "algo=ppo"], "stage=pretrain does not run on env=overcooked yet"),
+    (["stage=collect", "algo=ppo"], "stage=collect does not run on env=overcooked yet"),
 ])
 def test_bad_overcooked_runs_get_one_sentence_before_anything_runs(tmp_path, overrides, message):
     from conftest import compose_cfg, store_overrides

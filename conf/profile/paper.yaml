@@ -7,6 +7,7 @@ name: paper
 budget:
   sac: {total_frames: 1000000, frames_per_batch: 1000, init_random_frames: 5000}
   ppo: {total_frames: 1000000, frames_per_batch: 2048}
+  overcooked_ppo: {total_frames: 5000000, frames_per_batch: 12000}
 expert_frames: 200000       # per Hopper style, warm-started from the base policy
 trajectories_per_style: 200   # stage=collect: expert rollouts per style in the dataset
 finetune:                # stage=finetune (an iteration is one collector batch)

@@ -8,6 +8,7 @@ name: quick
 budget:
   sac: {total_frames: 60000, frames_per_batch: 1000, init_random_frames: 5000}
   ppo: {total_frames: 200000, frames_per_batch: 2048}
+  overcooked_ppo: {total_frames: 600000, frames_per_batch: 4000}
 expert_frames: 10000       # per Hopper style, warm-started from the base policy
 trajectories_per_style: 50   # stage=collect: expert rollouts per style in the dataset
 finetune:                # stage=finetune (an iteration is one collector batch)

@@ -88,24 +88,28 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def episode_metrics(batch: TensorDictBase, prefix: str = "train") -> dict:
-    """Mean return and length of the episodes that ended inside a collected batch."""
+def episode_metrics(batch: TensorDictBase, prefix: str = "train", group: str | None = None) -> dict:
+    """Mean return and length of the episodes that ended inside a collected batch (`group`: a
+    multi-agent env's group, whose per-agent team returns are averaged over its agents)."""
     done = batch["next", "done"].squeeze(-1)
     if not done.any():
         return {}
-    returns = batch["next", "episode_reward"].squeeze(-1)[done]
+    key = ("next", "episode_reward") if group is None else ("next", group, "episode_reward")
+    returns = batch[key].reshape(*batch.shape, -1).mean(-1)[done]
     lengths = batch["next", "step_count"].squeeze(-1)[done].float()
     return {f"{prefix}/episode_return": returns.mean().item(), f"{prefix}/episode_length": lengths.mean().item()}
 
 
 @torch.no_grad()
-def evaluate_policy(actor, env, episodes: int, max_steps: int, prefix: str = "eval") -> dict:
-    """Deterministic rollouts: mean/std of the return and the mean episode length (`prefix/...`)."""
+def evaluate_policy(actor, env, episodes: int, max_steps: int, prefix: str = "eval", group: str | None = None) -> dict:
+    """Deterministic rollouts: mean/std of the return and the mean episode length (`prefix/...`);
+    in a multi-agent `group`, the team return (per-agent rewards averaged over the agents)."""
     returns, lengths = [], []
+    key = ("next", "reward") if group is None else ("next", group, "reward")
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(episodes):
             td = env.rollout(max_steps, actor, break_when_any_done=True, auto_cast_to_device=True)
-            returns.append(td["next", "reward"].sum().item())
+            returns.append(td[key].reshape(*td.shape, -1).mean(-1).sum().item())
             lengths.append(td.shape[-1])
     return {
         f"{prefix}/return": float(np.mean(returns)),
@@ -115,10 +119,10 @@ def evaluate_policy(actor, env, episodes: int, max_steps: int, prefix: str = "ev
 
 
 def finish_training(cfg, actor, eval_env, tracker, frames: int, metrics: dict, out_dir: Path,
-                    obs_dim: int, act_dim: int, prefix: str = "eval") -> dict:
+                    obs_dim: int, act_dim: int, prefix: str = "eval", group: str | None = None) -> dict:
     """After a training loop: the final deterministic evaluation (logged as `prefix/return`, ...)
     and the policy file later stages load."""
-    final = evaluate_policy(actor, eval_env, cfg.profile.eval_episodes, max_episode_steps(cfg.env), prefix)
+    final = evaluate_policy(actor, eval_env, cfg.profile.eval_episodes, max_episode_steps(cfg.env), prefix, group)
     tracker.log_metrics(final, step=frames)
     policy_path = atomic_torch_save(policy_state(actor, cfg.algo, obs_dim, act_dim), out_dir / "policy.pt")
     return {"actor": actor, "frames": frames, "metrics": {**metrics, **final},

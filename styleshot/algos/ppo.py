@@ -41,6 +41,42 @@ def make_ppo(algo_cfg, env, obs_key: str = "observation"):
     return actor, critic, loss, advantage, optim
 
 
+def team_group(env) -> str | None:
+    """The agent group of a multi-agent env (its action key is (group, "action")); None for one agent."""
+    key = env.action_key
+    return key[0] if isinstance(key, tuple) else None
+
+
+def make_team_ppo(algo_cfg, env, group: str):
+    """The multi-agent branch of `make_ppo` (MAPPO/IPPO): a categorical policy and a critic, each a
+    `MultiAgentMLP` over the agents of `group`, shared or per agent (`algo.share_params`); the critic
+    sees every agent's observation when `algo.centralised_critic`."""
+    from tensordict.nn import TensorDictModule
+    from torch.distributions import Categorical
+    from torchrl.modules import MultiAgentMLP
+
+    n_agents = len(env.group_map[group])
+    obs_dim = env.observation_spec[group, "observation"].shape[-1]
+    n_actions = env.full_action_spec[group, "action"].space.n
+    nets = dict(n_agent_inputs=obs_dim, n_agents=n_agents, share_params=algo_cfg.share_params,
+                num_cells=list(algo_cfg.hidden_sizes), activation_class=nn.Tanh)
+    policy = TensorDictModule(MultiAgentMLP(n_agent_outputs=n_actions, centralised=False, **nets),
+                              in_keys=[(group, "observation")], out_keys=[(group, "logits")])
+    actor = ProbabilisticActor(policy, spec=env.full_action_spec_unbatched, in_keys=[(group, "logits")],
+                               out_keys=[(group, "action")], distribution_class=Categorical, return_log_prob=True,
+                               log_prob_key=(group, "sample_log_prob"))
+    critic = ValueOperator(MultiAgentMLP(n_agent_outputs=1, centralised=algo_cfg.centralised_critic, **nets),
+                           in_keys=[(group, "observation")], out_keys=[(group, "state_value")])
+    keys = {"reward": (group, "reward"), "done": (group, "done"), "terminated": (group, "terminated"),
+            "value": (group, "state_value"), "advantage": (group, "advantage"), "value_target": (group, "value_target")}
+    loss = instantiate(algo_cfg.loss)(actor_network=actor, critic_network=critic)
+    loss.set_keys(action=(group, "action"), sample_log_prob=(group, "sample_log_prob"), **keys)
+    advantage = instantiate(algo_cfg.value_estimator)(value_network=critic)
+    advantage.set_keys(**keys)
+    optim = instantiate(algo_cfg.optim)(loss.parameters())
+    return actor, critic, loss, advantage, optim
+
+
 def ppo_losses(loss_td) -> torch.Tensor:
     return sum(v for k, v in loss_td.items() if k.startswith("loss_"))
 
@@ -58,7 +94,12 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
     # deterministic view.
     eval_prefix = "eval" if style is None else "eval/deterministic"
     obs_key = style.obs_key if style is not None else "observation"
-    actor, critic, loss, advantage, optim = make_ppo(algo, env, obs_key)
+    team = team_group(env)  # a multi-agent env's group of agents (Overcooked), or None
+    if team is None:
+        actor, critic, loss, advantage, optim = make_ppo(algo, env, obs_key)
+    else:
+        actor, critic, loss, advantage, optim = make_team_ppo(algo, env, team)
+        obs_key = (team, "observation")
     frames, batches = 0, 0
     if init_state is not None:
         load_init_state(loss, init_state, env, obs_key)
@@ -68,7 +109,7 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
         frames, batches = resume_state["frames"], resume_state["batches"]
         torch.set_rng_state(resume_state["torch_rng"])
     obs_dim = env.observation_spec[obs_key].shape[-1]
-    act_dim = actor.spec["action"].shape[-1]
+    act_dim = actor.spec["action"].shape[-1] if team is None else env.full_action_spec[team, "action"].space.n
     ckpt_path = out_dir / "checkpoint.pt"
     base_lr = [g["lr"] for g in optim.param_groups]
     total_batches = max(1, -(-algo.total_frames // algo.frames_per_batch))
@@ -91,7 +132,17 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
         for batch in collector:
             frames += batch.numel()
             batches += 1
-            metrics = episode_metrics(batch)
+            metrics = episode_metrics(batch, group=team)
+            if team is not None:
+                from styleshot.envs.overcooked import team_task_metrics
+
+                metrics.update(team_task_metrics(batch, max_episode_steps(cfg.env)))
+            if algo.shaping_anneal_frames:  # Overcooked: shaped rewards fade out over training
+                from styleshot.envs.overcooked import set_shaping_factor
+
+                factor = cfg.env.shaping_factor * max(0.0, 1.0 - frames / algo.shaping_anneal_frames)
+                set_shaping_factor(env, factor)
+                metrics["train/shaping_factor"] = factor
             if style is not None:
                 metrics.update(style.start_iteration(batches, batch))
             if algo.anneal_lr:
@@ -118,7 +169,7 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
             metrics["train/fps"] = (frames - start_frames) / (time.perf_counter() - start)
             if next_eval is not None and frames >= next_eval and frames < algo.total_frames:
                 metrics.update(evaluate_policy(actor, eval_env, cfg.profile.eval_episodes, max_episode_steps(cfg.env),
-                                               eval_prefix))
+                                               eval_prefix, team))
                 next_eval += eval_every
             tracker.log_metrics(metrics, step=frames)
             bar.update(batch.numel())
@@ -127,4 +178,4 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
         bar.close()
         collector.shutdown()
     save_checkpoint()
-    return finish_training(cfg, actor, eval_env, tracker, frames, metrics, out_dir, obs_dim, act_dim, eval_prefix)
+    return finish_training(cfg, actor, eval_env, tracker, frames, metrics, out_dir, obs_dim, act_dim, eval_prefix, team)

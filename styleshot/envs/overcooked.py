@@ -36,6 +36,7 @@ from pettingzoo import ParallelEnv
 from styleshot import StyleshotError
 
 AGENTS = ("player_0", "player_1")
+GROUP = "player"  # TorchRL's group of both agents (PettingZooWrapper groups "player_<i>" as "player")
 NUM_ACTIONS = 6
 HELD = ("nothing", "onion", "tomato", "dish", "soup")
 
@@ -266,5 +267,33 @@ def _team_wrapper_class():
 
 def make_overcooked_torchrl(seed: int | None = None, **env_kwargs):
     """The TorchRL env over `OvercookedParallelEnv(**env_kwargs)`: one group `player` of both agents,
-    categorical actions, `("player", "info", key)` for every info key."""
-    return _team_wrapper_class()(OvercookedParallelEnv(**env_kwargs), categorical_actions=True, seed=seed)
+    categorical actions, `("player", "info", "record")`, a root `step_count` and the team's
+    `("player", "episode_reward")`."""
+    import warnings
+
+    from torchrl.envs import Compose, RewardSum, StepCounter, TransformedEnv
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="PettingZoo in TorchRL is tested")  # 1.27 works; checked by our tests
+        base = _team_wrapper_class()(OvercookedParallelEnv(**env_kwargs), categorical_actions=True, seed=seed)
+    return TransformedEnv(base, Compose(StepCounter(), RewardSum(in_keys=[(GROUP, "reward")],
+                                                                  out_keys=[(GROUP, "episode_reward")])))
+
+
+def team_task_metrics(batch, horizon: int, prefix: str = "train") -> dict:
+    """Per-episode rates of a collected batch, whatever the shaping factor: the team's delivery
+    reward (20 a soup of the order) and the package's unscaled shaped reward."""
+    record = batch["next", GROUP, "info", "record"]  # [..., n_agents, len(RECORD_FIELDS)]
+    per_step = lambda name: record[..., FIELD[name]].sum(-1).float().mean().item() * horizon  # noqa: E731
+    return {f"{prefix}/delivery_reward_per_episode": per_step("sparse_reward"),
+            f"{prefix}/shaped_reward_per_episode": per_step("shaped_reward")}
+
+
+def pettingzoo_env(env) -> OvercookedParallelEnv:
+    """The `OvercookedParallelEnv` inside a TorchRL env made by `make_overcooked_torchrl`."""
+    return env.base_env._env
+
+
+def set_shaping_factor(env, factor: float) -> None:
+    """Set the shaped-reward factor of the game inside a TorchRL Overcooked env."""
+    pettingzoo_env(env).set_shaping_factor(factor)

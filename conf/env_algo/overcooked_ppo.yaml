@@ -1,0 +1,21 @@
+# @package _global_
+# PPO on Overcooked (MAPPO: a shared categorical policy for both chefs and a centralised critic),
+# with Overcooked-AI's usual choices: lr 1e-3, GAE lambda 0.98, an entropy bonus, and shaped rewards
+# that fade out linearly over training so the team ends up optimising deliveries alone.
+algo:
+  total_frames: ${profile.budget.overcooked_ppo.total_frames}
+  frames_per_batch: ${profile.budget.overcooked_ppo.frames_per_batch}
+  epochs: 8
+  minibatch_size: 800
+  hidden_sizes: [64, 64]
+  share_params: true
+  centralised_critic: true
+  shaping_anneal_frames: ${algo.total_frames}
+  anneal_lr: false
+  loss:
+    entropy_coeff: 0.01
+    normalize_advantage_exclude_dims: [-2]   # statistics per agent
+  value_estimator:
+    lmbda: 0.98
+  optim:
+    lr: 1.0e-3

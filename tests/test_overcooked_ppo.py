@@ -1,0 +1,55 @@
+"""stage=pretrain env=overcooked algo=ppo: the multi-agent branch of the PPO loop, at smoke budgets."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import SMOKE, client_for, compose_cfg, runs_by_stage, store_overrides
+from styleshot.algos.common import load_checkpoint
+from styleshot.run import dispatch
+
+
+def pretrain(tmp, overrides):
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp)
+        mp.setenv("STYLESHOT_LAUNCH_DIR", str(tmp))
+        mp.setenv("STYLESHOT_CACHE", str(tmp / "cache"))
+        cfg = compose_cfg(["stage=pretrain", "env=overcooked", "algo=ppo", *SMOKE, *store_overrides(tmp), *overrides])
+        result = dispatch(cfg)
+    (run,) = runs_by_stage(client_for(tmp))["pretrain"]
+    history = lambda key: np.array([m.value for m in sorted(client_for(tmp).get_metric_history(run.info.run_id, key),  # noqa: E731
+                                                            key=lambda m: m.step)])
+    return cfg, result, run, history
+
+
+def test_the_team_learns_to_earn_shaped_reward(tmp_path):
+    """16,000 frames of 100-step episodes at a constant shaping factor (measured: the shaped reward
+    per episode goes from 2.5 in the first quarter of training to 4.7 in the last)."""
+    cfg, result, run, history = pretrain(tmp_path, ["env.horizon=100", "algo.shaping_anneal_frames=null",
+                                                    "algo.total_frames=16000"])
+    shaped = history("train/shaped_reward_per_episode")
+    quarter = len(shaped) // 4
+    assert len(shaped) == 20 and shaped[-quarter:].mean() > 1.4 * shaped[:quarter].mean()
+    assert "train/shaping_factor" not in run.data.metrics
+    policy = load_checkpoint(result["policy"], "ppo")
+    assert policy["obs_dim"] == 5 * 4 * 26 and policy["act_dim"] == 6
+    assert {"eval/return", "train/episode_return", "train/delivery_reward_per_episode"} <= set(run.data.metrics)
+
+
+def test_per_agent_parameters_and_the_shaping_anneal(tmp_path):
+    cfg, result, run, history = pretrain(tmp_path, ["algo.share_params=false", "algo.centralised_critic=false",
+                                                    "algo.total_frames=1600"])
+    assert history("train/shaping_factor").tolist() == pytest.approx([0.5, 0.0])  # linear to 0 over training
+    actor = load_checkpoint(result["policy"], "ppo")["actor"]
+    weights = [v for k, v in actor.items() if k.endswith("weight")]
+    assert weights and all(w.shape[0] == 2 for w in weights)  # one set of weights per chef
+    assert not torch.equal(weights[0][0], weights[0][1])
+
+
+def test_overcooked_needs_ppo():
+    from styleshot import StyleshotError
+
+    with pytest.raises(StyleshotError, match=r"^env=overcooked trains with algo=ppo \(a team of discrete-action agents\), not algo=sac\.$"):
+        dispatch(compose_cfg(["stage=pretrain", "env=overcooked", "algo=sac", *SMOKE]))

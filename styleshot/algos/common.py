@@ -42,8 +42,11 @@ def make_tanh_gaussian_actor(obs_dim: int, action_spec, hidden_sizes, activation
 
 def policy_state(actor, algo_cfg, obs_dim: int, act_dim: int) -> dict:
     """What later stages load: the actor's weights, the shapes to rebuild it and the key it reads."""
-    return {"kind": "policy", "algo": algo_cfg.name, "actor": actor.state_dict(), "obs_dim": obs_dim,
-            "act_dim": act_dim, "hidden_sizes": list(algo_cfg.hidden_sizes), "obs_key": actor_obs_key(actor)}
+    state = {"kind": "policy", "algo": algo_cfg.name, "actor": actor.state_dict(), "obs_dim": obs_dim,
+             "act_dim": act_dim, "hidden_sizes": list(algo_cfg.hidden_sizes), "obs_key": actor_obs_key(actor)}
+    if isinstance(state["obs_key"], tuple):  # a multi-agent team's policy: (group, "observation")
+        state["share_params"] = bool(algo_cfg.share_params)
+    return state
 
 
 def actor_obs_key(actor) -> str:

@@ -47,26 +47,53 @@ def team_group(env) -> str | None:
     return key[0] if isinstance(key, tuple) else None
 
 
+def make_team_actor(obs_dim: int, n_actions: int, n_agents: int, group: str, hidden_sizes, share_params: bool,
+                    action_spec) -> ProbabilisticActor:
+    """A categorical policy for every agent of `group`: one `MultiAgentMLP`, shared or per agent."""
+    from tensordict.nn import TensorDictModule
+    from torch.distributions import Categorical
+    from torchrl.modules import MultiAgentMLP
+
+    net = MultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=n_actions, n_agents=n_agents, centralised=False,
+                        share_params=share_params, num_cells=list(hidden_sizes), activation_class=nn.Tanh)
+    policy = TensorDictModule(net, in_keys=[(group, "observation")], out_keys=[(group, "logits")])
+    return ProbabilisticActor(policy, spec=action_spec, in_keys=[(group, "logits")], out_keys=[(group, "action")],
+                              distribution_class=Categorical, return_log_prob=True,
+                              log_prob_key=(group, "sample_log_prob"))
+
+
+def load_team_actor(policy_path, env):
+    """The team policy saved by a multi-agent PPO run, for the TorchRL env `env`."""
+    from styleshot.algos.common import load_checkpoint
+
+    state = load_checkpoint(policy_path, "ppo")
+    state = state["policy"] if state["kind"] == "train_state" else state
+    group = team_group(env)
+    if group is None or not isinstance(state["obs_key"], tuple):
+        from styleshot import StyleshotError
+
+        raise StyleshotError(f"'{policy_path}' is not a team policy for this multi-agent env.")
+    actor = make_team_actor(state["obs_dim"], state["act_dim"], len(env.group_map[group]), group,
+                            state["hidden_sizes"], state["share_params"], env.full_action_spec_unbatched)
+    actor.load_state_dict(state["actor"])
+    return actor
+
+
 def make_team_ppo(algo_cfg, env, group: str):
     """The multi-agent branch of `make_ppo` (MAPPO/IPPO): a categorical policy and a critic, each a
     `MultiAgentMLP` over the agents of `group`, shared or per agent (`algo.share_params`); the critic
     sees every agent's observation when `algo.centralised_critic`."""
-    from tensordict.nn import TensorDictModule
-    from torch.distributions import Categorical
     from torchrl.modules import MultiAgentMLP
 
     n_agents = len(env.group_map[group])
     obs_dim = env.observation_spec[group, "observation"].shape[-1]
     n_actions = env.full_action_spec[group, "action"].space.n
-    nets = dict(n_agent_inputs=obs_dim, n_agents=n_agents, share_params=algo_cfg.share_params,
-                num_cells=list(algo_cfg.hidden_sizes), activation_class=nn.Tanh)
-    policy = TensorDictModule(MultiAgentMLP(n_agent_outputs=n_actions, centralised=False, **nets),
-                              in_keys=[(group, "observation")], out_keys=[(group, "logits")])
-    actor = ProbabilisticActor(policy, spec=env.full_action_spec_unbatched, in_keys=[(group, "logits")],
-                               out_keys=[(group, "action")], distribution_class=Categorical, return_log_prob=True,
-                               log_prob_key=(group, "sample_log_prob"))
-    critic = ValueOperator(MultiAgentMLP(n_agent_outputs=1, centralised=algo_cfg.centralised_critic, **nets),
-                           in_keys=[(group, "observation")], out_keys=[(group, "state_value")])
+    actor = make_team_actor(obs_dim, n_actions, n_agents, group, algo_cfg.hidden_sizes, algo_cfg.share_params,
+                            env.full_action_spec_unbatched)
+    critic_net = MultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=1, n_agents=n_agents,
+                               centralised=algo_cfg.centralised_critic, share_params=algo_cfg.share_params,
+                               num_cells=list(algo_cfg.hidden_sizes), activation_class=nn.Tanh)
+    critic = ValueOperator(critic_net, in_keys=[(group, "observation")], out_keys=[(group, "state_value")])
     keys = {"reward": (group, "reward"), "done": (group, "done"), "terminated": (group, "terminated"),
             "value": (group, "state_value"), "advantage": (group, "advantage"), "value_target": (group, "value_target")}
     loss = instantiate(algo_cfg.loss)(actor_network=actor, critic_network=critic)

@@ -1,5 +1,9 @@
 """Stage `collect`: the experts' rollouts in one HDF5 trajectory file (paper App. B).
 
+Overcooked: each rule-based partner style (styleshot.envs.agents) plays player 0 beside the base
+PPO team's player 1 (sampled), the same partner the fine-tune uses; a trajectory holds player 0's
+`info["record"]` per step as its observations and its action index as its action.
+
 Each Hopper expert (found or built through its content key) plays
 `profile.trajectories_per_style` episodes on the unshaped env, sampling its actions from its
 stochastic policy (ExplorationType.RANDOM): deterministic rollouts of one policy differ only by
@@ -21,7 +25,7 @@ from styleshot.algos.common import load_actor, seed_everything
 from styleshot.data import Trajectory, read_dataset, write_dataset
 from styleshot.envs import make_env
 from styleshot.envs.hopper import max_episode_steps
-from styleshot.stages import experts
+from styleshot.stages import experts, pretrain
 
 CODE_VERSION = "1"
 ARTIFACT = "dataset.h5"
@@ -29,6 +33,8 @@ SEED_OFFSET = 20_000  # collection envs are seeded away from training (seed) and
 
 
 def content_key(cfg) -> str:
+    if cfg.env.name == "overcooked":
+        return overcooked_content_key(cfg)
     env = OmegaConf.to_container(cfg.env, resolve=True)
     env.pop("shaping", None)  # already in the experts' keys
     sub = {"env": env, "trajectories_per_style": cfg.profile.trajectories_per_style,
@@ -58,13 +64,69 @@ def rollouts(policy_path, env_cfg, episodes: int, seed: int, style: str) -> list
     return out
 
 
+def overcooked_content_key(cfg) -> str:
+    from dataclasses import asdict
+
+    from styleshot.envs.agents import STYLE_BIASES
+
+    pre = pretrain.prerequisite_cfg(cfg)
+    sub = {"env": OmegaConf.to_container(cfg.env, resolve=True),
+           "trajectories_per_style": cfg.profile.trajectories_per_style,
+           "agents": {style: asdict(STYLE_BIASES[style]) for style in cfg.env.styles},
+           "partner": "base team, player 1, sampled", "seed": cfg.pipeline.seed}
+    return tracking.content_key("collect", sub, [pretrain.content_key(pre, pre.seed)], CODE_VERSION, cfg.profile.name)
+
+
+@torch.no_grad()
+def partner_rollouts(env_cfg, team_policy, style: str, episodes: int, seed: int) -> list[Trajectory]:
+    """`episodes` games of the rule agent `style` as player 0 beside the base team's player 1."""
+    from tensordict import TensorDict
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from styleshot.algos.ppo import load_team_actor
+    from styleshot.envs.agents import make_style_agent
+    from styleshot.envs.overcooked import AGENTS, GROUP, pettingzoo_env
+
+    seed_everything(seed)
+    torchrl_env = make_env(env_cfg, seed=seed)
+    mate, game = load_team_actor(team_policy, torchrl_env), pettingzoo_env(torchrl_env)
+    agent = make_style_agent(style, game, player=0, seed=seed)
+    out = []
+    with set_exploration_type(ExplorationType.RANDOM):
+        for _ in range(episodes):
+            obs, _ = game.reset()
+            records, actions, rewards = [], [], []
+            while game.agents:
+                team_obs = torch.as_tensor(np.stack([obs[a] for a in AGENTS]))
+                mate_action = int(mate(TensorDict({GROUP: TensorDict({"observation": team_obs}, [2])}, []))[GROUP, "action"][1])
+                action = agent.act()
+                obs, reward, _, _, info = game.step({AGENTS[0]: action, AGENTS[1]: mate_action})
+                records.append(info[AGENTS[0]]["record"])
+                actions.append(action)
+                rewards.append(reward[AGENTS[0]])
+            steps = len(records)
+            out.append(Trajectory(observations=np.stack(records), actions=np.asarray(actions, np.float32)[:, None],
+                                  rewards=np.asarray(rewards, np.float32), terminated=np.zeros(steps, bool),
+                                  truncated=np.arange(steps) == steps - 1, style=style))
+    torchrl_env.close()
+    return out
+
+
 def build(cfg, run, out_dir: Path) -> Path:
-    """Ensure every expert, roll each out, write the file atomically and log it."""
-    base, trajectories = experts.base_checkpoint(cfg), []
-    for k, style in enumerate(cfg.env.styles):
-        policy = experts.ensure(cfg, style, base)
-        trajectories += rollouts(policy, cfg.env, cfg.profile.trajectories_per_style,
-                                 cfg.pipeline.seed + SEED_OFFSET + 1000 * k, style)
+    """Ensure every expert (Hopper) or the base team (Overcooked), roll each style out, write the
+    file atomically and log it."""
+    trajectories = []
+    if cfg.env.name == "overcooked":
+        team = pretrain.ensure(cfg)
+        for k, style in enumerate(cfg.env.styles):
+            trajectories += partner_rollouts(cfg.env, team, style, cfg.profile.trajectories_per_style,
+                                             cfg.pipeline.seed + SEED_OFFSET + 1000 * k)
+    else:
+        base = experts.base_checkpoint(cfg)
+        for k, style in enumerate(cfg.env.styles):
+            policy = experts.ensure(cfg, style, base)
+            trajectories += rollouts(policy, cfg.env, cfg.profile.trajectories_per_style,
+                                     cfg.pipeline.seed + SEED_OFFSET + 1000 * k, style)
     log_summary(run, summary(trajectories, list(cfg.env.styles)))
     path = write_dataset(out_dir / ARTIFACT, trajectories, cfg.env.name, list(cfg.env.styles), content_key(cfg))
     run.log_artifact(path)
@@ -73,8 +135,6 @@ def build(cfg, run, out_dir: Path) -> Path:
 
 def ensure(cfg) -> Path:
     """The trajectory file of `cfg`'s experts: reused by content key, collected if missing."""
-    if cfg.env.name != "hopper":
-        raise StyleshotError(f"stage=collect rolls out the Hopper experts; env={cfg.env.name} has no collector yet.")
     return tracking.ensure(cfg, "collect", content_key(cfg), ARTIFACT, lambda run, out_dir: build(cfg, run, out_dir))
 
 
@@ -95,7 +155,7 @@ def log_summary(run, stats: dict) -> None:
 
 def run(cfg) -> dict:
     """The `stage=collect` job: ensure the dataset, log where it is and what it holds."""
-    if cfg.algo.name != "sac":
+    if cfg.env.name == "hopper" and cfg.algo.name != "sac":
         raise StyleshotError(f"stage=collect rolls out the SAC experts: use algo=sac, not algo={cfg.algo.name}.")
     path = ensure(cfg)
     data = read_dataset(path)

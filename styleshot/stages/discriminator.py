@@ -159,7 +159,7 @@ def ensure(cfg, seed: int | None = None, fit_on: str = "train") -> StyleDiscrimi
 
 def run(cfg) -> dict:
     """The `stage=discriminator` job: fit `discriminator.name` with the job's seed and log its report."""
-    if cfg.algo.name != "sac":
+    if cfg.env.name == "hopper" and cfg.algo.name != "sac":
         raise StyleshotError(f"stage=discriminator needs the SAC experts' dataset: use algo=sac, not algo={cfg.algo.name}.")
     dataset_path = collect.ensure(cfg)
     with tracking.start_run(cfg, "discriminator", content_key=content_key(cfg, cfg.seed)) as run:

@@ -1,0 +1,47 @@
+"""The Overcooked chain at smoke: base PPO team → the four partner styles' dataset → discriminator."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import SMOKE, client_for, compose_cfg, runs_by_stage, store_overrides
+from styleshot.data import read_dataset
+from styleshot.envs.overcooked import FIELD, RECORD_FIELDS
+from styleshot.run import dispatch
+
+STYLES = ["selfish", "cooperative", "enjoyable", "efficient"]
+
+
+@pytest.fixture(scope="module")
+def chain(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("overcooked")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp)
+        mp.setenv("STYLESHOT_LAUNCH_DIR", str(tmp))
+        mp.setenv("STYLESHOT_CACHE", str(tmp / "cache"))
+        cfg = compose_cfg(["stage=discriminator", "env=overcooked", "algo=ppo", *SMOKE, "env.horizon=100",
+                           *store_overrides(tmp)])
+        dispatch(cfg)
+    return tmp, cfg, runs_by_stage(client_for(tmp))
+
+
+def test_the_dataset_holds_player_0s_records_for_each_partner_style(chain):
+    tmp, cfg, runs = chain
+    (collect,) = runs["collect"]
+    path = client_for(tmp).download_artifacts(collect.info.run_id, "dataset.h5", str(tmp))
+    data = read_dataset(path, env="overcooked", styles=STYLES)
+    assert data.obs_dim == len(RECORD_FIELDS) and data.act_dim == 1
+    assert np.bincount(data.labels).tolist() == [cfg.profile.trajectories_per_style] * 4
+    assert all(len(t) == 100 and t.truncated[-1] and not t.truncated[:-1].any() for t in data.trajectories)
+    actions = np.concatenate([t.actions[:, 0] for t in data.trajectories])
+    assert set(np.unique(actions)) <= set(range(6)) and len(np.unique(actions)) == 6
+    partner = np.concatenate([t.observations[:, [FIELD["partner_x"], FIELD["partner_y"]]] for t in data.trajectories])
+    assert len(np.unique(partner, axis=0)) > 2  # the base team's player 1 moves about
+
+
+def test_the_discriminator_tells_the_partner_styles_apart_well_above_chance(chain):
+    _, _, runs = chain
+    (disc,) = [r for r in runs["discriminator"] if r.data.metrics.get("test/macro_f1") is not None][:1]
+    assert disc.data.metrics["test/macro_f1"] > 0.5  # chance is 0.25 (measured: 0.72)
+    assert disc.data.metrics["train/accuracy"] > 0.8

@@ -53,3 +53,14 @@ def test_overcooked_needs_ppo():
 
     with pytest.raises(StyleshotError, match=r"^env=overcooked trains with algo=ppo \(a team of discrete-action agents\), not algo=sac\.$"):
         dispatch(compose_cfg(["stage=pretrain", "env=overcooked", "algo=sac", *SMOKE]))
+
+
+def test_env_algo_picks_the_overcooked_ppo_settings_and_leaves_hopper_alone():
+    team = compose_cfg(["env=overcooked", "algo=ppo", "profile=quick"])
+    assert team.algo.total_frames == team.profile.budget.overcooked_ppo.total_frames == 600_000
+    assert team.algo.optim.lr == 1e-3 and team.algo.shaping_anneal_frames == 600_000 and team.algo.share_params
+    hopper = compose_cfg(["env=hopper", "algo=ppo", "profile=quick"])
+    assert hopper.algo.total_frames == hopper.profile.budget.ppo.total_frames and hopper.algo.optim.lr == 3e-4
+    assert hopper.algo.shaping_anneal_frames is None
+    override = compose_cfg(["env=overcooked", "algo=ppo", "algo.optim.lr=5e-4"])  # the command line still wins
+    assert override.algo.optim.lr == 5e-4

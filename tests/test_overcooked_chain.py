@@ -21,7 +21,7 @@ def chain(tmp_path_factory):
         mp.setenv("STYLESHOT_LAUNCH_DIR", str(tmp))
         mp.setenv("STYLESHOT_CACHE", str(tmp / "cache"))
         cfg = compose_cfg(["stage=discriminator", "env=overcooked", "algo=ppo", *SMOKE, "env.horizon=100",
-                           *store_overrides(tmp)])
+                           "algo.total_frames=1600", "profile.trajectories_per_style=12", *store_overrides(tmp)])
         dispatch(cfg)
     return tmp, cfg, runs_by_stage(client_for(tmp))
 
@@ -43,5 +43,5 @@ def test_the_dataset_holds_player_0s_records_for_each_partner_style(chain):
 def test_the_discriminator_tells_the_partner_styles_apart_well_above_chance(chain):
     _, _, runs = chain
     (disc,) = [r for r in runs["discriminator"] if r.data.metrics.get("test/macro_f1") is not None][:1]
-    assert disc.data.metrics["test/macro_f1"] > 0.5  # chance is 0.25 (measured: 0.72)
+    assert disc.data.metrics["test/macro_f1"] > 0.5  # chance is 0.25 (measured: 0.80)
     assert disc.data.metrics["train/accuracy"] > 0.8

@@ -56,12 +56,18 @@ class StyleReward(Transform):
     `observe=True` (reward.observe_style, step scoring only) also writes `observation_style`, the
     observation followed by the running ẑ of the window that ends at the last action (zeros until it
     fills), for an actor and critic that see the style so far.
+
+    `in_keys` name the (observation, action) pair the features read. A multi-agent env scores one
+    agent: `agent=i` picks entry i of the agent dimension (the one after the batch dimensions).
+    `obs_after_step=True` pairs each action with the observation written by its own step (Overcooked's
+    `info["record"]`, which reports what the action did), as its dataset pairs them.
     """
 
     def __init__(self, embed: Callable[[Tensor, Tensor], Tensor], target, window: int = 40,
                  alpha: float = 0.4, kind: str = "cos2", weight: float | None = None,
-                 in_keys: tuple[str, str] = ("observation", "action"), scoring: str = "step",
-                 observe: bool = False):
+                 in_keys: tuple = ("observation", "action"), scoring: str = "step",
+                 observe: bool = False, agent: int | None = None, obs_after_step: bool = False,
+                 reward_key="reward"):
         super().__init__(in_keys=[], out_keys=[])
         if window < 2:
             raise StyleshotError(f"reward.window must be at least 2 steps, got {window}.")
@@ -71,6 +77,9 @@ class StyleReward(Transform):
             raise StyleshotError(f"Unknown reward.scoring '{scoring}': expected one of {', '.join(SCORINGS)}.")
         if observe and scoring != "step":
             raise StyleshotError("reward.observe_style=true needs per-step scoring: the policy reads ẑ at every step.")
+        if observe and (agent is not None or obs_after_step):
+            raise StyleshotError("reward.observe_style=true is for single-agent envs that score their own observation.")
+        self.agent, self.obs_after_step, self.reward_key = agent, obs_after_step, reward_key
         target = torch.as_tensor(target, dtype=torch.float32).flatten()
         self.observe = observe
         self.embed, self.window, self.alpha, self.kind, self.weight = embed, int(window), float(alpha), kind, weight
@@ -78,6 +87,29 @@ class StyleReward(Transform):
         self.register_buffer("target", target / target.norm())
         self._obs = self._act = self._count = None
         self._carry = None  # scoring="batch": the last L - 1 (obs, act) of the previous batch, per sub-env
+
+    def _pair(self, obs: Tensor, act: Tensor, batch_shape) -> tuple[Tensor, Tensor]:
+        """The scored agent's observation [*batch, D] and action [*batch, A] (float)."""
+        if self.agent is not None:
+            dim = len(batch_shape)
+            obs, act = obs.select(dim, self.agent), act.select(dim, self.agent)
+        if act.ndim == len(batch_shape):  # a categorical action index
+            act = act.unsqueeze(-1)
+        return obs, act.to(torch.float32)
+
+    def _env_reward(self, nxt: TensorDictBase) -> Tensor:
+        """The scored agent's env reward [*batch, 1]."""
+        reward = nxt[self.reward_key]
+        return reward if self.agent is None else reward.select(len(nxt.batch_size), self.agent)
+
+    def _set_reward(self, nxt: TensorDictBase, mixed: Tensor) -> None:
+        """Write the mixed reward back where the env reward was (the scored agent's entry only)."""
+        if self.agent is None:
+            nxt.set(self.reward_key, mixed)
+            return
+        reward = nxt[self.reward_key].clone()
+        reward.select(len(nxt.batch_size), self.agent).copy_(mixed)
+        nxt.set(self.reward_key, reward)
 
     def _clear(self, mask: Tensor | None) -> None:
         if self._count is not None:
@@ -100,11 +132,12 @@ class StyleReward(Transform):
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         if self.scoring == "batch":  # placeholders; score_batch fills them
             shape = next_tensordict.batch_size
-            next_tensordict.set("env_reward", next_tensordict["reward"])
+            next_tensordict.set("env_reward", self._env_reward(next_tensordict))
             next_tensordict.set("style_reward", torch.zeros(*shape, 1))
             next_tensordict.set("style_vector", torch.zeros(*shape, self.target.shape[0]))
             return next_tensordict
-        obs, act = tensordict[self.obs_key], tensordict[self.action_key]
+        obs, act = self._pair((next_tensordict if self.obs_after_step else tensordict)[self.obs_key],
+                              tensordict[self.action_key], next_tensordict.batch_size)
         batch = obs.shape[:-1]
         obs, act = obs.reshape(-1, obs.shape[-1]), act.reshape(-1, act.shape[-1])
         if self._obs is None or self._obs.shape[0] != obs.shape[0]:
@@ -124,7 +157,7 @@ class StyleReward(Transform):
         elif full.any():
             z[full] = self.embed(self._obs[full], self._act[full]).to(z)
             r[full] = style_reward(z[full], self.target, self.kind, self.alpha)
-        env_reward = next_tensordict["reward"]
+        env_reward = self._env_reward(next_tensordict)
         style = r.reshape(*batch, 1)
         next_tensordict.set("env_reward", env_reward)
         next_tensordict.set("style_reward", style)
@@ -132,14 +165,15 @@ class StyleReward(Transform):
         if self.observe:
             next_tensordict.set(OBSERVATION_STYLE, torch.cat([next_tensordict[self.obs_key], next_tensordict["style_vector"]], -1))
         if self.weight is not None:
-            next_tensordict.set("reward", mix_rewards(env_reward, style, self.weight))
+            self._set_reward(next_tensordict, mix_rewards(env_reward, style, self.weight))
         return next_tensordict
 
     @torch.no_grad()
     def score_batch(self, batch: TensorDictBase) -> TensorDictBase:
         """scoring="batch": fill the style keys of a collected batch ([T] or [n_envs, T]) in place."""
         td = batch if batch.ndim == 2 else batch.unsqueeze(0)
-        obs, act = td[self.obs_key], td[self.action_key]
+        obs, act = self._pair(td["next", self.obs_key] if self.obs_after_step else td[self.obs_key],
+                              td[self.action_key], td.shape)
         steps = td["next", "step_count"].reshape(td.shape)  # pairs in this episode so far, this one included
         n, lag = obs.shape[0], self.window - 1
         if self._carry is None or self._carry[0].shape[0] != n:
@@ -158,7 +192,7 @@ class StyleReward(Transform):
         nxt.set("style_vector", z.reshape(*batch.shape, -1))
         nxt.set("style_reward", style)
         if self.weight is not None:
-            nxt.set("reward", mix_rewards(nxt["env_reward"], style, self.weight))
+            self._set_reward(nxt, mix_rewards(nxt["env_reward"], style, self.weight))
         return batch
 
     def transform_observation_spec(self, observation_spec):

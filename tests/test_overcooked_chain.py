@@ -45,3 +45,37 @@ def test_the_discriminator_tells_the_partner_styles_apart_well_above_chance(chai
     (disc,) = [r for r in runs["discriminator"] if r.data.metrics.get("test/macro_f1") is not None][:1]
     assert disc.data.metrics["test/macro_f1"] > 0.5  # chance is 0.25 (measured: 0.80)
     assert disc.data.metrics["train/accuracy"] > 0.8
+
+
+@pytest.mark.parametrize("scoring", ["step", "batch"])
+def test_style_reward_scores_player_0_from_its_records_as_the_dataset_pairs_them(chain, scoring):
+    import torch
+
+    from styleshot.envs import make_env
+    from styleshot.reward import StyleReward
+    from styleshot.stages import discriminator
+
+    tmp, cfg, _ = chain
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp)
+        mp.setenv("STYLESHOT_CACHE", str(tmp / "cache"))
+        disc = discriminator.ensure(cfg)  # the chain's GB, from the store
+        reward = StyleReward(disc.embed, [0.0, 1.0, 0.0, 0.0], window=40, scoring=scoring, agent=0,
+                             obs_after_step=True, in_keys=(("player", "info", "record"), ("player", "action")),
+                             reward_key=("player", "reward"), weight=1.0)
+        env = make_env(cfg.env, seed=0, style_reward=reward)
+    torch.manual_seed(0)
+    td = env.rollout(100)
+    if scoring == "batch":
+        reward.score_batch(td)
+    z = td["next", "style_vector"]
+    assert (z[:39] == 0).all() and torch.allclose(z[39:].sum(-1), torch.ones(61))
+    records, actions = td["next", "player", "info", "record"][:, 0], td["player", "action"][:, 0, None].float()
+    expected = disc.embed(records.unfold(0, 40, 1).movedim(-1, 1), actions.unfold(0, 40, 1).movedim(-1, 1))
+    assert torch.allclose(z[39:], expected, atol=1e-6)  # (record after a_t, a_t), as the dataset stores them
+    style, env_r = td["next", "style_reward"][:, 0], td["next", "env_reward"][:, 0]
+    both = td["next", "player", "info", "record"]
+    team = both[..., FIELD["sparse_reward"]].sum(-1) + cfg.env.shaping_factor * both[..., FIELD["shaped_reward"]].sum(-1)
+    assert torch.equal(env_r, team) and (style[39:] > 0).all()
+    assert torch.allclose(td["next", "player", "reward"][:, 0, 0], env_r + style)  # player 0's reward carries its style
+    assert torch.equal(td["next", "player", "reward"][:, 1, 0], team)  # the partner's does not

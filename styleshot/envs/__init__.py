@@ -13,8 +13,11 @@ def make_env(env_cfg, seed: int, num_envs: int | None = None, shaping: str | Non
     if env_cfg.name == "overcooked":
         from styleshot.envs.overcooked import make_overcooked_torchrl
 
-        if (num_envs or 1) > 1 or shaping is not None or style_reward is not None:
-            raise StyleshotError("env=overcooked takes one game per TorchRL env, without shaping or a style reward, for now.")
-        return make_overcooked_torchrl(seed=seed, layout=env_cfg.layout, horizon=env_cfg.horizon,
-                                       shaping_factor=env_cfg.shaping_factor, observation=env_cfg.observation)
+        if (num_envs or 1) > 1 or shaping is not None:
+            raise StyleshotError("env=overcooked runs one game per TorchRL env and has no expert shaping.")
+        env = make_overcooked_torchrl(seed=seed, layout=env_cfg.layout, horizon=env_cfg.horizon,
+                                      shaping_factor=env_cfg.shaping_factor, observation=env_cfg.observation)
+        if style_reward is not None:
+            env.append_transform(style_reward)
+        return env
     raise StyleshotError(f"Unknown env '{env_cfg.name}': expected hopper or overcooked.")

@@ -125,8 +125,11 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
     if team is None:
         actor, critic, loss, advantage, optim = make_ppo(algo, env, obs_key)
     else:
+        from styleshot.envs.overcooked import set_shaping_factor
+
         actor, critic, loss, advantage, optim = make_team_ppo(algo, env, team)
         obs_key = (team, "observation")
+        set_shaping_factor(eval_env, 0.0)  # eval/return is the team's delivery reward alone
     frames, batches = 0, 0
     if init_state is not None:
         load_init_state(loss, init_state, env, obs_key)
@@ -164,9 +167,7 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
                 from styleshot.envs.overcooked import team_task_metrics
 
                 metrics.update(team_task_metrics(batch, max_episode_steps(cfg.env)))
-            if algo.shaping_anneal_frames:  # Overcooked: shaped rewards fade out over training
-                from styleshot.envs.overcooked import set_shaping_factor
-
+            if team is not None and algo.shaping_anneal_frames:  # shaped rewards fade out; this factor holds from now on
                 factor = cfg.env.shaping_factor * max(0.0, 1.0 - frames / algo.shaping_anneal_frames)
                 set_shaping_factor(env, factor)
                 metrics["train/shaping_factor"] = factor

@@ -64,3 +64,27 @@ def test_env_algo_picks_the_overcooked_ppo_settings_and_leaves_hopper_alone():
     assert hopper.algo.shaping_anneal_frames is None
     override = compose_cfg(["env=overcooked", "algo=ppo", "algo.optim.lr=5e-4"])  # the command line still wins
     assert override.algo.optim.lr == 5e-4
+
+
+def test_a_shared_team_splits_into_agents_and_only_player_0_learns():
+    from tensordict import TensorDict
+
+    from styleshot.algos.ppo import make_team_actor, per_agent_weights, train_only_agent
+    from styleshot.envs.overcooked import make_overcooked_torchrl
+
+    env = make_overcooked_torchrl(seed=0)
+    shared = make_team_actor(520, 6, 2, "player", [16, 16], True, env.full_action_spec_unbatched)
+    split = make_team_actor(520, 6, 2, "player", [16, 16], False, env.full_action_spec_unbatched)
+    split.load_state_dict(per_agent_weights(shared.state_dict(), 2))
+    obs = TensorDict({"player": TensorDict({"observation": torch.rand(8, 2, 520)}, [8, 2])}, [8])
+    logits = lambda actor: actor.module[0](obs.clone())["player", "logits"]  # noqa: E731
+    assert torch.allclose(logits(shared), logits(split), atol=1e-6)  # both chefs start as the shared policy
+    train_only_agent(split, 0, 2)
+    before = {k: v.clone() for k, v in split.state_dict().items()}
+    optim = torch.optim.Adam(split.parameters(), lr=1e-2)
+    logits(split).square().sum().backward()
+    optim.step()
+    after = split.state_dict()
+    weights = [k for k in after if k.endswith("weight")]
+    assert all(not torch.equal(after[k][0], before[k][0]) for k in weights)  # player 0 learned
+    assert all(torch.equal(after[k][1], before[k][1]) for k in weights)  # the partner did not

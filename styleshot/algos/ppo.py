@@ -79,6 +79,23 @@ def load_team_actor(policy_path, env):
     return actor
 
 
+def per_agent_weights(shared: dict, n_agents: int) -> dict:
+    """A shared-parameter team actor's state dict as a per-agent one: every agent starts as the shared
+    net (a `MultiAgentMLP`'s weights gain a leading agent dimension when it does not share them)."""
+    return {k: v.unsqueeze(0).repeat(n_agents, *([1] * v.ndim)) if ".params." in f".{k}" else v.clone()
+            for k, v in shared.items()}
+
+
+def train_only_agent(actor, agent: int, n_agents: int) -> None:
+    """Freeze every agent of a per-agent team actor but `agent`: their gradients are zeroed, so the
+    optimiser leaves them as they are (the frozen partner of a style fine-tune)."""
+    mask = torch.zeros(n_agents)
+    mask[agent] = 1.0
+    for name, p in actor.named_parameters():
+        if p.shape[:1] == (n_agents,) and ".params." in f".{name}":
+            p.register_hook(lambda g, m=mask: g * m.reshape(-1, *([1] * (g.ndim - 1))))
+
+
 def make_team_ppo(algo_cfg, env, group: str):
     """The multi-agent branch of `make_ppo` (MAPPO/IPPO): a categorical policy and a critic, each a
     `MultiAgentMLP` over the agents of `group`, shared or per agent (`algo.share_params`); the critic

@@ -8,8 +8,8 @@ defaults:
   - schedule: linear
   - profile: quick
   - tracking: mlflow
-  - optional env_algo: ${env}_${algo}   # settings of one algo on one env (env_algo/overcooked_ppo.yaml)
   - _self_
+  - optional env_algo: ${env}_${algo}   # settings of one algo on one env (env_algo/overcooked_ppo.yaml)
   - optional experiment: null
   - optional hparams_search: null
 

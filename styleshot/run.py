@@ -20,7 +20,7 @@ from styleshot.config import register_configs
 register_configs()
 
 STAGES = ("pretrain", "experts", "collect", "discriminator", "finetune", "evaluate")
-OVERCOOKED_STAGES = ("pretrain", "collect", "discriminator")  # the style fine-tune comes next
+OVERCOOKED_STAGES = ("pretrain", "collect", "discriminator", "finetune")
 
 
 def move_multirun_flag_first(argv: list[str]) -> list[str]:
@@ -62,8 +62,8 @@ def validate(cfg: DictConfig) -> None:
     if cfg.style.kind in ("mix", "named", "vector"):
         resolve_target(cfg.style, cfg.env.styles)
     if cfg.env.name == "overcooked" and cfg.stage not in OVERCOOKED_STAGES:
-        raise StyleshotError(f"stage={cfg.stage} does not run on env=overcooked yet: its PPO team, partner "
-                             "styles' dataset and discriminator (stage=pretrain, collect, discriminator) are built so far.")
+        raise StyleshotError(f"stage={cfg.stage} does not run on env=overcooked: it has "
+                             f"{', '.join('stage=' + s for s in OVERCOOKED_STAGES)}.")
     if cfg.env.name == "overcooked" and cfg.algo.name != "ppo":
         raise StyleshotError(f"env=overcooked trains with algo=ppo (a team of discrete-action agents), not algo={cfg.algo.name}.")
     if cfg.resume and not os.path.isfile(cfg.resume):

@@ -62,7 +62,7 @@ def test_algorithm_parts_are_instantiable_target_nodes():
 def test_experiment_is_an_optional_group_after_self():
     defaults = list(OmegaConf.load(CONF / "config.yaml").defaults)
     i = defaults.index({"optional experiment": None})
-    assert defaults[i - 1] == "_self_"
+    assert defaults.index("_self_") < i == len(defaults) - 2  # after the base and env_algo; before hparams_search
     cfg = compose_cfg(["experiment=pretrain_seeds"])
     assert cfg.stage == "pretrain"
 

@@ -79,3 +79,33 @@ def test_style_reward_scores_player_0_from_its_records_as_the_dataset_pairs_them
     assert torch.equal(env_r, team) and (style[39:] > 0).all()
     assert torch.allclose(td["next", "player", "reward"][:, 0, 0], env_r + style)  # player 0's reward carries its style
     assert torch.equal(td["next", "player", "reward"][:, 1, 0], team)  # the partner's does not
+
+
+def test_a_smoke_fine_tune_trains_player_0_toward_a_partner_style_and_leaves_the_partner(chain):
+    import torch
+
+    from styleshot.algos.common import load_checkpoint
+    from styleshot.stages import pretrain
+
+    tmp, cfg, _ = chain
+    overrides = ["stage=finetune", "env=overcooked", "algo=ppo", "style=cooperative", *SMOKE, "env.horizon=100",
+                 "algo.total_frames=1600", "profile.trajectories_per_style=12", *store_overrides(tmp)]
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp)
+        mp.setenv("STYLESHOT_LAUNCH_DIR", str(tmp))
+        mp.setenv("STYLESHOT_CACHE", str(tmp / "cache"))
+        ft_cfg = compose_cfg(overrides)
+        result = dispatch(ft_cfg)
+        base = load_checkpoint(pretrain.ensure(ft_cfg), "ppo")
+    (run,) = runs_by_stage(client_for(tmp))["finetune"]
+    weights = sorted(client_for(tmp).get_metric_history(run.info.run_id, "train/style_weight"), key=lambda m: m.step)
+    assert len(weights) == 20 and weights[0].value == pytest.approx(0.1) and weights[-1].value == pytest.approx(1.0)
+    policy = load_checkpoint(result["policy"], "ppo")
+    assert policy["share_params"] is False and base["share_params"] is True
+    for key, shared in base["actor"].items():
+        if key.endswith("weight"):
+            assert torch.equal(policy["actor"][key][1], shared)  # the partner is still the base team's chef
+            assert not torch.equal(policy["actor"][key][0], shared)  # player 0 learned
+    m = run.data.metrics
+    assert {"eval/top1_accuracy", "eval/reward_disc/style_cos", "eval/base/style_cos"} <= set(m)
+    assert m["eval/style_cos"] > m["eval/base/style_cos"] + 0.1  # measured: 0.717 against 0.312

@@ -19,3 +19,6 @@ algo:
     lmbda: 0.98
   optim:
     lr: 1.0e-3
+finetune:   # the style fine-tune of player 0 (its own weights; the partner stays the base team's)
+  total_frames: ${profile.finetune.overcooked_ppo.total_frames}
+  frames_per_batch: ${profile.finetune.overcooked_ppo.frames_per_batch}

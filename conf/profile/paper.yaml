@@ -13,6 +13,7 @@ trajectories_per_style: 200   # stage=collect: expert rollouts per style in the 
 finetune:                # stage=finetune (an iteration is one collector batch)
   sac: {total_frames: 220000, frames_per_batch: 500}
   ppo: {total_frames: 1024000, frames_per_batch: 2048}
+  overcooked_ppo: {total_frames: 1000000, frames_per_batch: 2000}   # 500 iterations
   schedule_scale: 1.0    # 440 SAC / 500 PPO iterations
   learning_starts: 5000  # SAC: the first 10 batches only collect (SB3 zoo's learning_starts scale)
 eval_episodes: 10

@@ -14,6 +14,7 @@ trajectories_per_style: 50   # stage=collect: expert rollouts per style in the d
 finetune:                # stage=finetune (an iteration is one collector batch)
   sac: {total_frames: 22000, frames_per_batch: 50}
   ppo: {total_frames: 230400, frames_per_batch: 512}
+  overcooked_ppo: {total_frames: 180000, frames_per_batch: 400}   # 450 iterations
   schedule_scale: 1.0    # 440 SAC / 450 PPO iterations: the weight reaches w_max at 400
   learning_starts: 1000  # SAC: no update on a near-empty buffer (its first 20 batches only collect)
 eval_episodes: 5

@@ -74,11 +74,20 @@ def widen_inputs(base: dict, target: dict, at: int, extra: int) -> dict:
     return out
 
 
-def load_init_state(loss, init_state: dict, env, obs_key: str) -> None:
+def load_init_state(loss, init_state: dict, env, obs_key) -> None:
     """Warm-start `loss`'s networks from a base checkpoint; with observe_style (`obs_key` wider than
-    `observation`) the extra ẑ inputs start at zero weight, so the policy first acts as the base did."""
-    extra = env.observation_spec[obs_key].shape[-1] - env.observation_spec["observation"].shape[-1]
+    `observation`) the extra ẑ inputs start at zero weight, so the policy first acts as the base did.
+    A team (`obs_key` = (group, "observation")) trained with shared weights starts every agent as them."""
     state = init_state["loss"]
+    if isinstance(obs_key, tuple):
+        from styleshot.algos.ppo import per_agent_weights
+
+        own = loss.state_dict()
+        n_agents = env.observation_spec[obs_key].shape[0]
+        shared = {k: v for k, v in state.items() if k in own and v.ndim + 1 == own[k].ndim}
+        loss.load_state_dict({**state, **per_agent_weights(shared, n_agents)})
+        return
+    extra = env.observation_spec[obs_key].shape[-1] - env.observation_spec["observation"].shape[-1]
     if extra:
         state = widen_inputs(state, loss.state_dict(), env.observation_spec["observation"].shape[-1], extra)
     loss.load_state_dict(state)

@@ -86,13 +86,14 @@ def per_agent_weights(shared: dict, n_agents: int) -> dict:
             for k, v in shared.items()}
 
 
-def train_only_agent(actor, agent: int, n_agents: int) -> None:
-    """Freeze every agent of a per-agent team actor but `agent`: their gradients are zeroed, so the
-    optimiser leaves them as they are (the frozen partner of a style fine-tune)."""
+def train_only_agent(params, agent: int, n_agents: int) -> None:
+    """Freeze every agent of a per-agent team actor but `agent` (`params`: the actor, or a loss's
+    `actor_network_params`): their gradients are zeroed, so the optimiser leaves them as they are
+    (the frozen partner of a style fine-tune)."""
     mask = torch.zeros(n_agents)
     mask[agent] = 1.0
-    for name, p in actor.named_parameters():
-        if p.shape[:1] == (n_agents,) and ".params." in f".{name}":
+    for p in params.parameters():
+        if p.ndim >= 2 and p.shape[0] == n_agents:
             p.register_hook(lambda g, m=mask: g * m.reshape(-1, *([1] * (g.ndim - 1))))
 
 
@@ -150,6 +151,8 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
     frames, batches = 0, 0
     if init_state is not None:
         load_init_state(loss, init_state, env, obs_key)
+    if team is not None and style is not None:  # a style fine-tune trains the scored player alone
+        train_only_agent(loss.actor_network_params, style.transform.agent, len(env.group_map[team]))
     if resume_state is not None:
         loss.load_state_dict(resume_state["loss"])
         optim.load_state_dict(resume_state["optim"])

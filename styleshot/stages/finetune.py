@@ -53,9 +53,12 @@ def check(cfg) -> None:
 
 
 def finetune_cfg(cfg):
-    """`cfg` with the algo budget of `finetune` (no random warm-up) and its optional learning rate."""
+    """`cfg` with the algo budget of `finetune` (no random warm-up) and its optional learning rate; a
+    team's fine-tune trains player 0's own weights (`share_params=false`), the partner's stay the base's."""
     ft = copy.deepcopy(cfg)
     with open_dict(ft):
+        if "share_params" in ft.algo and cfg.env.name == "overcooked":
+            ft.algo.share_params = False
         ft.algo.total_frames = cfg.finetune.total_frames
         ft.algo.frames_per_batch = cfg.finetune.frames_per_batch
         if "init_random_frames" in ft.algo:
@@ -81,6 +84,23 @@ def target_vector(cfg, model) -> tuple[np.ndarray, dict]:
     return resolve_target(cfg.style, cfg.env.styles), {}
 
 
+def reward_inputs(env_cfg) -> dict:
+    """What `StyleReward` scores in this env: Hopper's (observation, action); in Overcooked player 0's
+    `info["record"]` written by each step, its action and its entry of the team reward."""
+    if env_cfg.name != "overcooked":
+        return {}
+    return {"agent": 0, "obs_after_step": True, "in_keys": (("player", "info", "record"), ("player", "action")),
+            "reward_key": ("player", "reward")}
+
+
+def episode_pairs(td, env_cfg):
+    """One rollout's (observations [T, D], actions [T, A]) as the discriminator reads them, and its return."""
+    if env_cfg.name == "overcooked":  # player 0; the return is the team's delivery reward
+        obs, act = td["next", "player", "info", "record"][:, 0], td["player", "action"][:, 0, None].float()
+        return obs, act, td["next", "player", "reward"][:, 0].sum().item()
+    return td["observation"], td["action"], td["next", "reward"].sum().item()
+
+
 @torch.no_grad()
 def rollout_windows(actor, env_cfg, episodes: int, seed: int, window: int, exploration: str = "random",
                     style_reward=None):
@@ -95,14 +115,19 @@ def rollout_windows(actor, env_cfg, episodes: int, seed: int, window: int, explo
         raise StyleshotError(f"evaluate.exploration must be deterministic or random, got '{exploration}'.")
     seed_everything(seed)
     env = make_env(env_cfg, seed=seed, num_envs=1, style_reward=style_reward)
+    if env_cfg.name == "overcooked":
+        from styleshot.envs.overcooked import set_shaping_factor
+
+        set_shaping_factor(env, 0.0)  # graded on deliveries
     returns, obs, act = [], [], []
     with set_exploration_type(ExplorationType.DETERMINISTIC if exploration == "deterministic" else ExplorationType.RANDOM):
         for _ in range(episodes):
             td = env.rollout(max_episode_steps(env_cfg), actor, break_when_any_done=True)
-            returns.append(td["next", "reward"].sum().item())
+            episode_obs, episode_act, episode_return = episode_pairs(td, env_cfg)
+            returns.append(episode_return)
             if td.shape[0] >= window:
-                obs.append(sliding_windows(td["observation"], window, WINDOW_STRIDE))
-                act.append(sliding_windows(td["action"], window, WINDOW_STRIDE))
+                obs.append(sliding_windows(episode_obs, window, WINDOW_STRIDE))
+                act.append(sliding_windows(episode_act, window, WINDOW_STRIDE))
     env.close()
     if not obs:
         return returns, None, None
@@ -164,6 +189,18 @@ def log_plots(run, final: dict, target: np.ndarray, cfg) -> None:
                                               f"ẑ (evaluation discriminator), style {name}"), "plots")
 
 
+def load_base_actor(base_ckpt, cfg, action_spec):
+    """The base policy to grade as Original RL (an Overcooked team: both chefs as pretrained)."""
+    if cfg.env.name == "overcooked":
+        from styleshot.algos.ppo import load_team_actor
+
+        env = make_env(cfg.env, seed=cfg.seed)
+        actor = load_team_actor(base_ckpt, env)
+        env.close()
+        return actor
+    return load_actor(base_ckpt, action_spec, cfg.algo.name)
+
+
 def style_observer(cfg, reward_disc, target, enabled: bool):
     """If `enabled` (reward.observe_style): a maker of the per-step `StyleReward` whose running ẑ the
     actor reads (one per env, as it keeps windows); None otherwise."""
@@ -189,7 +226,8 @@ def run(cfg) -> dict:
         observer = style_observer(cfg, reward_disc, target, cfg.reward.observe_style)
         # An actor that observes ẑ needs it at every step, so observe_style scores per step.
         transform = observer() if observer else StyleReward(reward_disc.embed, target, cfg.reward.window,
-                                                            cfg.reward.alpha, cfg.reward.kind, scoring=cfg.reward.scoring)
+                                                            cfg.reward.alpha, cfg.reward.kind, scoring=cfg.reward.scoring,
+                                                            **reward_inputs(cfg.env))
         seed_everything(cfg.seed)  # whatever ran before in this process (prerequisites, a sweep) must not matter
         env = make_env(cfg.env, seed=cfg.seed, style_reward=transform)
         eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1, style_reward=observer() if observer else None)
@@ -204,7 +242,7 @@ def run(cfg) -> dict:
         graders = {"": eval_disc, "reward_disc": reward_disc}
         seed = cfg.seed + 10_000
         final = grade(result["actor"], cfg, graders, target, seed, "eval", observer)
-        base_actor = load_actor(base_ckpt, action_spec, cfg.algo.name)
+        base_actor = load_base_actor(base_ckpt, cfg, action_spec)
         final |= grade(base_actor, cfg, graders, target, seed, "eval/base")
         run.log_metrics(final, step=result["frames"])
         run.log_artifact(result["checkpoint"])

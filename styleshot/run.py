@@ -62,8 +62,8 @@ def validate(cfg: DictConfig) -> None:
     if cfg.style.kind in ("mix", "named", "vector"):
         resolve_target(cfg.style, cfg.env.styles)
     if cfg.env.name == "overcooked" and cfg.stage not in OVERCOOKED_STAGES:
-        raise StyleshotError(f"stage={cfg.stage} does not run on env=overcooked: it has "
-                             f"{', '.join('stage=' + s for s in OVERCOOKED_STAGES)}.")
+        raise StyleshotError(f"env=overcooked has no stage={cfg.stage}: it runs stage="
+                             f"{', '.join(OVERCOOKED_STAGES[:-1])} and {OVERCOOKED_STAGES[-1]}.")
     if cfg.env.name == "overcooked" and cfg.algo.name != "ppo":
         raise StyleshotError(f"env=overcooked trains with algo=ppo (a team of discrete-action agents), not algo={cfg.algo.name}.")
     if cfg.resume and not os.path.isfile(cfg.resume):

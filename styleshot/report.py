@@ -191,6 +191,51 @@ def finetune_table(children) -> str:
             + markdown(header, rows) + "\n")
 
 
+def team_tables(children) -> str:
+    """Overcooked fine-tunes in the layout of the paper's Table 3 (per constant style weight) and
+    Table 4 (per learning rate), beside its rows: mean over seeds of the graded games' delivery
+    reward, its std over seeds, the mean ẑ (evaluation discriminator), the top-1 accuracy, the
+    success rate (graded games with a delivery) and the convergence round (the first iteration whose
+    10-iteration moving average of the composite reward is within 5 % of its best)."""
+    done = [r for r in children if r.info.status == "FINISHED" and "eval/return" in r.data.metrics]
+    styles = sorted({k.removeprefix("eval/style_vector_") for r in done for k in r.data.metrics
+                     if k.startswith("eval/style_vector_")})
+    order = ["selfish", "cooperative", "enjoyable", "efficient"]
+    styles = [s for s in order if s in styles]
+    text = ""
+    for key, table, title, header in (
+            ("schedule.w", "table3", "Table 3 (Overcooked, constant style weight)",
+             ["style weight", "seeds", "avg reward", "std", "avg predicted prob", "accuracy",
+              "paper avg reward", "paper std", "paper avg predicted prob", "paper accuracy"]),
+            ("finetune.lr", "table4", "Table 4 (Overcooked, learning rate)",
+             ["learning rate", "seeds", "success rate (%)", "avg reward", "convergence round",
+              "paper success rate (%)", "paper avg reward", "paper convergence round"])):
+        groups: dict[str, list] = {}
+        for r in done:
+            if r.data.params.get(key) not in (None, "None"):
+                groups.setdefault(r.data.params[key], []).append(r)
+        if len(groups) < 2:
+            continue
+        rows, ours = [], paper(table)
+        for value, runs in sorted(groups.items(), key=lambda kv: -float(kv[0]) if key == "finetune.lr" else float(kv[0])):
+            get = lambda m: [r.data.metrics[m] for r in runs if m in r.data.metrics]  # noqa: E731
+            returns = get("eval/return")
+            seeds = ",".join(sorted({r.data.params.get("seed", "?") for r in runs}, key=str))
+            row_paper = next((v for k, v in ours.items() if float(k) == float(value)), [None] * 4)
+            if table == "table3":
+                vector = "[" + ", ".join(f"{statistics.fmean(get(f'eval/style_vector_{s}')):.2f}" for s in styles) + "]"
+                rows.append([value, seeds, f"{statistics.fmean(returns):.1f}",
+                             f"{statistics.pstdev(returns):.2f}", vector, fmt(get("eval/top1_accuracy")),
+                             *(x if x is not None else "–" for x in row_paper)])
+            else:
+                success = [100 * v for v in get("eval/success_rate")]
+                rows.append([value, seeds, fmt(success), f"{statistics.fmean(returns):.1f}",
+                             fmt(get("train/convergence_round")),
+                             *(x if x is not None else "–" for x in row_paper)])
+        text += f"### {title}, beside the paper's\n\n" + markdown(header, rows) + "\n"
+    return text
+
+
 def return_bars(children, path: Path) -> Path | None:
     """Figs. 4/5: per target style, the return of Original RL (`eval/base/return`) and of the
     fine-tunes (`eval/return`) over seeds, as a bar chart PNG at `path` (None without finished runs)."""
@@ -258,6 +303,8 @@ def main(argv: list[str] | None = None) -> int:
     figure = None
     if all(r.data.tags.get("styleshot.stage") == "finetune" for r in children):
         text += "\n" + finetune_table(children)
+        if any(r.data.params.get("env.name") == "overcooked" for r in children):
+            text += "\n" + team_tables(children)
         figure = log_report_figure(client, parent, children, args.out)
     print(text)
     if figure is not None:

@@ -109,3 +109,59 @@ def test_a_smoke_fine_tune_trains_player_0_toward_a_partner_style_and_leaves_the
     m = run.data.metrics
     assert {"eval/top1_accuracy", "eval/reward_disc/style_cos", "eval/base/style_cos"} <= set(m)
     assert m["eval/style_cos"] > m["eval/base/style_cos"] + 0.1  # measured: 0.717 against 0.312
+
+
+@pytest.mark.parametrize("recipe", ["table3_style_weight", "table4_lr"])
+def test_the_table_3_and_4_recipes_pin_overcooked_and_their_sweep(recipe):
+    from omegaconf import OmegaConf
+
+    cfg = compose_cfg([f"experiment={recipe}", "profile=quick"])
+    assert (cfg.env.name, cfg.algo.name, cfg.style.name, cfg.stage) == ("overcooked", "ppo", "enjoyable", "finetune")
+    assert cfg.finetune.total_frames == cfg.profile.finetune.overcooked_ppo.total_frames
+    sweep = OmegaConf.load(f"conf/experiment/{recipe}.yaml").hydra.sweeper.params
+    assert sweep.seed == "42,56,73" and (sweep.get("schedule.w") == "0.2,0.6,1.0" or sweep.get("finetune.lr") == "1e-4,5e-5,1e-6")
+
+
+def test_the_report_renders_tables_3_and_4_beside_the_papers_rows(tmp_path):
+    """The report's layout, on a real MLflow store holding runs with these params and metrics."""
+    from mlflow.tracking import MlflowClient
+
+    from styleshot import report
+
+    client = MlflowClient(tracking_uri=f"sqlite:///{tmp_path}/mlflow.db")
+    exp = client.create_experiment("t")
+    for key, values in (("schedule.w", ["0.2", "0.6", "1.0"]), ("finetune.lr", ["0.0001", "5e-05", "1e-06"])):
+        parent = client.create_run(exp, tags={"styleshot.sweep": "true"})
+        for k, value in enumerate(values):
+            for seed in ("42", "56"):
+                run = client.create_run(exp, tags={"mlflow.parentRunId": parent.info.run_id, "styleshot.stage": "finetune"})
+                for name, v in {"env.name": "overcooked", key: value, "seed": seed, "style.name": "enjoyable"}.items():
+                    client.log_param(run.info.run_id, name, v)
+                metrics = {"eval/return": 100.0 + 10 * k + int(seed == "56") * 20, "eval/base/return": 90.0,
+                           "eval/style_cos": 0.9, "eval/base/style_cos": 0.5, "eval/top1_accuracy": 0.5 + 0.1 * k,
+                           "eval/success_rate": 0.75, "train/convergence_round": 100.0 + k,
+                           **{f"eval/style_vector_{s}": v for s, v in zip(STYLES, [0.1, 0.1, 0.7, 0.1])}}
+                for name, v in metrics.items():
+                    client.log_metric(run.info.run_id, name, v)
+                client.set_terminated(run.info.run_id)
+        client.set_terminated(parent.info.run_id)
+        out = tmp_path / f"{key}.md"
+        assert report.main([f"tracking.uri=sqlite:///{tmp_path}/mlflow.db", f"sweep={parent.info.run_id}",
+                            "--out", str(out)]) == 0
+        text = out.read_text()
+        if key == "schedule.w":
+            section = text.split("### Table 3 (Overcooked, constant style weight), beside the paper's")[1]
+            row = next(l for l in section.splitlines() if l.startswith("| 0.6 "))
+            assert row == "| 0.6 | 42,56 | 120.0 | 10.00 | [0.10, 0.10, 0.70, 0.10] | 0.6 ± 0 | 169.5 | 16.12 | [0.02, 0.02, 0.22, 0.66] | 0.15 |"
+        else:
+            section = text.split("### Table 4 (Overcooked, learning rate), beside the paper's")[1]
+            rows = [l for l in section.splitlines() if l.startswith("| ") and l[2].isdigit()]
+            assert [r.split(" | ")[0] for r in rows] == ["| 0.0001", "| 5e-05", "| 1e-06"]
+            assert rows[1].endswith("| 98.0 | 189.5 | 170 |") and "| 75 ± 0 | 120.0 | 101 ± 0 |" in rows[1]
+
+
+def test_the_convergence_round_is_where_the_moving_average_nears_its_best():
+    from styleshot.stages.finetune import convergence_round
+
+    assert convergence_round([0.0] * 10 + [1.0] * 30) == 20  # the first 10-iteration window of ones ends at 20
+    assert convergence_round([1.0] * 5) is None  # shorter than the window

@@ -159,11 +159,24 @@ def grade(actor, cfg, graders: dict, target, seed: int, prefix: str, observer=No
     returns, obs, act = rollout_windows(actor, cfg.env, cfg.profile.eval_episodes, seed, cfg.reward.window,
                                         cfg.evaluate.exploration, observer() if observer else None)
     out = {f"{prefix}/return": float(np.mean(returns)), f"{prefix}/return_std": float(np.std(returns))}
+    if cfg.env.name == "overcooked":  # Table 4's success: a graded game in which the team delivered a soup
+        out[f"{prefix}/success_rate"] = float(np.mean([r > 0 for r in returns]))
     if obs is None:
         return out
     for name, model in graders.items():
         out |= style_metrics(model.embed(obs, act), target, list(cfg.env.styles), f"{prefix}/{name}".rstrip("/"))
     return out
+
+
+def convergence_round(values: list[float], window: int = 10, within: float = 0.05) -> int | None:
+    """Table 4's convergence round: the first iteration (1-based) at which the `window`-iteration moving
+    average of the composite training reward comes within `within` (relative) of its best value."""
+    if len(values) < window:
+        return None
+    average = np.convolve(np.asarray(values, dtype=float), np.ones(window) / window, mode="valid")
+    best = average.max()
+    reached = np.nonzero(average >= best - within * abs(best))[0]
+    return int(reached[0]) + window
 
 
 def log_plots(run, final: dict, target: np.ndarray, cfg) -> None:
@@ -244,6 +257,9 @@ def run(cfg) -> dict:
         final = grade(result["actor"], cfg, graders, target, seed, "eval", observer)
         base_actor = load_base_actor(base_ckpt, cfg, action_spec)
         final |= grade(base_actor, cfg, graders, target, seed, "eval/base")
+        converged = convergence_round([v for _, v in run.metric_history("train/total_reward")])
+        if converged is not None:
+            final["train/convergence_round"] = float(converged)
         run.log_metrics(final, step=result["frames"])
         run.log_artifact(result["checkpoint"])
         run.log_artifact(result["policy"])

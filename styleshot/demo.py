@@ -6,12 +6,17 @@ File formats (`style.demo=PATH`):
   ``styles`` attribute is the demo's own label (``["unknown"]`` when unlabelled), not the env's;
 * ``.npz`` — arrays ``observations`` [T, obs_dim] and ``actions`` [T, act_dim].
 
+Hopper: obs_dim 11, act_dim 3. Overcooked: player 0's `info["record"]` per step (obs_dim 36,
+`styleshot.envs.overcooked.RECORD_FIELDS`) and its action index (act_dim 1).
+
 z_target is the mean ẑ over the demo's 40-step windows (stride 1), L2-normalised, so the target
 and the online ẑ of the style reward come from one feature distribution. Alg. 2's whole-trajectory
 view (the demo resized to 200 steps) is logged beside it as `demo/alg2/*`, never mixed with it.
 
     python -m styleshot.demo record --policy outputs/.../policy.pt --out demo.h5 [--style speed]
         [--exploration random|deterministic] [--seed 0] [env=hopper profile=quick]
+    python -m styleshot.demo record --policy TEAM/policy.pt --out demo.h5 --style cooperative env=overcooked
+        (Overcooked: the rule-based partner style plays player 0 beside the team's player 1)
 """
 
 from __future__ import annotations
@@ -27,9 +32,20 @@ from styleshot import StyleshotError
 from styleshot.data import RESIZE_LENGTH, Trajectory, read_dataset, resize_trajectory, write_dataset
 
 
+def demo_dims(env_cfg) -> tuple[int, int]:
+    """(obs_dim, act_dim) of a demo on this env."""
+    if env_cfg.name == "overcooked":
+        from styleshot.envs.overcooked import RECORD_FIELDS
+
+        return len(RECORD_FIELDS), 1
+    from styleshot.features import ACT_DIM, OBS_DIM
+
+    return OBS_DIM, ACT_DIM
+
+
 def read_demo(path, env_cfg, window: int) -> tuple[np.ndarray, np.ndarray]:
     """observations [T, obs_dim] and actions [T, act_dim] of ONE demo, checked against the env."""
-    from styleshot.features import ACT_DIM, OBS_DIM
+    obs_dim, act_dim = demo_dims(env_cfg)
 
     path = Path(str(path))
     if not path.is_file():
@@ -46,13 +62,13 @@ def read_demo(path, env_cfg, window: int) -> tuple[np.ndarray, np.ndarray]:
             raise StyleshotError(f"Demo file {path} holds {len(data.trajectories)} trajectories: a demo is ONE trajectory.")
         obs, act = data.trajectories[0].observations, data.trajectories[0].actions
     if obs.ndim != 2 or act.ndim != 2 or len(obs) != len(act):
-        raise StyleshotError(f"Demo file {path} needs observations [T, {OBS_DIM}] and actions [T, {ACT_DIM}] of one "
+        raise StyleshotError(f"Demo file {path} needs observations [T, {obs_dim}] and actions [T, {act_dim}] of one "
                              f"length, got {list(obs.shape)} and {list(act.shape)}.")
     if len(obs) == 0:
         raise StyleshotError(f"Demo file {path} is empty: it has no steps.")
-    if obs.shape[1] != OBS_DIM or act.shape[1] != ACT_DIM:
+    if obs.shape[1] != obs_dim or act.shape[1] != act_dim:
         raise StyleshotError(f"Demo file {path} has {obs.shape[1]}-d observations and {act.shape[1]}-d actions, but "
-                             f"env={env_cfg.name} has {OBS_DIM} and {ACT_DIM}: it was recorded on another env.")
+                             f"env={env_cfg.name} has {obs_dim} and {act_dim}: it was recorded on another env.")
     if not (np.isfinite(obs).all() and np.isfinite(act).all()):
         raise StyleshotError(f"Demo file {path} contains NaN or inf values.")
     if len(obs) < window:
@@ -93,6 +109,14 @@ def record(policy_path, out, env_cfg, seed: int = 0, style: str | None = None, a
 
     if exploration not in ("random", "deterministic"):
         raise StyleshotError(f"--exploration must be random or deterministic, got '{exploration}'.")
+    if env_cfg.name == "overcooked":
+        from styleshot.stages.collect import partner_rollouts
+
+        if style not in env_cfg.styles:
+            raise StyleshotError(f"An Overcooked demo needs --style, the partner style player 0 plays: one of "
+                                 f"{', '.join(env_cfg.styles)}.")
+        (traj,) = partner_rollouts(env_cfg, policy_path, style, episodes=1, seed=seed)
+        return write_dataset(out, [traj], env_cfg.name, [style], config_key=f"demo:{Path(policy_path).name}")
     env = make_env(env_cfg, seed=seed, num_envs=1)
     actor = load_actor(policy_path, env.action_spec_unbatched, algo)
     torch.manual_seed(seed)

@@ -165,3 +165,25 @@ def test_the_convergence_round_is_where_the_moving_average_nears_its_best():
 
     assert convergence_round([0.0] * 10 + [1.0] * 30) == 20  # the first 10-iteration window of ones ends at 20
     assert convergence_round([1.0] * 5) is None  # shorter than the window
+
+
+def test_a_one_shot_demo_of_a_partner_style_infers_its_target(chain, tmp_path):
+    from styleshot.demo import main as demo_main
+    from styleshot.stages import discriminator, pretrain
+    from styleshot.stages.finetune import target_vector
+
+    tmp, cfg, _ = chain
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp)
+        mp.setenv("STYLESHOT_LAUNCH_DIR", str(tmp))
+        mp.setenv("STYLESHOT_CACHE", str(tmp / "cache"))
+        team = pretrain.ensure(cfg)
+        out = tmp_path / "selfish.h5"
+        assert demo_main(["record", "--policy", str(team), "--out", str(out), "--style", "selfish", "--seed", "3",
+                          "env=overcooked", "env.horizon=100"]) == 0
+        demo_cfg = compose_cfg(["stage=finetune", "env=overcooked", "algo=ppo", "style=demo", f"style.demo={out}",
+                                *SMOKE, "env.horizon=100", "algo.total_frames=1600", "profile.trajectories_per_style=12",
+                                *store_overrides(tmp)])
+        target, info = target_vector(demo_cfg, discriminator.ensure(demo_cfg))
+    assert int(np.argmax(target)) == STYLES.index("selfish") and info["demo/windows"] == 61
+    assert demo_main(["record", "--policy", str(team), "--out", str(tmp_path / "x.h5"), "env=overcooked"]) == 2

@@ -13,7 +13,7 @@ trajectories_per_style: 20   # stage=collect: expert rollouts per style in the d
 finetune:                # stage=finetune (an iteration is one collector batch)
   sac: {total_frames: 400, frames_per_batch: 20}
   ppo: {total_frames: 1024, frames_per_batch: 64}
-  overcooked_ppo: {total_frames: 8000, frames_per_batch: 400}   # 20 iterations
+  overcooked_ppo: {total_frames: 4000, frames_per_batch: 200}   # 20 iterations
   schedule_scale: 0.04   # c_min 40 -> 2, c_max 400 -> 16 of the 20 iterations
   learning_starts: 100   # SAC: the first 5 batches only collect
 eval_episodes: 2

@@ -20,7 +20,7 @@ from styleshot.config import register_configs
 register_configs()
 
 STAGES = ("pretrain", "experts", "collect", "discriminator", "finetune", "evaluate")
-OVERCOOKED_STAGES = ("pretrain", "collect", "discriminator", "finetune")
+OVERCOOKED_STAGES = ("pretrain", "collect", "discriminator", "finetune", "evaluate")
 
 
 def move_multirun_flag_first(argv: list[str]) -> list[str]:

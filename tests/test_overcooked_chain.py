@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import SMOKE, client_for, compose_cfg, runs_by_stage, store_overrides
+from conftest import CONF, SMOKE, client_for, compose_cfg, runs_by_stage, store_overrides
 from styleshot.data import read_dataset
 from styleshot.envs.overcooked import FIELD, RECORD_FIELDS
 from styleshot.run import dispatch
@@ -81,23 +81,40 @@ def test_style_reward_scores_player_0_from_its_records_as_the_dataset_pairs_them
     assert torch.equal(td["next", "player", "reward"][:, 1, 0], team)  # the partner's does not
 
 
-def test_a_smoke_fine_tune_trains_player_0_toward_a_partner_style_and_leaves_the_partner(chain):
-    import torch
+FINETUNE = ["env=overcooked", "algo=ppo", "style=cooperative", *SMOKE, "env.horizon=100", "algo.total_frames=1600",
+            "profile.trajectories_per_style=12"]
 
-    from styleshot.algos.common import load_checkpoint
-    from styleshot.stages import pretrain
 
-    tmp, cfg, _ = chain
-    overrides = ["stage=finetune", "env=overcooked", "algo=ppo", "style=cooperative", *SMOKE, "env.horizon=100",
-                 "algo.total_frames=1600", "profile.trajectories_per_style=12", *store_overrides(tmp)]
+def in_chain(tmp, overrides):
     with pytest.MonkeyPatch.context() as mp:
         mp.chdir(tmp)
         mp.setenv("STYLESHOT_LAUNCH_DIR", str(tmp))
         mp.setenv("STYLESHOT_CACHE", str(tmp / "cache"))
-        ft_cfg = compose_cfg(overrides)
-        result = dispatch(ft_cfg)
+        cfg = compose_cfg([*overrides, *store_overrides(tmp)])
+        return cfg, dispatch(cfg)
+
+
+@pytest.fixture(scope="module")
+def team_finetune(chain):
+    from styleshot.algos.common import load_checkpoint
+    from styleshot.stages import pretrain
+
+    tmp = chain[0]
+    ft_cfg, result = in_chain(tmp, ["stage=finetune", *FINETUNE])
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp)
+        mp.setenv("STYLESHOT_CACHE", str(tmp / "cache"))
         base = load_checkpoint(pretrain.ensure(ft_cfg), "ppo")
     (run,) = runs_by_stage(client_for(tmp))["finetune"]
+    return tmp, result, run, base
+
+
+def test_a_smoke_fine_tune_trains_player_0_toward_a_partner_style_and_leaves_the_partner(team_finetune):
+    import torch
+
+    from styleshot.algos.common import load_checkpoint
+
+    tmp, result, run, base = team_finetune
     weights = sorted(client_for(tmp).get_metric_history(run.info.run_id, "train/style_weight"), key=lambda m: m.step)
     assert len(weights) == 20 and weights[0].value == pytest.approx(0.1) and weights[-1].value == pytest.approx(1.0)
     policy = load_checkpoint(result["policy"], "ppo")
@@ -118,7 +135,7 @@ def test_the_table_3_and_4_recipes_pin_overcooked_and_their_sweep(recipe):
     cfg = compose_cfg([f"experiment={recipe}", "profile=quick"])
     assert (cfg.env.name, cfg.algo.name, cfg.style.name, cfg.stage) == ("overcooked", "ppo", "enjoyable", "finetune")
     assert cfg.finetune.total_frames == cfg.profile.finetune.overcooked_ppo.total_frames
-    sweep = OmegaConf.load(f"conf/experiment/{recipe}.yaml").hydra.sweeper.params
+    sweep = OmegaConf.load(CONF / "experiment" / f"{recipe}.yaml").hydra.sweeper.params
     assert sweep.seed == "42,56,73" and (sweep.get("schedule.w") == "0.2,0.6,1.0" or sweep.get("finetune.lr") == "1e-4,5e-5,1e-6")
 
 
@@ -187,3 +204,10 @@ def test_a_one_shot_demo_of_a_partner_style_infers_its_target(chain, tmp_path):
         target, info = target_vector(demo_cfg, discriminator.ensure(demo_cfg))
     assert int(np.argmax(target)) == STYLES.index("selfish") and info["demo/windows"] == 61
     assert demo_main(["record", "--policy", str(team), "--out", str(tmp_path / "x.h5"), "env=overcooked"]) == 2
+
+
+def test_stage_evaluate_grades_a_team_checkpoint_like_the_fine_tune(team_finetune):
+    tmp, result, run, _ = team_finetune
+    _, metrics = in_chain(tmp, ["stage=evaluate", f"evaluate.policy={result['policy']}", *FINETUNE])
+    for key in ("eval/return", "eval/success_rate", "eval/style_cos", "eval/top1_accuracy"):
+        assert metrics[key] == pytest.approx(run.data.metrics[key], abs=1e-6), key  # the same graded games

@@ -186,7 +186,7 @@ def test_env_overcooked_composes_into_the_torchrl_env():
     (["env.layout=cramped_kitchen"], "Unknown Overcooked layout 'cramped_kitchen': expected one of"),
     (["env.horizon=0"], "env.horizon must be a positive number of steps, got 0."),
     (["style=smooth"], "Unknown style 'smooth' for this env: expected one of selfish, cooperative, enjoyable, efficient."),
-    (["stage=experts", "algo=ppo"], "env=overcooked has no stage=experts: it runs stage=pretrain, collect, discriminator and finetune."),
+    (["stage=experts", "algo=ppo"], "env=overcooked has no stage=experts: it runs stage=pretrain, collect, discriminator, finetune and evaluate."),
 ])
 def test_bad_overcooked_runs_get_one_sentence_before_anything_runs(tmp_path, overrides, message):
     from conftest import compose_cfg, store_overrides

@@ -10,8 +10,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from styleshot import StyleshotError, tracking
-from styleshot.algos.common import actor_obs_key, load_actor
+from styleshot.algos.common import actor_obs_key
 from styleshot.envs import make_env
+from styleshot.reward import OBSERVATION_STYLE
 from styleshot.stages import discriminator, finetune
 
 
@@ -26,11 +27,11 @@ def run(cfg) -> dict:
     graders = {"": discriminator.ensure(cfg, fit_on="heldout"), "reward_disc": reward_disc}
     seed = cfg.seed + 10_000
     env = make_env(cfg.env, seed=seed, num_envs=1)
-    actor = load_actor(cfg.evaluate.policy, env.action_spec_unbatched, cfg.algo.name)
+    actor = finetune.load_base_actor(cfg.evaluate.policy, cfg, env.action_spec_unbatched)  # a team too
     env.close()
     with tracking.start_run(cfg, "evaluate") as run:
         # An observe_style policy reads the running ẑ of the reward discriminator.
-        observer = finetune.style_observer(cfg, reward_disc, target, actor_obs_key(actor) != "observation")
+        observer = finetune.style_observer(cfg, reward_disc, target, actor_obs_key(actor) == OBSERVATION_STYLE)
         metrics = finetune.grade(actor, cfg, graders, target, seed, "eval", observer)
         run.log_metrics(metrics | info | {f"target/{s}": float(v) for s, v in zip(cfg.env.styles, target)}, step=0)
     print("evaluate: " + ", ".join(f"{k} {v:.3f}" for k, v in metrics.items() if k.count("/") == 1))

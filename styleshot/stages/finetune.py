@@ -203,7 +203,7 @@ def log_plots(run, final: dict, target: np.ndarray, cfg) -> None:
 
 
 def load_base_actor(base_ckpt, cfg, action_spec):
-    """The base policy to grade as Original RL (an Overcooked team: both chefs as pretrained)."""
+    """A saved policy to grade (the base as Original RL; an Overcooked team: both chefs as saved)."""
     if cfg.env.name == "overcooked":
         from styleshot.algos.ppo import load_team_actor
 

@@ -125,7 +125,7 @@ def test_a_smoke_fine_tune_trains_player_0_toward_a_partner_style_and_leaves_the
             assert not torch.equal(policy["actor"][key][0], shared)  # player 0 learned
     m = run.data.metrics
     assert {"eval/top1_accuracy", "eval/reward_disc/style_cos", "eval/base/style_cos"} <= set(m)
-    assert m["eval/style_cos"] > m["eval/base/style_cos"] + 0.1  # measured: 0.485 against 0.312
+    assert m["eval/style_cos"] > m["eval/base/style_cos"] + 0.1  # measured: 0.434 against 0.312
 
 
 @pytest.mark.parametrize("recipe", ["table3_style_weight", "table4_lr"])

@@ -54,11 +54,14 @@ def check(cfg) -> None:
 
 def finetune_cfg(cfg):
     """`cfg` with the algo budget of `finetune` (no random warm-up) and its optional learning rate; a
-    team's fine-tune trains player 0's own weights (`share_params=false`), the partner's stay the base's."""
+    team's fine-tune trains player 0's own weights (`share_params=false`), the partner's stay the base's,
+    on the delivery reward alone (the paper's R_env; the shaped rewards only taught the base team)."""
     ft = copy.deepcopy(cfg)
     with open_dict(ft):
-        if "share_params" in ft.algo and cfg.env.name == "overcooked":
+        if cfg.env.name == "overcooked":  # the task reward is the team's deliveries: no shaping to anneal
             ft.algo.share_params = False
+            ft.algo.shaping_anneal_frames = None
+            ft.env.shaping_factor = 0.0
         ft.algo.total_frames = cfg.finetune.total_frames
         ft.algo.frames_per_batch = cfg.finetune.frames_per_batch
         if "init_random_frames" in ft.algo:
@@ -242,7 +245,7 @@ def run(cfg) -> dict:
                                                             cfg.reward.alpha, cfg.reward.kind, scoring=cfg.reward.scoring,
                                                             **reward_inputs(cfg.env))
         seed_everything(cfg.seed)  # whatever ran before in this process (prerequisites, a sweep) must not matter
-        env = make_env(cfg.env, seed=cfg.seed, style_reward=transform)
+        env = make_env(ft.env, seed=cfg.seed, style_reward=transform)
         eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1, style_reward=observer() if observer else None)
         action_spec = eval_env.action_spec_unbatched
         style = StyleTraining(transform, schedule, on_policy=cfg.algo.name == "ppo")

@@ -81,6 +81,7 @@ def test_joblib_launcher_runs_two_at_once(tmp_path):
     assert any(a[1] > b[0] for a, b in zip(spans, spans[1:])), "no two jobs overlapped"
 
 
+@pytest.mark.slow  # 30 s: the SLURM code path through local subprocesses (`make test-slow`)
 def test_submitit_local_launcher_nests_the_same_way(tmp_path):
     out = run_cli([*SWEEP, "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10"], cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-3000:]

@@ -110,7 +110,9 @@ def test_a_collision_is_reported_for_both_players_and_blocks_both():
 def test_it_passes_the_pettingzoo_parallel_api_test():
     from pettingzoo.test import parallel_api_test
 
-    parallel_api_test(OvercookedParallelEnv(horizon=50), num_cycles=120)
+    env = OvercookedParallelEnv(horizon=50)
+    parallel_api_test(env, num_cycles=120)  # raises on any breach of the API
+    assert env.agents == [] and env.game_state.timestep == 50  # it played through to the horizon
 
 
 def test_observations_are_flat_or_the_package_grid():

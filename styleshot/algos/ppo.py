@@ -143,7 +143,7 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
     if team is None:
         actor, critic, loss, advantage, optim = make_ppo(algo, env, obs_key)
     else:
-        from styleshot.envs.overcooked import set_shaping_factor
+        from styleshot.envs.overcooked import set_shaping_factor, team_task_metrics
 
         actor, critic, loss, advantage, optim = make_team_ppo(algo, env, team)
         obs_key = (team, "observation")
@@ -184,8 +184,6 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
             batches += 1
             metrics = episode_metrics(batch, group=team)
             if team is not None:
-                from styleshot.envs.overcooked import team_task_metrics
-
                 metrics.update(team_task_metrics(batch, max_episode_steps(cfg.env)))
             if team is not None and algo.shaping_anneal_frames:  # shaped rewards fade out; this factor holds from now on
                 factor = cfg.env.shaping_factor * max(0.0, 1.0 - frames / algo.shaping_anneal_frames)

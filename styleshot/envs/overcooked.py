@@ -75,7 +75,8 @@ def event_types() -> list[str]:
 
 RECORD_STATE = ("x", "y", "partner_x", "partner_y", "orientation", "held", "partner_held", "blocked",
                 "collision", "sparse_reward", "shaped_reward")
-RECORD_FIELDS: tuple[str, ...] = RECORD_STATE + tuple(f"event_{e}" for e in event_types())
+EVENTS: tuple[str, ...] = tuple(event_types())  # the package's per-step event flags, in its order
+RECORD_FIELDS: tuple[str, ...] = RECORD_STATE + tuple(f"event_{e}" for e in EVENTS)
 FIELD = {name: i for i, name in enumerate(RECORD_FIELDS)}  # column of each field in a record
 
 
@@ -124,8 +125,7 @@ class OvercookedParallelEnv(ParallelEnv):
         self.shaping_factor = float(shaping_factor)
         self.possible_agents = list(AGENTS)
         self.agents: list[str] = []
-        self.events = event_types()
-        assert len(RECORD_FIELDS) == len(RECORD_STATE) + len(self.events)
+        self.events = EVENTS
         grid = tuple(int(n) for n in self.mdp.lossless_state_encoding_shape)
         self._obs_shape = grid if observation == "grid" else (int(np.prod(grid)),)
 

@@ -122,7 +122,7 @@ def overcooked_feature_names() -> tuple[str, ...]:
     from styleshot.envs.overcooked import HELD, event_types
 
     names = [f"act_{a}" for a in ("up", "down", "right", "left", "stay", "interact")]
-    names += ["idle_ratio", "moved_ratio", "blocked_rate", "collision_rate"]
+    names += ["idle_ratio", "moved_ratio", "move_reversal_rate", "action_change_rate", "blocked_rate", "collision_rate"]
     names += ["partner_dist_mean", "partner_dist_std", "partner_dist_min", "partner_dist_max"]
     names += [f"held_{h}" for h in HELD]
     names += ["sparse_reward_rate", "shaped_reward_rate"] + [f"event_{e}_rate" for e in event_types()]
@@ -135,7 +135,9 @@ def overcooked_features(records: Tensor, act: Tensor) -> Tensor:
     (indices 0-5).
 
     Action-type histogram; idle (nothing about the player changed: place, facing, what it holds)
-    and moved ratios; blocked-move and collision rates; Manhattan distance to the partner (mean,
+    and moved ratios; the rate of moves that undo the previous move (up then down, ...) and of
+    actions that differ from the previous one (a planner repeats its moves along a path, a random
+    player does not); blocked-move and collision rates; Manhattan distance to the partner (mean,
     std, min, max); the share of steps holding each object; reward and task-event rates.
     """
     from styleshot.envs.overcooked import FIELD, HELD, RECORD_FIELDS, RECORD_STATE
@@ -158,12 +160,15 @@ def overcooked_features(records: Tensor, act: Tensor) -> Tensor:
     self_state = rec[..., [FIELD["x"], FIELD["y"], FIELD["orientation"], FIELD["held"]]]
     idle = (self_state.diff(dim=1).abs().sum(-1) == 0).float().mean(dim=1)
     moved = (where.diff(dim=1).abs().sum(-1) > 0).float().mean(dim=1)
+    before, now = actions[:, :-1], actions[:, 1:]
+    reversal = ((before < 4) & (now < 4) & ((now ^ 1) == before)).float().mean(dim=1)  # up/down 0/1, right/left 2/3
+    change = (now != before).float().mean(dim=1)
     dist = (where - rec[..., [FIELD["partner_x"], FIELD["partner_y"]]]).abs().sum(-1)
     held = torch.nn.functional.one_hot(col("held").long().clamp(0, len(HELD) - 1), len(HELD)).float().mean(dim=1)
     events = rec[..., len(RECORD_STATE):].mean(dim=1)
     out = torch.cat([
         histogram,
-        torch.stack([idle, moved, col("blocked").mean(1), col("collision").mean(1),
+        torch.stack([idle, moved, reversal, change, col("blocked").mean(1), col("collision").mean(1),
                      dist.mean(1), dist.std(1, correction=0), dist.amin(1), dist.amax(1)], dim=-1),
         held,
         torch.stack([col("sparse_reward").mean(1), col("shaped_reward").mean(1)], dim=-1),

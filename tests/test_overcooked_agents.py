@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from styleshot import StyleshotError
-from styleshot.envs.agents import STAY, STYLE_BIASES, RuleAgent, StyleBias, make_style_agent, play_episode, style_report
+from styleshot.envs.agents import INTERACT, STAY, STYLE_BIASES, E, N, S, W, RuleAgent, StyleBias, make_style_agent, play_episode, style_report
 from styleshot.envs.overcooked import OvercookedParallelEnv
 
 
@@ -73,6 +73,7 @@ def test_overcooked_features_tell_the_styles_apart():
     assert mean["enjoyable"][col["shaped_reward_rate"]] < mean["efficient"][col["shaped_reward_rate"]] / 4  # gets little done
     assert mean["cooperative"][col["act_stay"]] > 1.3 * mean["efficient"][col["act_stay"]]  # waits for its partner
     assert mean["efficient"][col["event_soup_delivery_rate"]] > 2 * mean["enjoyable"][col["event_soup_delivery_rate"]]
+    assert mean["enjoyable"][col["move_reversal_rate"]] > 3 * mean["efficient"][col["move_reversal_rate"]]  # random steps
 
 
 def test_overcooked_features_of_a_hand_built_window():
@@ -89,5 +90,10 @@ def test_overcooked_features_of_a_hand_built_window():
     assert f["act_stay"] == 1 and f["idle_ratio"] == 1 and f["moved_ratio"] == 0 and f["blocked_rate"] == pytest.approx(0.1)
     assert f["partner_dist_mean"] == 3 and f["partner_dist_std"] == 0 and f["held_nothing"] == 1
     assert f["event_soup_delivery_rate"] == pytest.approx(0.1)
+    assert f["move_reversal_rate"] == 0 and f["action_change_rate"] == 0
+    # up, down, down, left, right, interact, right, left, stay, stay: 3 of 9 transitions undo a move, 7 change
+    moves = torch.tensor([[N, S, S, W, E, INTERACT, E, W, STAY, STAY]])
+    f = dict(zip(overcooked_feature_names(), overcooked_features(rec, moves)[0].tolist()))
+    assert f["move_reversal_rate"] == pytest.approx(3 / 9) and f["action_change_rate"] == pytest.approx(7 / 9)
     with pytest.raises(ValueError, match=r"^Overcooked records must have shape \[batch, window, 36\]"):
         overcooked_features(rec[..., :11], torch.zeros(1, 10))

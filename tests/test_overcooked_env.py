@@ -138,6 +138,57 @@ def test_the_torchrl_env_passes_check_env_specs_and_carries_the_info():
     assert torch.equal(record[:, 0, partner_xy], record[:, 1, xy])
 
 
+def test_batched_games_each_step_like_their_own_single_game():
+    """env.num_envs games in one TorchRL env (batch [3]): game k's observations, records and team
+    rewards are those of a lone game fed game k's actions, through the automatic reset at the horizon."""
+    from torchrl.envs.utils import check_env_specs
+
+    env = make_overcooked_torchrl(seed=0, num_envs=3, horizon=12, shaping_factor=0.5)
+    check_env_specs(env)
+    assert env.batch_size == (3,) and env.full_action_spec["player", "action"].shape == (3, 2)
+    singles = [OvercookedParallelEnv(horizon=12, shaping_factor=0.5) for _ in range(3)]
+    for game in singles:
+        game.reset()
+    actions = torch.as_tensor(np.random.default_rng(1).integers(6, size=(30, 3, 2)))
+    td = env.reset()
+    for t in range(30):
+        td["player", "action"] = actions[t]
+        out, td = env.step_and_maybe_reset(td)
+        for k, game in enumerate(singles):
+            obs, rewards, _, trunc, infos = game.step(dict(zip(AGENTS, actions[t, k].tolist())))
+            nxt = out["next", "player"][k]
+            assert np.array_equal(nxt["observation"].numpy(), np.stack([obs[a] for a in AGENTS]))
+            assert np.array_equal(nxt["info", "record"].numpy(), np.stack([infos[a]["record"] for a in AGENTS]))
+            assert nxt["reward"].flatten().tolist() == [rewards[a] for a in AGENTS]
+            assert bool(out["next", "done"][k]) == trunc["player_0"] == ((t + 1) % 12 == 0)
+            if trunc["player_0"]:
+                game.reset()
+    assert len({tuple(out["next", "player", "observation"][k].flatten().tolist()) for k in range(3)}) == 3
+
+
+def test_a_partial_reset_restarts_only_the_flagged_games():
+    from tensordict import TensorDict
+
+    env = make_overcooked_torchrl(seed=0, num_envs=3, horizon=50)
+    td = env.reset()
+    for _ in range(5):
+        td["player", "action"] = torch.randint(6, (3, 2))
+        td = env.step_and_maybe_reset(td)[1]
+    before = td["player", "observation"].clone()
+    games = env.base_env.games
+    out = env.reset(TensorDict({"_reset": torch.tensor([[False], [True], [False]])}, batch_size=[3]).update(td.clone()))
+    assert [g.game_state.timestep for g in games] == [5, 0, 5] and out["step_count"].flatten().tolist() == [5, 0, 5]
+    assert torch.equal(out["player", "observation"][[0, 2]], before[[0, 2]])
+    fresh = OvercookedParallelEnv(horizon=50).reset()[0]
+    assert np.array_equal(out["player", "observation"][1].numpy(), np.stack([fresh[a] for a in AGENTS]))
+
+
+@pytest.mark.parametrize("games", [0, -2, 1.5, True])
+def test_a_bad_number_of_games_gets_one_sentence(games):
+    with pytest.raises(StyleshotError, match=rf"^env.num_envs must be a positive number of games, got {games}\.$"):
+        make_overcooked_torchrl(num_envs=games)
+
+
 def test_motion_planners_are_cached_in_our_folder_not_in_site_packages(tmp_path):
     import overcooked
 

@@ -25,10 +25,11 @@ def pretrain(tmp, overrides):
 
 
 def test_the_team_learns_to_earn_shaped_reward(tmp_path):
-    """16,000 frames of 100-step episodes at a constant shaping factor (measured: the shaped reward
-    per episode goes from 2.5 in the first quarter of training to 4.7 in the last)."""
+    """16,000 frames of 100-step episodes at a constant shaping factor, eight games stepped in
+    lockstep (measured: the shaped reward per episode goes from 1.9 in the first quarter of training
+    to 4.6 in the last; one game at a time: 2.5 to 4.7, at 0.43 of the frames/s)."""
     cfg, result, run, history = pretrain(tmp_path, ["env.horizon=100", "algo.shaping_anneal_frames=null",
-                                                    "algo.total_frames=16000"])
+                                                    "algo.total_frames=16000", "env.num_envs=8"])
     shaped = history("train/shaped_reward_per_episode")
     quarter = len(shaped) // 4
     assert len(shaped) == 20 and shaped[-quarter:].mean() > 1.4 * shaped[:quarter].mean()

@@ -10,4 +10,4 @@ horizon: 400                # steps per episode (the episode truncates there)
 styles: [selfish, cooperative, enjoyable, efficient]
 observation: flat           # each player's lossless encoding (W x H x 26), flattened; or grid
 shaping_factor: 1.0         # team reward = deliveries (20 each) + this x the package's shaped rewards
-num_envs: 1
+num_envs: 1                 # games per TorchRL env, stepped in lockstep (env.num_envs=10: the team trains ~2x faster)

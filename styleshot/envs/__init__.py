@@ -13,9 +13,10 @@ def make_env(env_cfg, seed: int, num_envs: int | None = None, shaping: str | Non
     if env_cfg.name == "overcooked":
         from styleshot.envs.overcooked import make_overcooked_torchrl
 
-        if (num_envs or 1) > 1 or shaping is not None:
-            raise StyleshotError("env=overcooked runs one game per TorchRL env and has no expert shaping.")
-        env = make_overcooked_torchrl(seed=seed, layout=env_cfg.layout, horizon=env_cfg.horizon,
+        if shaping is not None:
+            raise StyleshotError("env=overcooked has no expert shaping.")
+        games = env_cfg.num_envs if num_envs is None else num_envs  # games stepped in lockstep
+        env = make_overcooked_torchrl(seed=seed, num_envs=games, layout=env_cfg.layout, horizon=env_cfg.horizon,
                                       shaping_factor=env_cfg.shaping_factor, observation=env_cfg.observation)
         if style_reward is not None:
             env.append_transform(style_reward)

@@ -80,6 +80,16 @@ RECORD_FIELDS: tuple[str, ...] = RECORD_STATE + tuple(f"event_{e}" for e in EVEN
 FIELD = {name: i for i, name in enumerate(RECORD_FIELDS)}  # column of each field in a record
 
 
+HELD_INDEX = {name: i for i, name in enumerate(HELD)}
+
+
+@functools.lru_cache(maxsize=1)
+def _orientations() -> dict:
+    from overcooked.mdp.actions import Direction
+
+    return {d: i for i, d in enumerate(Direction.ALL_DIRECTIONS)}
+
+
 def record_fields(record) -> dict:
     """A record's columns by name (the last axis of `record` is the record)."""
     return {name: record[..., i] for i, name in enumerate(RECORD_FIELDS)}
@@ -155,27 +165,24 @@ class OvercookedParallelEnv(ParallelEnv):
         from overcooked.mdp.actions import Direction
 
         state = self.base_env.state
-        positions = state.player_positions
-        held = [HELD.index(p.held_object.name) if p.held_object is not None else 0 for p in state.players]
-        blocked, collision = [0.0, 0.0], 0.0
-        events = np.zeros((2, len(self.events)), dtype=np.float32)
-        sparse, shaped = [0.0, 0.0], [0.0, 0.0]
+        (x0, y0), (x1, y1) = state.player_positions
+        held = [HELD_INDEX[p.held_object.name] if p.held_object is not None else 0 for p in state.players]
+        facing = [_orientations()[p.orientation] for p in state.players]
+        record = np.zeros((2, len(RECORD_FIELDS)), dtype=np.float32)
+        record[:, :FIELD["blocked"]] = [(x0, y0, x1, y1, facing[0], held[0], held[1]),
+                                        (x1, y1, x0, y0, facing[1], held[1], held[0])]
         if joint_action is not None:
-            old_positions = before.player_positions
+            old = before.player_positions
             intended = tuple(self.mdp._move_if_direction(p.position, p.orientation, a)[0]
                              for p, a in zip(before.players, joint_action))  # the package's move, before collisions
-            collision = float(self.mdp.is_transition_collision(old_positions, intended))
-            blocked = [float(a in Direction.ALL_DIRECTIONS and new == old)
-                       for a, old, new in zip(joint_action, old_positions, positions)]
+            record[:, FIELD["blocked"]] = [a in Direction.ALL_DIRECTIONS and new == was
+                                           for a, was, new in zip(joint_action, old, state.player_positions)]
+            record[:, FIELD["collision"]] = self.mdp.is_transition_collision(old, intended)
+            record[:, FIELD["sparse_reward"]] = mdp_infos["sparse_reward_by_agent"]
+            record[:, FIELD["shaped_reward"]] = mdp_infos["shaped_reward_by_agent"]
             flags = mdp_infos["event_infos"]
-            events = np.array([flags[name] for name in self.events], dtype=np.float32).T
-            sparse, shaped = mdp_infos["sparse_reward_by_agent"], mdp_infos["shaped_reward_by_agent"]
-        infos = {}
-        for i, agent in enumerate(self.possible_agents):
-            state_part = (*positions[i], *positions[1 - i], Direction.ALL_DIRECTIONS.index(state.players[i].orientation),
-                          held[i], held[1 - i], blocked[i], collision, sparse[i], shaped[i])
-            infos[agent] = {"record": np.concatenate([np.asarray(state_part, dtype=np.float32), events[i]])}
-        return infos
+            record[:, len(RECORD_STATE):] = np.array([flags[name] for name in self.events], dtype=np.float32).T
+        return {agent: {"record": record[i]} for i, agent in enumerate(self.possible_agents)}
 
     def reset(self, seed=None, options=None):
         """The layout's standard start state (Overcooked is deterministic; `seed` changes nothing)."""
@@ -226,58 +233,94 @@ def _team_wrapper_class():
     from torchrl.envs import PettingZooWrapper
 
     class TeamPettingZooWrapper(PettingZooWrapper):
-        """TorchRL's `PettingZooWrapper` for a parallel env whose agents all act at every step and
-        end together (Overcooked): the same specs and keys, filled by stacking each key's arrays
-        once per step rather than per agent and per key (measured: TorchRL's generic loop ran at
-        0.13 of the raw game's speed, this one at 0.35)."""
+        """TorchRL's `PettingZooWrapper` for parallel envs whose agents all act at every step and end
+        together (Overcooked), over one game or several stepped in lockstep.
 
-        def _group(self, agents, observations, infos, extra: dict) -> TensorDict:
-            info = {key: torch.from_numpy(np.stack([infos[a][key] for a in agents]).astype(np.float32, copy=False))
-                    for key in infos[agents[0]]}
-            return TensorDict({"observation": torch.from_numpy(np.stack([observations[a] for a in agents])),
-                               "info": TensorDict(info, batch_size=[len(agents)]), **extra},
-                              batch_size=[len(agents)])
+        The specs and keys are the stock wrapper's (made from the first game); with n > 1 games they
+        gain a leading batch dimension [n], so one TorchRL step (and one policy call) advances every
+        game. Each step's TensorDict is filled by stacking arrays once, not per agent and per key
+        (measured: TorchRL's generic loop ran at 0.13 of the raw game's speed, this one at 0.35 with
+        one game; see `python -m styleshot.bench overcooked_env`)."""
+
+        def __init__(self, games: list, **kwargs):
+            self._games = list(games)
+            super().__init__(self._games[0], **kwargs)
+            if len(self._games) > 1:  # the stock wrapper refuses a batch size: expand its specs ourselves
+                locked = self.is_spec_locked
+                self.set_spec_lock_(False)
+                n = len(self._games)
+                self.__dict__["_output_spec"] = self.output_spec.expand(n)
+                self.__dict__["_input_spec"] = self.input_spec.expand(n)
+                self.__dict__["_batch_size"] = torch.Size([n])
+                self.set_spec_lock_(locked)
+
+        @property
+        def games(self) -> list:
+            return self._games
+
+        def _stack(self, per_game: list, agents) -> torch.Tensor:
+            """[*batch, n_agents, ...] from each game's {agent: array}."""
+            arrays = np.stack([[values[a] for a in agents] for values in per_game])
+            return torch.from_numpy(arrays if self.batch_size else arrays[0])
+
+        def _group(self, agents, observations: list, infos: list, flags: dict) -> TensorDict:
+            batch = self.batch_size + (len(agents),)
+            keys = infos[0][agents[0]].keys()
+            info = {key: self._stack([{a: i[a][key] for a in agents} for i in infos], agents) for key in keys}
+            flags = {k: v.reshape(*self.batch_size, 1, 1).expand(*batch, 1).clone()  # the team's, per agent
+                     for k, v in flags.items()}
+            return TensorDict({"observation": self._stack(observations, agents),
+                               "info": TensorDict(info, batch_size=batch), **flags}, batch_size=batch)
+
+        def _outputs(self, observations, infos, flags: dict) -> TensorDict:
+            groups = {group: self._group(agents, observations, infos, flags) for group, agents in self.group_map.items()}
+            root = {k: v.reshape(*self.batch_size, 1) for k, v in flags.items() if k != "reward"}
+            return TensorDict({**groups, **root}, batch_size=self.batch_size)
 
         def _reset(self, tensordict=None, **kwargs):
-            observations, infos = self._env.reset(**kwargs)
-            out = {}
-            for group, agents in self.group_map.items():
-                false = torch.zeros(len(agents), 1, dtype=torch.bool)
-                out[group] = self._group(agents, observations, infos,
-                                         {"done": false, "terminated": false.clone(), "truncated": false.clone()})
-            no = torch.zeros(1, dtype=torch.bool)
-            return TensorDict({**out, "done": no, "terminated": no.clone(), "truncated": no.clone()}, batch_size=[])
+            reset = tensordict.get("_reset", None) if tensordict is not None else None
+            which = [True] * len(self._games) if reset is None else reset.reshape(-1).tolist()
+            observations, infos = [], []
+            for game, now in zip(self._games, which):  # a game not reset reports anything: TorchRL keeps its values
+                obs, info = game.reset(**kwargs) if now else (game._observations(), game._infos())
+                observations.append(obs)
+                infos.append(info)
+            false = torch.zeros(len(self._games), 1, 1, dtype=torch.bool)
+            return self._outputs(observations, infos, {"done": false, "terminated": false, "truncated": false})
 
         def _step(self, tensordict):
-            actions = {}
-            for group, agents in self.group_map.items():
-                actions.update(zip(agents, tensordict.get((group, "action")).tolist()))
-            observations, rewards, terminations, truncations, infos = self._env.step(actions)
-            out = {}
-            for group, agents in self.group_map.items():
-                term = torch.tensor([[terminations[a]] for a in agents])
-                trunc = torch.tensor([[truncations[a]] for a in agents])
-                out[group] = self._group(agents, observations, infos, {
-                    "reward": torch.tensor([[rewards[a]] for a in agents], dtype=torch.float32),
-                    "terminated": term, "truncated": trunc, "done": term | trunc})
-            term, trunc = any(terminations.values()), any(truncations.values())
-            return TensorDict({**out, "terminated": torch.tensor([term]), "truncated": torch.tensor([trunc]),
-                               "done": torch.tensor([term or trunc])}, batch_size=[])
+            actions = tensordict.get((GROUP, "action")).reshape(len(self._games), -1).tolist()
+            observations, infos, reward, terminated, truncated = [], [], [], [], []
+            for game, joint in zip(self._games, actions):
+                obs, rewards, terms, truncs, info = game.step(dict(zip(game.possible_agents, joint)))
+                observations.append(obs)
+                infos.append(info)
+                reward.append(next(iter(rewards.values())))  # one team reward
+                terminated.append(any(terms.values()))
+                truncated.append(any(truncs.values()))
+            as_flag = lambda values, dtype=torch.bool: torch.tensor(values, dtype=dtype).reshape(-1, 1, 1)  # noqa: E731
+            term, trunc = as_flag(terminated), as_flag(truncated)
+            return self._outputs(observations, infos, {"reward": as_flag(reward, torch.float32), "terminated": term,
+                                                       "truncated": trunc, "done": term | trunc})
 
     return TeamPettingZooWrapper
 
 
-def make_overcooked_torchrl(seed: int | None = None, **env_kwargs):
-    """The TorchRL env over `OvercookedParallelEnv(**env_kwargs)`: one group `player` of both agents,
+def make_overcooked_torchrl(seed: int | None = None, num_envs: int = 1, **env_kwargs):
+    """The TorchRL env over `num_envs` games of `OvercookedParallelEnv(**env_kwargs)`, stepped in
+    lockstep (batch size [] for one game, [num_envs] for more): one group `player` of both agents,
     categorical actions, `("player", "info", "record")`, a root `step_count` and the team's
     `("player", "episode_reward")`."""
     import warnings
 
     from torchrl.envs import Compose, RewardSum, StepCounter, TransformedEnv
 
+    if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+        raise StyleshotError(f"env.num_envs must be a positive number of games, got {num_envs}.")
+    games = [OvercookedParallelEnv(**env_kwargs) for _ in range(int(num_envs))]
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="PettingZoo in TorchRL is tested")  # 1.27 works; checked by our tests
-        base = _team_wrapper_class()(OvercookedParallelEnv(**env_kwargs), categorical_actions=True, seed=seed)
+        base = _team_wrapper_class()(games, categorical_actions=True, seed=seed)
     return TransformedEnv(base, Compose(StepCounter(), RewardSum(in_keys=[(GROUP, "reward")],
                                                                   out_keys=[(GROUP, "episode_reward")])))
 
@@ -292,10 +335,11 @@ def team_task_metrics(batch, horizon: int, prefix: str = "train") -> dict:
 
 
 def pettingzoo_env(env) -> OvercookedParallelEnv:
-    """The `OvercookedParallelEnv` inside a TorchRL env made by `make_overcooked_torchrl`."""
-    return env.base_env._env
+    """The (first) `OvercookedParallelEnv` inside a TorchRL env made by `make_overcooked_torchrl`."""
+    return env.base_env.games[0]
 
 
 def set_shaping_factor(env, factor: float) -> None:
-    """Set the shaped-reward factor of the game inside a TorchRL Overcooked env."""
-    pettingzoo_env(env).set_shaping_factor(factor)
+    """Set the shaped-reward factor of every game inside a TorchRL Overcooked env."""
+    for game in env.base_env.games:
+        game.set_shaping_factor(factor)

@@ -88,7 +88,7 @@ def partner_rollouts(env_cfg, team_policy, style: str, episodes: int, seed: int)
     from styleshot.envs.overcooked import AGENTS, GROUP, pettingzoo_env
 
     seed_everything(seed)
-    torchrl_env = make_env(env_cfg, seed=seed)
+    torchrl_env = make_env(env_cfg, seed=seed, num_envs=1)
     mate, game = load_team_actor(team_policy, torchrl_env), pettingzoo_env(torchrl_env)
     agent = make_style_agent(style, game, player=0, seed=seed)
     out = []

@@ -32,7 +32,7 @@ from styleshot.discriminator.model import StyleDiscriminator, window_features
 from styleshot.features import Standardizer
 from styleshot.stages import collect, pretrain
 
-CODE_VERSION = "1"
+CODE_VERSION = {"hopper": "1", "overcooked": "2"}  # per env, as their features change apart (2: reversal, change rates)
 ARTIFACT = "discriminator"
 FIT_SETS = {"train": ("train",), "heldout": ("val", "test")}
 EVAL_SEED_OFFSET = 1  # the evaluation discriminator's seed: pipeline.seed + 1
@@ -41,7 +41,8 @@ EVAL_SEED_OFFSET = 1  # the evaluation discriminator's seed: pipeline.seed + 1
 def content_key(cfg, seed: int, fit_on: str = "train") -> str:
     sub = {"discriminator": OmegaConf.to_container(cfg.discriminator, resolve=True), "seed": seed,
            "split_seed": cfg.pipeline.seed, "stride": WINDOW_STRIDE, "fit_on": fit_on}
-    return tracking.content_key("discriminator", sub, [collect.content_key(cfg)], CODE_VERSION, cfg.profile.name)
+    return tracking.content_key("discriminator", sub, [collect.content_key(cfg)], CODE_VERSION[cfg.env.name],
+                                cfg.profile.name)
 
 
 def split_features(cfg, dataset_path, fit_on: str = "train") -> tuple[dict, dict, Standardizer]:

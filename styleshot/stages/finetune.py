@@ -210,7 +210,7 @@ def load_base_actor(base_ckpt, cfg, action_spec):
     if cfg.env.name == "overcooked":
         from styleshot.algos.ppo import load_team_actor
 
-        env = make_env(cfg.env, seed=cfg.seed)
+        env = make_env(cfg.env, seed=cfg.seed, num_envs=1)
         actor = load_team_actor(base_ckpt, env)
         env.close()
         return actor

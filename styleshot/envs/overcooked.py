@@ -155,13 +155,14 @@ class OvercookedParallelEnv(ParallelEnv):
         """The package's `OvercookedState` now."""
         return self.base_env.state
 
-    def _observations(self) -> dict:
+    def observations(self) -> np.ndarray:
+        """Both players' observations now, [2, *observation shape] float32 (the package's encoding)."""
         encodings = self.mdp.lossless_state_encoding(self.base_env.state, horizon=self.horizon)
-        return {agent: np.asarray(enc, dtype=np.float32).reshape(self._obs_shape)
-                for agent, enc in zip(self.possible_agents, encodings)}
+        return np.stack(encodings).astype(np.float32).reshape(len(encodings), *self._obs_shape)
 
-    def _infos(self, joint_action=None, before=None, mdp_infos=None) -> dict:
-        """`info` per agent after a reset, or after `joint_action` took state `before` to the current one."""
+    def records(self, joint_action=None, before=None, mdp_infos=None) -> np.ndarray:
+        """Both players' `info["record"]` [2, len(RECORD_FIELDS)] after a reset, or after
+        `joint_action` took state `before` to the current one."""
         from overcooked.mdp.actions import Direction
 
         state = self.base_env.state
@@ -180,15 +181,26 @@ class OvercookedParallelEnv(ParallelEnv):
             record[:, FIELD["collision"]] = self.mdp.is_transition_collision(old, intended)
             record[:, FIELD["sparse_reward"]] = mdp_infos["sparse_reward_by_agent"]
             record[:, FIELD["shaped_reward"]] = mdp_infos["shaped_reward_by_agent"]
-            flags = mdp_infos["event_infos"]
-            record[:, len(RECORD_STATE):] = np.array([flags[name] for name in self.events], dtype=np.float32).T
-        return {agent: {"record": record[i]} for i, agent in enumerate(self.possible_agents)}
+            flags = mdp_infos["event_infos"]  # {event: [player 0's flag, player 1's]}, mostly False
+            for column, name in enumerate(self.events, start=len(RECORD_STATE)):
+                first, second = flags[name]
+                if first or second:
+                    record[:, column] = (first, second)
+        return record
+
+    def _per_agent(self, observations, records):
+        return ({agent: observations[i] for i, agent in enumerate(self.possible_agents)},
+                {agent: {"record": records[i]} for i, agent in enumerate(self.possible_agents)})
+
+    def restart(self) -> tuple[np.ndarray, np.ndarray]:
+        """`reset` as arrays: (observations, records) of both players."""
+        self.base_env.reset(regen_mdp=False)
+        self.agents = list(self.possible_agents)
+        return self.observations(), self.records()
 
     def reset(self, seed=None, options=None):
         """The layout's standard start state (Overcooked is deterministic; `seed` changes nothing)."""
-        self.base_env.reset(regen_mdp=False)
-        self.agents = list(self.possible_agents)
-        return self._observations(), self._infos()
+        return self._per_agent(*self.restart())
 
     def joint_action(self, actions: dict) -> tuple:
         """The package's joint action for `{agent: index}`; anything but an integer 0-5 is refused."""
@@ -197,26 +209,29 @@ class OvercookedParallelEnv(ParallelEnv):
         joint = []
         for agent in self.possible_agents:
             a = actions.get(agent) if isinstance(actions, dict) else None
-            value = np.asarray(a).item() if a is not None and np.asarray(a).size == 1 else a
+            value = a if type(a) is int or a is None or np.asarray(a).size != 1 else np.asarray(a).item()
             if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or not 0 <= value < NUM_ACTIONS:
                 raise StyleshotError(f"The Overcooked action of {agent} must be an integer in 0-5, got {a!r}.")
             joint.append(Action.ALL_ACTIONS[int(value)])
         return tuple(joint)
 
-    def step(self, actions: dict):
+    def advance(self, actions: dict) -> tuple[np.ndarray, np.ndarray, float, bool]:
+        """`step` as arrays: (observations, records, team reward, episode over)."""
         if not self.agents:
             raise StyleshotError("This Overcooked episode is over (or was never reset): call reset() before step().")
         joint = self.joint_action(actions)
         before = self.base_env.state
         _, sparse, done, info = self.base_env.step(joint)
         team = float(sparse) + self.shaping_factor * float(sum(info["shaped_r_by_agent"]))
-        observations, infos = self._observations(), self._infos(joint, before, self.base_env.last_mdp_infos)
-        rewards = {agent: team for agent in self.agents}
-        terminations = {agent: False for agent in self.agents}
-        truncations = {agent: bool(done) for agent in self.agents}
         if done:
             self.agents = []
-        return observations, rewards, terminations, truncations, infos
+        return self.observations(), self.records(joint, before, self.base_env.last_mdp_infos), team, bool(done)
+
+    def step(self, actions: dict):
+        agents = list(self.agents)
+        observations, records, team, done = self.advance(actions)
+        observations, infos = self._per_agent(observations, records)
+        return (observations, {a: team for a in agents}, {a: False for a in agents}, {a: done for a in agents}, infos)
 
     def render(self):
         return None
@@ -258,50 +273,36 @@ def _team_wrapper_class():
         def games(self) -> list:
             return self._games
 
-        def _stack(self, per_game: list, agents) -> torch.Tensor:
-            """[*batch, n_agents, ...] from each game's {agent: array}."""
-            arrays = np.stack([[values[a] for a in agents] for values in per_game])
-            return torch.from_numpy(arrays if self.batch_size else arrays[0])
-
-        def _group(self, agents, observations: list, infos: list, flags: dict) -> TensorDict:
-            batch = self.batch_size + (len(agents),)
-            keys = infos[0][agents[0]].keys()
-            info = {key: self._stack([{a: i[a][key] for a in agents} for i in infos], agents) for key in keys}
-            flags = {k: v.reshape(*self.batch_size, 1, 1).expand(*batch, 1).clone()  # the team's, per agent
-                     for k, v in flags.items()}
-            return TensorDict({"observation": self._stack(observations, agents),
-                               "info": TensorDict(info, batch_size=batch), **flags}, batch_size=batch)
-
-        def _outputs(self, observations, infos, flags: dict) -> TensorDict:
-            groups = {group: self._group(agents, observations, infos, flags) for group, agents in self.group_map.items()}
+        def _outputs(self, observations: list, records: list, flags: dict) -> TensorDict:
+            """The step's TensorDict from each game's (observations, records) and the team's flags [n, 1, 1]."""
+            observations, records = np.stack(observations), np.stack(records)  # [n, 2, ...]
+            if not self.batch_size:
+                observations, records = observations[0], records[0]
+            batch = self.batch_size + (len(self._games[0].possible_agents),)
+            group = {k: v.reshape(*self.batch_size, 1, 1).expand(*batch, 1).clone() for k, v in flags.items()}
             root = {k: v.reshape(*self.batch_size, 1) for k, v in flags.items() if k != "reward"}
-            return TensorDict({**groups, **root}, batch_size=self.batch_size)
+            group = TensorDict({"observation": torch.from_numpy(observations),
+                                "info": TensorDict({"record": torch.from_numpy(records)}, batch_size=batch), **group},
+                               batch_size=batch)
+            return TensorDict({GROUP: group, **root}, batch_size=self.batch_size)
 
         def _reset(self, tensordict=None, **kwargs):
             reset = tensordict.get("_reset", None) if tensordict is not None else None
             which = [True] * len(self._games) if reset is None else reset.reshape(-1).tolist()
-            observations, infos = [], []
-            for game, now in zip(self._games, which):  # a game not reset reports anything: TorchRL keeps its values
-                obs, info = game.reset(**kwargs) if now else (game._observations(), game._infos())
-                observations.append(obs)
-                infos.append(info)
+            # a game not reset reports its current state: TorchRL keeps its values anyway
+            arrays = [game.restart() if now else (game.observations(), game.records())
+                      for game, now in zip(self._games, which)]
             false = torch.zeros(len(self._games), 1, 1, dtype=torch.bool)
-            return self._outputs(observations, infos, {"done": false, "terminated": false, "truncated": false})
+            return self._outputs(*zip(*arrays), {"done": false, "terminated": false, "truncated": false})
 
         def _step(self, tensordict):
             actions = tensordict.get((GROUP, "action")).reshape(len(self._games), -1).tolist()
-            observations, infos, reward, terminated, truncated = [], [], [], [], []
-            for game, joint in zip(self._games, actions):
-                obs, rewards, terms, truncs, info = game.step(dict(zip(game.possible_agents, joint)))
-                observations.append(obs)
-                infos.append(info)
-                reward.append(next(iter(rewards.values())))  # one team reward
-                terminated.append(any(terms.values()))
-                truncated.append(any(truncs.values()))
-            as_flag = lambda values, dtype=torch.bool: torch.tensor(values, dtype=dtype).reshape(-1, 1, 1)  # noqa: E731
-            term, trunc = as_flag(terminated), as_flag(truncated)
-            return self._outputs(observations, infos, {"reward": as_flag(reward, torch.float32), "terminated": term,
-                                                       "truncated": trunc, "done": term | trunc})
+            steps = [game.advance(dict(zip(game.possible_agents, joint))) for game, joint in zip(self._games, actions)]
+            observations, records, rewards, over = zip(*steps)
+            done = torch.tensor(over).reshape(-1, 1, 1)
+            return self._outputs(observations, records, {  # no terminal states: an episode ends at the horizon
+                "reward": torch.tensor(rewards, dtype=torch.float32).reshape(-1, 1, 1),
+                "terminated": torch.zeros_like(done), "truncated": done, "done": done.clone()})
 
     return TeamPettingZooWrapper
 

@@ -233,7 +233,37 @@ def team_tables(children) -> str:
                              fmt(get("train/convergence_round")),
                              *(x if x is not None else "–" for x in row_paper)])
         text += f"### {title}, beside the paper's\n\n" + markdown(header, rows) + "\n"
-    return text
+    return text + partner_style_table(done, styles)
+
+
+def partner_style_table(done, styles: list[str]) -> str:
+    """Overcooked fine-tunes per target partner style (issue 5's goal): the mean ẑ of the graded
+    games (evaluation discriminator) and whether it peaks on the target, beside the base team's
+    player 0 under the same grader; the team's delivery reward against the base team's (the task
+    floor is half of it)."""
+    groups: dict[str, list] = {}
+    for r in done:
+        if r.data.params.get("style.name") in styles:
+            groups.setdefault(r.data.params["style.name"], []).append(r)
+    if len(groups) < 2:
+        return ""
+    header = ["target", "seeds", "avg predicted prob", "peaks on target", "base's predicted prob", "top-1 acc (base)",
+              "avg reward", "base reward", "reward ÷ base"]
+    rows = []
+    for name in [s for s in styles if s in groups]:
+        runs = groups[name]
+        get = lambda m: [r.data.metrics[m] for r in runs if m in r.data.metrics]  # noqa: E731
+        mean_vector = lambda prefix: [statistics.fmean(get(f"{prefix}style_vector_{s}") or [float("nan")])  # noqa: E731
+                                      for s in styles]
+        ours, base = mean_vector("eval/"), mean_vector("eval/base/")
+        show = lambda v: "[" + ", ".join(f"{x:.2f}" for x in v) + "]"  # noqa: E731
+        returns, base_returns = statistics.fmean(get("eval/return")), statistics.fmean(get("eval/base/return") or [float("nan")])
+        rows.append([name, ",".join(sorted({r.data.params.get("seed", "?") for r in runs}, key=str)), show(ours),
+                     "yes" if max(range(len(styles)), key=ours.__getitem__) == styles.index(name) else "no", show(base),
+                     f"{fmt(get('eval/top1_accuracy'))} ({fmt(get('eval/base/top1_accuracy'))})",
+                     f"{returns:.1f}", f"{base_returns:.1f}", f"{returns / base_returns:.2f}" if base_returns else "–"])
+    return ("### Overcooked: per target partner style (evaluation discriminator)\n\n"
+            f"Styles in order {', '.join(styles)}.\n\n" + markdown(header, rows) + "\n")
 
 
 def return_bars(children, path: Path) -> Path | None:

@@ -280,7 +280,7 @@ def _team_wrapper_class():
                 observations, records = observations[0], records[0]
             batch = self.batch_size + (len(self._games[0].possible_agents),)
             group = {k: v.reshape(*self.batch_size, 1, 1).expand(*batch, 1).clone() for k, v in flags.items()}
-            root = {k: v.reshape(*self.batch_size, 1) for k, v in flags.items() if k != "reward"}
+            root = {k: v.reshape(*self.batch_size, 1).clone() for k, v in flags.items() if k != "reward"}
             group = TensorDict({"observation": torch.from_numpy(observations),
                                 "info": TensorDict({"record": torch.from_numpy(records)}, batch_size=batch), **group},
                                batch_size=batch)

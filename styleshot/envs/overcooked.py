@@ -254,8 +254,8 @@ def _team_wrapper_class():
         The specs and keys are the stock wrapper's (made from the first game); with n > 1 games they
         gain a leading batch dimension [n], so one TorchRL step (and one policy call) advances every
         game. Each step's TensorDict is filled by stacking arrays once, not per agent and per key
-        (measured: TorchRL's generic loop ran at 0.13 of the raw game's speed, this one at 0.35 with
-        one game; see `python -m styleshot.bench overcooked_env`)."""
+        (`python -m styleshot.bench overcooked_env`, idle: 0.26 of the raw game's speed with one
+        game, 0.76 with 64; TorchRL's generic loop ran at 0.13 with one, under load)."""
 
         def __init__(self, games: list, **kwargs):
             self._games = list(games)

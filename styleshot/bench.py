@@ -381,7 +381,7 @@ def bench_overcooked_env(cfg, trials: int, steps: int = 2000) -> dict:
 
     env_cfg = cfg.env if cfg.env.name == "overcooked" else compose(["env=overcooked"]).env
     env = make_env(env_cfg, seed=0)
-    games = max(1, env.batch_size.numel())
+    games = env.batch_size.numel()  # 1 for one game (batch size [])
     calls = max(1, steps // games)  # TorchRL steps per trial, each advancing every game
     actions = torch.as_tensor(np.random.default_rng(0).integers(6, size=(calls * games, 2)))
     batched = actions.reshape(calls, *env.batch_size, 2)

@@ -85,6 +85,7 @@ HELD_INDEX = {name: i for i, name in enumerate(HELD)}
 
 @functools.lru_cache(maxsize=1)
 def _orientations() -> dict:
+    """Index of each of the package's directions (the moves of `Action.ALL_ACTIONS`)."""
     from overcooked.mdp.actions import Direction
 
     return {d: i for i, d in enumerate(Direction.ALL_DIRECTIONS)}
@@ -163,12 +164,11 @@ class OvercookedParallelEnv(ParallelEnv):
     def records(self, joint_action=None, before=None, mdp_infos=None) -> np.ndarray:
         """Both players' `info["record"]` [2, len(RECORD_FIELDS)] after a reset, or after
         `joint_action` took state `before` to the current one."""
-        from overcooked.mdp.actions import Direction
-
+        orientations = _orientations()
         state = self.base_env.state
         (x0, y0), (x1, y1) = state.player_positions
         held = [HELD_INDEX[p.held_object.name] if p.held_object is not None else 0 for p in state.players]
-        facing = [_orientations()[p.orientation] for p in state.players]
+        facing = [orientations[p.orientation] for p in state.players]
         record = np.zeros((2, len(RECORD_FIELDS)), dtype=np.float32)
         record[:, :FIELD["blocked"]] = [(x0, y0, x1, y1, facing[0], held[0], held[1]),
                                         (x1, y1, x0, y0, facing[1], held[1], held[0])]
@@ -176,7 +176,7 @@ class OvercookedParallelEnv(ParallelEnv):
             old = before.player_positions
             intended = tuple(self.mdp._move_if_direction(p.position, p.orientation, a)[0]
                              for p, a in zip(before.players, joint_action))  # the package's move, before collisions
-            record[:, FIELD["blocked"]] = [a in Direction.ALL_DIRECTIONS and new == was
+            record[:, FIELD["blocked"]] = [a in orientations and new == was
                                            for a, was, new in zip(joint_action, old, state.player_positions)]
             record[:, FIELD["collision"]] = self.mdp.is_transition_collision(old, intended)
             record[:, FIELD["sparse_reward"]] = mdp_infos["sparse_reward_by_agent"]

@@ -1,5 +1,7 @@
 """MLflow runs → tables: `python -m styleshot.report sweep=last [tracking.uri=URI] [--out PATH.md]`.
 
+`sweep=ID1,ID2` merges several sweeps into one table (seeds added by a later sweep, for instance).
+
 A sweep's children are grouped by the params that vary across them (the seed excluded), and each
 final metric is shown as mean ± std over the seeds of a group. A sweep of `stage=discriminator`
 jobs (`experiment=table1_discriminator`) also gets the paper's Table 1 layout per group: per-style
@@ -30,7 +32,7 @@ def default_uri() -> str:
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="python -m styleshot.report", description=__doc__.splitlines()[0])
-    parser.add_argument("items", nargs="*", help="sweep=last|RUN_ID  tracking.uri=URI  metrics=a,b")
+    parser.add_argument("items", nargs="*", help="sweep=last|RUN_ID[,RUN_ID...]  tracking.uri=URI  metrics=a,b")
     parser.add_argument("--out", help="write the markdown table here and a CSV beside it")
     args = parser.parse_args(argv)
     opts = {"sweep": "last", "tracking.uri": default_uri(), "metrics": None}
@@ -316,17 +318,21 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = parse_args(sys.argv[1:] if argv is None else argv)
         client = MlflowClient(tracking_uri=args.opts["tracking.uri"])
-        parent = find_sweep(client, args.opts["sweep"])
-        children = children_of(client, parent)
-        if not children:
-            raise StyleshotError(f"Sweep {parent.info.run_id} has no child runs.")
+        parents = [find_sweep(client, sweep.strip()) for sweep in args.opts["sweep"].split(",")]
+        children = []
+        for parent in parents:
+            found = children_of(client, parent)
+            if not found:
+                raise StyleshotError(f"Sweep {parent.info.run_id} has no child runs.")
+            children += found
         metrics = args.opts["metrics"].split(",") if args.opts["metrics"] else None
         header, rows, csv_rows = sweep_table(children, metrics)
     except StyleshotError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    title = (f"Sweep `{parent.info.run_name}` ({parent.info.run_id}, {parent.info.status}): "
-             f"`{parent.data.tags.get('hydra.overrides', '')}`, {len(children)} runs, mean ± std over seeds")
+    sweeps = "; ".join(f"`{p.info.run_name}` ({p.info.run_id}, {p.info.status}): `{p.data.tags.get('hydra.overrides', '')}`"
+                       for p in parents)
+    title = f"Sweep{'s' if len(parents) > 1 else ''} {sweeps}, {len(children)} runs, mean ± std over seeds"
     text = f"{title}\n\n{markdown(header, rows)}\n"
     if all(r.data.tags.get("styleshot.stage") == "discriminator" for r in children):
         text += "\n" + table1(children)
@@ -335,10 +341,10 @@ def main(argv: list[str] | None = None) -> int:
         text += "\n" + finetune_table(children)
         if any(r.data.params.get("env.name") == "overcooked" for r in children):
             text += "\n" + team_tables(children)
-        figure = log_report_figure(client, parent, children, args.out)
+        figure = log_report_figure(client, parents[0], children, args.out)
     print(text)
     if figure is not None:
-        print(f"wrote {figure} (also logged to the sweep's run as report/returns.png)")
+        print(f"wrote {figure} (also logged to run {parents[0].info.run_id} as report/returns.png)")
     if args.out:
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)

@@ -148,9 +148,9 @@ def test_the_report_renders_tables_3_and_4_beside_the_papers_rows(tmp_path):
     client = MlflowClient(tracking_uri=f"sqlite:///{tmp_path}/mlflow.db")
     exp = client.create_experiment("t")
     for key, values in (("schedule.w", ["0.2", "0.6", "1.0"]), ("finetune.lr", ["0.0001", "5e-05", "1e-06"])):
-        parent = client.create_run(exp, tags={"styleshot.sweep": "true"})
+        parents = {seed: client.create_run(exp, tags={"styleshot.sweep": "true"}) for seed in ("42", "56")}  # a sweep per seed
         for k, value in enumerate(values):
-            for seed in ("42", "56"):
+            for seed, parent in parents.items():
                 run = client.create_run(exp, tags={"mlflow.parentRunId": parent.info.run_id, "styleshot.stage": "finetune"})
                 for name, v in {"env.name": "overcooked", key: value, "seed": seed, "style.name": "enjoyable"}.items():
                     client.log_param(run.info.run_id, name, v)
@@ -161,11 +161,13 @@ def test_the_report_renders_tables_3_and_4_beside_the_papers_rows(tmp_path):
                 for name, v in metrics.items():
                     client.log_metric(run.info.run_id, name, v)
                 client.set_terminated(run.info.run_id)
-        client.set_terminated(parent.info.run_id)
+        for parent in parents.values():
+            client.set_terminated(parent.info.run_id)
         out = tmp_path / f"{key}.md"
-        assert report.main([f"tracking.uri=sqlite:///{tmp_path}/mlflow.db", f"sweep={parent.info.run_id}",
-                            "--out", str(out)]) == 0
+        ids = ",".join(p.info.run_id for p in parents.values())
+        assert report.main([f"tracking.uri=sqlite:///{tmp_path}/mlflow.db", f"sweep={ids}", "--out", str(out)]) == 0
         text = out.read_text()
+        assert text.startswith("Sweeps ") and ", 6 runs, mean ± std over seeds" in text.splitlines()[0]
         if key == "schedule.w":
             section = text.split("### Table 3 (Overcooked, constant style weight), beside the paper's")[1]
             row = next(l for l in section.splitlines() if l.startswith("| 0.6 "))

@@ -183,6 +183,16 @@ def test_a_partial_reset_restarts_only_the_flagged_games():
     assert np.array_equal(out["player", "observation"][1].numpy(), np.stack([fresh[a] for a in AGENTS]))
 
 
+@pytest.mark.parametrize("bad", [6, -1])
+def test_a_torchrl_action_outside_0_to_5_gets_one_sentence_and_steps_nothing(bad):
+    env = make_overcooked_torchrl(seed=0, num_envs=2, horizon=20)
+    td = env.reset()
+    td["player", "action"] = torch.tensor([[0, 1], [4, bad]])
+    with pytest.raises(StyleshotError, match=rf"^Overcooked actions must be integers in 0-5, got \[\[0, 1\], \[4, {bad}\]\]\.$"):
+        env.step(td)
+    assert [g.game_state.timestep for g in env.base_env.games] == [0, 0]
+
+
 @pytest.mark.parametrize("games", [0, -2, 1.5, True])
 def test_a_bad_number_of_games_gets_one_sentence(games):
     with pytest.raises(StyleshotError, match=rf"^env.num_envs must be a positive number of games, got {games}\.$"):

@@ -159,34 +159,33 @@ class OvercookedParallelEnv(ParallelEnv):
     def observations(self) -> np.ndarray:
         """Both players' observations now, [2, *observation shape] float32 (the package's encoding)."""
         encodings = self.mdp.lossless_state_encoding(self.base_env.state, horizon=self.horizon)
-        return np.stack(encodings).astype(np.float32).reshape(len(encodings), *self._obs_shape)
+        return np.array(encodings, dtype=np.float32).reshape(len(encodings), *self._obs_shape)
 
     def records(self, joint_action=None, before=None, mdp_infos=None) -> np.ndarray:
         """Both players' `info["record"]` [2, len(RECORD_FIELDS)] after a reset, or after
-        `joint_action` took state `before` to the current one."""
+        `joint_action` took state `before` to the current one (built as one flat list, then one array)."""
         orientations = _orientations()
         state = self.base_env.state
-        (x0, y0), (x1, y1) = state.player_positions
+        (x0, y0), (x1, y1) = now = state.player_positions
         held = [HELD_INDEX[p.held_object.name] if p.held_object is not None else 0 for p in state.players]
         facing = [orientations[p.orientation] for p in state.players]
-        record = np.zeros((2, len(RECORD_FIELDS)), dtype=np.float32)
-        record[:, :FIELD["blocked"]] = [(x0, y0, x1, y1, facing[0], held[0], held[1]),
-                                        (x1, y1, x0, y0, facing[1], held[1], held[0])]
-        if joint_action is not None:
-            old = before.player_positions
-            intended = tuple(self.mdp._move_if_direction(p.position, p.orientation, a)[0]
-                             for p, a in zip(before.players, joint_action))  # the package's move, before collisions
-            record[:, FIELD["blocked"]] = [a in orientations and new == was
-                                           for a, was, new in zip(joint_action, old, state.player_positions)]
-            record[:, FIELD["collision"]] = self.mdp.is_transition_collision(old, intended)
-            record[:, FIELD["sparse_reward"]] = mdp_infos["sparse_reward_by_agent"]
-            record[:, FIELD["shaped_reward"]] = mdp_infos["shaped_reward_by_agent"]
-            flags = mdp_infos["event_infos"]  # {event: [player 0's flag, player 1's]}, mostly False
-            for column, name in enumerate(self.events, start=len(RECORD_STATE)):
-                first, second = flags[name]
-                if first or second:
-                    record[:, column] = (first, second)
-        return record
+        if joint_action is None:
+            zeros = [0] * (len(RECORD_FIELDS) - 7)
+            values = [x0, y0, x1, y1, facing[0], held[0], held[1], *zeros, x1, y1, x0, y0, facing[1], held[1], held[0], *zeros]
+            return np.array(values, dtype=np.float32).reshape(2, -1)
+        old = before.player_positions
+        intended = tuple(self.mdp._move_if_direction(p.position, p.orientation, a)[0]
+                         for p, a in zip(before.players, joint_action))  # the package's move, before collisions
+        collision = self.mdp.is_transition_collision(old, intended)
+        sparse, shaped = mdp_infos["sparse_reward_by_agent"], mdp_infos["shaped_reward_by_agent"]
+        flags = [mdp_infos["event_infos"][name] for name in self.events]  # [player 0's flag, player 1's] each
+        values = [x0, y0, x1, y1, facing[0], held[0], held[1],
+                  joint_action[0] in orientations and now[0] == old[0], collision, sparse[0], shaped[0],
+                  *[f[0] for f in flags],
+                  x1, y1, x0, y0, facing[1], held[1], held[0],
+                  joint_action[1] in orientations and now[1] == old[1], collision, sparse[1], shaped[1],
+                  *[f[1] for f in flags]]
+        return np.array(values, dtype=np.float32).reshape(2, -1)
 
     def _per_agent(self, observations, records):
         return ({agent: observations[i] for i, agent in enumerate(self.possible_agents)},
@@ -217,9 +216,13 @@ class OvercookedParallelEnv(ParallelEnv):
 
     def advance(self, actions: dict) -> tuple[np.ndarray, np.ndarray, float, bool]:
         """`step` as arrays: (observations, records, team reward, episode over)."""
+        return self.advance_joint(self.joint_action(actions))
+
+    def advance_joint(self, joint: tuple) -> tuple[np.ndarray, np.ndarray, float, bool]:
+        """`advance` with the package's joint action, already checked (the TorchRL wrapper checks a
+        whole batch of action indices at once)."""
         if not self.agents:
             raise StyleshotError("This Overcooked episode is over (or was never reset): call reset() before step().")
-        joint = self.joint_action(actions)
         before = self.base_env.state
         _, sparse, done, info = self.base_env.step(joint)
         team = float(sparse) + self.shaping_factor * float(sum(info["shaped_r_by_agent"]))
@@ -296,8 +299,13 @@ def _team_wrapper_class():
             return self._outputs(*zip(*arrays), {"done": false, "terminated": false, "truncated": false})
 
         def _step(self, tensordict):
-            actions = tensordict.get((GROUP, "action")).reshape(len(self._games), -1).tolist()
-            steps = [game.advance(dict(zip(game.possible_agents, joint))) for game, joint in zip(self._games, actions)]
+            from overcooked import Action
+
+            actions = tensordict.get((GROUP, "action")).reshape(len(self._games), -1)
+            if actions.is_floating_point() or bool(((actions < 0) | (actions >= NUM_ACTIONS)).any()):
+                raise StyleshotError(f"Overcooked actions must be integers in 0-5, got {actions.tolist()}.")
+            moves = Action.ALL_ACTIONS
+            steps = [game.advance_joint((moves[a], moves[b])) for game, (a, b) in zip(self._games, actions.tolist())]
             observations, records, rewards, over = zip(*steps)
             done = torch.tensor(over).reshape(-1, 1, 1)
             return self._outputs(observations, records, {  # no terminal states: an episode ends at the horizon

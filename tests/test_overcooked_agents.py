@@ -5,7 +5,8 @@ from __future__ import annotations
 import pytest
 
 from styleshot import StyleshotError
-from styleshot.envs.agents import INTERACT, STAY, STYLE_BIASES, E, N, S, W, RuleAgent, StyleBias, make_style_agent, play_episode, style_report
+from styleshot.envs.agents import (INTERACT, STAY, STYLE_BIASES, E, N, S, W, RuleAgent, StyleBias, is_split, make_style_agent,
+                                   play_episode, style_report)
 from styleshot.envs.overcooked import OvercookedParallelEnv
 
 
@@ -40,6 +41,22 @@ def test_the_bias_is_a_parameter():
     out = play_episode(env, [worker.act, lazy.act])
     assert out["idle_ratio"][1] == 1.0 and out["soups"][1] == 0 and out["soups"][0] > 0
     assert lazy.act() == STAY and set(STYLE_BIASES) == {"selfish", "cooperative", "enjoyable", "efficient"}
+
+
+@pytest.mark.parametrize("style", list(STYLE_BIASES))
+def test_on_forced_coordination_items_change_hands_over_the_middle_counters(style):
+    """Player 0 can reach the pots and the window, player 1 the onions and dishes: no soup without hand-overs."""
+    from styleshot.envs.overcooked import FIELD
+
+    assert is_split("forced_coordination") and not is_split("cramped_room")
+    for player in (0, 1):  # the style as the cook, then as the giver
+        env = OvercookedParallelEnv("forced_coordination", horizon=200)
+        agents = sorted([make_style_agent(style, env, player, seed=4), make_style_agent("efficient", env, 1 - player, seed=5)],
+                        key=lambda agent: agent.player)
+        assert agents[0].split and [c[0] for c in agents[0].shared] == [2, 2, 2]  # the middle column
+        out = play_episode(env, [agents[0].act, agents[1].act])
+        soups = out["records"][:, FIELD["event_soup_delivery"]].sum()
+        assert soups == out["soups"][0] >= (1 if style == "enjoyable" else 3), (style, player, out["soups"])
 
 
 def test_an_unknown_partner_style_gets_one_sentence():

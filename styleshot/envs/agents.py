@@ -15,8 +15,12 @@ start a full pot; fetch a dish while a soup cooks; fetch an onion. They differ o
 - efficient: throughput-first and neutral: shortest paths around the partner, no yielding, no
   competing, no idling.
 
-Not yet: hand-overs across counters, so layouts that need them (forced_coordination) are not
-played; cramped_room, the paper's layout, and the open layouts are.
+On a split layout (the two players' walkable regions do not meet: forced_coordination, the
+asymmetric ones) every style plans only toward tiles next to its own region and hands items over
+across the counters both regions touch: an item whose destination it cannot reach goes onto an
+empty shared counter (an onion leaves one free, for a dish; else it is parked on a counter of its
+own), items already on shared counters count as on their way, and the player who cannot use an item
+never takes it back. On a connected layout (cramped_room, the paper's) none of this runs.
 """
 
 from __future__ import annotations
@@ -51,6 +55,37 @@ STYLE_BIASES = {
 }
 
 
+HANDOVER_VERSION = "1"  # the hand-over logic of split layouts (in their collect key only)
+
+
+def player_regions(mdp) -> list[set]:
+    """Each player's region: the walkable tiles connected to its start tile."""
+    walkable, regions = set(mdp.get_valid_player_positions()), []
+    for start in mdp.start_player_positions:
+        seen, frontier = {start}, deque([start])
+        while frontier:
+            x, y = frontier.popleft()
+            for dx, dy in MOVES.values():
+                nxt = (x + dx, y + dy)
+                if nxt in walkable and nxt not in seen:
+                    seen.add(nxt)
+                    frontier.append(nxt)
+        regions.append(seen)
+    return regions
+
+
+def touches(tile, region: set) -> bool:
+    return any((tile[0] + dx, tile[1] + dy) in region for dx, dy in MOVES.values())
+
+
+def is_split(layout: str) -> bool:
+    """Whether the two players' regions of `layout` do not meet (items change hands over counters)."""
+    from overcooked import OvercookedGridworld
+
+    first, second = player_regions(OvercookedGridworld.from_layout_name(layout))
+    return first != second
+
+
 class RuleAgent:
     """One player's policy: `act()` → an action index for the env's current state."""
 
@@ -62,6 +97,25 @@ class RuleAgent:
         self.waited = 0  # consecutive steps spent waiting for the partner to clear the way
         self.patience = 3
         self.last = None  # (position, action) of the previous step
+        regions = player_regions(env.mdp)
+        self.region, partner_region = regions[self.player], regions[1 - self.player]  # tiles each can stand on
+        self.split = self.region != partner_region
+        self.shared = [c for c in env.mdp.get_counter_locations()
+                       if touches(c, self.region) and touches(c, partner_region)] if self.split else []
+
+    def reachable(self, tiles: list) -> list:
+        """The tiles of `tiles` this player can interact with (all of them on a connected layout)."""
+        return [t for t in tiles if touches(t, self.region)] if self.split else tiles
+
+    def deliver(self, goals: list, state, item: str) -> list:
+        """Where to take the `item` in hand: `goals`, or, on a split layout where none is reachable,
+        an empty shared counter (an onion leaves one free), else a counter of our own."""
+        if not self.split or self.reachable(goals):
+            return self.reachable(goals)
+        empty = [c for c in self.shared if not state.has_object(c)]
+        if empty and (item != "onion" or len(empty) > 1):
+            return empty
+        return [c for c in self.reachable(self.env.mdp.get_empty_counter_locations(state)) if c not in self.shared]
 
     # ------------------------------------------------------------------ what to do
     def targets(self, state) -> list[tuple[int, int]]:
@@ -74,24 +128,32 @@ class RuleAgent:
         needs_onion = pots["empty"] + mdp.get_partially_full_pots(pots)
         counters = mdp.get_counter_objects_dict(state)
         if held == "soup":
-            return mdp.get_serving_locations()
+            return self.deliver(mdp.get_serving_locations(), state, held)
         if held == "dish":
-            return soup_coming or mdp.get_full_but_not_cooking_pots(pots) or needs_onion
+            return self.deliver(soup_coming or mdp.get_full_but_not_cooking_pots(pots) or needs_onion, state, held)
         if held == "onion":
-            return needs_onion or mdp.get_empty_counter_locations(state)
-        if mdp.get_full_but_not_cooking_pots(pots):
-            return mdp.get_full_but_not_cooking_pots(pots)
+            return self.deliver(needs_onion or mdp.get_empty_counter_locations(state), state, held)
+        if self.reachable(mdp.get_full_but_not_cooking_pots(pots)):
+            return self.reachable(mdp.get_full_but_not_cooking_pots(pots))
+        missing = sum(3 - len(state.get_object(p).ingredients) if state.has_object(p) else 3 for p in needs_onion)
         dishes = mdp.get_dish_dispenser_locations() + counters.get("dish", [])
         onions = mdp.get_onion_dispenser_locations() + counters.get("onion", [])
-        missing = sum(3 - len(state.get_object(p).ingredients) if state.has_object(p) else 3 for p in needs_onion)
+        compete = self.bias.compete
+        if self.split and not self.reachable(mdp.get_pot_locations()):  # a giver: shared items are on their way
+            compete = False  # nobody to race across a counter
+            missing -= sum(c in self.shared for c in counters.get("onion", []))
+            partner_held = "dish" if any(c in self.shared for c in counters.get("dish", [])) else partner_held
+            dishes, onions = [d for d in dishes if d not in self.shared], [o for o in onions if o not in self.shared]
+        dishes, onions = self.reachable(dishes), self.reachable(onions)
         dish_wanted = bool(soup_coming) or missing <= 1  # a soup cooks, or will once one more onion is in
-        if self.bias.complement and partner_held == "onion" and missing <= 1:
+        if self.bias.complement and partner_held == "onion" and missing <= 1 and (dishes or not self.split):
             return dishes  # the partner brings the last onion: have the dish ready
-        if soup_coming and (partner_held != "dish" or self.bias.compete):
+        if soup_coming and (partner_held != "dish" or compete) and (dishes or not self.split):
             return dishes
-        if needs_onion and (missing > 1 or partner_held != "onion" or self.bias.compete):
+        if needs_onion and missing > 0 and (missing > 1 or partner_held != "onion" or compete) \
+                and (onions or not self.split):
             return onions
-        if dish_wanted and (partner_held != "dish" or self.bias.compete):
+        if dish_wanted and (partner_held != "dish" or compete):
             return dishes  # fetch the dish ahead of time
         return []
 

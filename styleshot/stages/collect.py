@@ -67,13 +67,15 @@ def rollouts(policy_path, env_cfg, episodes: int, seed: int, style: str) -> list
 def overcooked_content_key(cfg) -> str:
     from dataclasses import asdict
 
-    from styleshot.envs.agents import STYLE_BIASES
+    from styleshot.envs.agents import HANDOVER_VERSION, STYLE_BIASES, is_split
 
     pre = pretrain.prerequisite_cfg(cfg)
     sub = {"env": OmegaConf.to_container(cfg.env, resolve=True),
            "trajectories_per_style": cfg.profile.trajectories_per_style,
            "agents": {style: asdict(STYLE_BIASES[style]) for style in cfg.env.styles},
            "partner": "base team, player 1, sampled", "seed": cfg.pipeline.seed}
+    if is_split(cfg.env.layout):  # connected layouts never run the hand-over code: their keys stay
+        sub["handovers"] = HANDOVER_VERSION
     return tracking.content_key("collect", sub, [pretrain.content_key(pre, pre.seed)], CODE_VERSION, cfg.profile.name)
 
 

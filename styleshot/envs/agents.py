@@ -40,7 +40,7 @@ MOVES = {N: (0, -1), S: (0, 1), E: (1, 0), W: (-1, 0)}
 class StyleBias:
     avoid_partner: bool = True   # plan around the partner's tile
     yield_prob: float = 0.0      # on a path conflict with the partner, step aside with this probability
-    complement: bool = False     # take the task the partner is not doing, hand over when blocked
+    complement: bool = False     # take the task the partner is not doing (its missing step)
     compete: bool = False        # chase the same item as the partner (a second dish, the onions)
     random_prob: float = 0.0     # a uniformly random action with this probability
     idle_prob: float = 0.0       # stay put with this probability

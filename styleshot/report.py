@@ -242,25 +242,27 @@ def partner_style_table(done, styles: list[str]) -> str:
     """Overcooked fine-tunes per target partner style (issue 5's goal): the mean ẑ of the graded
     games (evaluation discriminator) and whether it peaks on the target, beside the base team's
     player 0 under the same grader; the team's delivery reward against the base team's (the task
-    floor is half of it)."""
-    groups: dict[str, list] = {}
+    floor is half of it). A row per target and per value of the other params that vary (a
+    weight, a schedule), so merged sweeps keep their conditions apart."""
+    done = [r for r in done if r.data.params.get("style.name") in styles]
+    other = [k for k in varying_params(done) if not k.startswith("style.")]
+    groups: dict[tuple, list] = {}
     for r in done:
-        if r.data.params.get("style.name") in styles:
-            groups.setdefault(r.data.params["style.name"], []).append(r)
-    if len(groups) < 2:
+        groups.setdefault((r.data.params["style.name"], *(r.data.params.get(k, "–") for k in other)), []).append(r)
+    if len({key[0] for key in groups}) < 2:
         return ""
-    header = ["target", "seeds", "avg predicted prob", "peaks on target", "base's predicted prob", "top-1 acc (base)",
-              "avg reward", "base reward", "reward ÷ base"]
+    header = ["target", *other, "seeds", "avg predicted prob", "peaks on target", "base's predicted prob",
+              "top-1 acc (base)", "avg reward", "base reward", "reward ÷ base"]
     rows = []
-    for name in [s for s in styles if s in groups]:
-        runs = groups[name]
+    for key in sorted(groups, key=lambda key: (styles.index(key[0]), key[1:])):
+        runs, name = groups[key], key[0]
         get = lambda m: [r.data.metrics[m] for r in runs if m in r.data.metrics]  # noqa: E731
         mean_vector = lambda prefix: [statistics.fmean(get(f"{prefix}style_vector_{s}") or [float("nan")])  # noqa: E731
                                       for s in styles]
         ours, base = mean_vector("eval/"), mean_vector("eval/base/")
         show = lambda v: "[" + ", ".join(f"{x:.2f}" for x in v) + "]"  # noqa: E731
         returns, base_returns = statistics.fmean(get("eval/return")), statistics.fmean(get("eval/base/return") or [float("nan")])
-        rows.append([name, ",".join(sorted({r.data.params.get("seed", "?") for r in runs}, key=str)), show(ours),
+        rows.append([name, *key[1:], ",".join(sorted({r.data.params.get("seed", "?") for r in runs}, key=str)), show(ours),
                      "yes" if max(range(len(styles)), key=ours.__getitem__) == styles.index(name) else "no", show(base),
                      f"{fmt(get('eval/top1_accuracy'))} ({fmt(get('eval/base/top1_accuracy'))})",
                      f"{returns:.1f}", f"{base_returns:.1f}", f"{returns / base_returns:.2f}" if base_returns else "–"])

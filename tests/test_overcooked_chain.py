@@ -187,10 +187,11 @@ def test_the_report_shows_where_each_target_styles_vector_peaks(tmp_path):
     client = MlflowClient(tracking_uri=f"sqlite:///{tmp_path}/mlflow.db")
     exp = client.create_experiment("t")
     parent = client.create_run(exp, tags={"styleshot.sweep": "true"})
-    peaks = {"selfish": [0.7, 0.1, 0.1, 0.1], "cooperative": [0.1, 0.2, 0.3, 0.4]}  # the second misses its target
-    for style, vector in peaks.items():
+    peaks = {("selfish", "0.2"): [0.7, 0.1, 0.1, 0.1], ("cooperative", "0.2"): [0.1, 0.2, 0.3, 0.4],  # misses
+             ("selfish", "1.0"): [0.1, 0.2, 0.3, 0.4]}  # a second weight: its own row
+    for (style, weight), vector in peaks.items():
         run = client.create_run(exp, tags={"mlflow.parentRunId": parent.info.run_id, "styleshot.stage": "finetune"})
-        for name, v in {"env.name": "overcooked", "style.name": style, "seed": "42"}.items():
+        for name, v in {"env.name": "overcooked", "style.name": style, "schedule.w": weight, "seed": "42"}.items():
             client.log_param(run.info.run_id, name, v)
         metrics = {"eval/return": 120.0, "eval/base/return": 200.0, "eval/style_cos": 0.9, "eval/base/style_cos": 0.5,
                    "eval/top1_accuracy": vector[STYLES.index(style)], "eval/base/top1_accuracy": 0.0,
@@ -204,8 +205,10 @@ def test_the_report_shows_where_each_target_styles_vector_peaks(tmp_path):
     assert report.main([f"tracking.uri=sqlite:///{tmp_path}/mlflow.db", f"sweep={parent.info.run_id}", "--out", str(out)]) == 0
     section = out.read_text().split("### Overcooked: per target partner style (evaluation discriminator)")[1]
     rows = [l for l in section.splitlines() if l.startswith("| selfish") or l.startswith("| cooperative")]
-    assert rows == ["| selfish | 42 | [0.70, 0.10, 0.10, 0.10] | yes | [0.25, 0.25, 0.25, 0.25] | 0.7 ± 0 (0 ± 0) | 120.0 | 200.0 | 0.60 |",
-                    "| cooperative | 42 | [0.10, 0.20, 0.30, 0.40] | no | [0.25, 0.25, 0.25, 0.25] | 0.2 ± 0 (0 ± 0) | 120.0 | 200.0 | 0.60 |"]
+    assert section.split("\n\n")[2].startswith("| target | schedule.w | seeds |")
+    assert rows == ["| selfish | 0.2 | 42 | [0.70, 0.10, 0.10, 0.10] | yes | [0.25, 0.25, 0.25, 0.25] | 0.7 ± 0 (0 ± 0) | 120.0 | 200.0 | 0.60 |",
+                    "| selfish | 1.0 | 42 | [0.10, 0.20, 0.30, 0.40] | no | [0.25, 0.25, 0.25, 0.25] | 0.1 ± 0 (0 ± 0) | 120.0 | 200.0 | 0.60 |",
+                    "| cooperative | 0.2 | 42 | [0.10, 0.20, 0.30, 0.40] | no | [0.25, 0.25, 0.25, 0.25] | 0.2 ± 0 (0 ± 0) | 120.0 | 200.0 | 0.60 |"]
 
 
 def test_the_convergence_round_is_where_the_moving_average_nears_its_best():

@@ -369,7 +369,7 @@ def bench_reward_overhead(cfg, trials: int, frames: int = 2000, discriminator: s
 
 # ------------------------------------------------------------------ overcooked_env
 
-def bench_overcooked_env(cfg, trials: int, steps: int = 2000) -> dict:
+def bench_overcooked_env(cfg, trials: int, steps: int = 8000) -> dict:
     """The TorchRL-wrapped PettingZoo Overcooked env (`env.num_envs` games stepped in lockstep) vs
     the raw `overcooked` env stepping one game and computing the package's lossless encoding for both
     players, in game steps/s, on the same random joint actions."""

@@ -178,13 +178,13 @@ class OvercookedParallelEnv(ParallelEnv):
                          for p, a in zip(before.players, joint_action))  # the package's move, before collisions
         collision = self.mdp.is_transition_collision(old, intended)
         sparse, shaped = mdp_infos["sparse_reward_by_agent"], mdp_infos["shaped_reward_by_agent"]
-        flags = [mdp_infos["event_infos"][name] for name in self.events]  # [player 0's flag, player 1's] each
+        first, second = zip(*mdp_infos["event_infos"].values())  # the package fills it in EVENT_TYPES order, as EVENTS
         values = [x0, y0, x1, y1, facing[0], held[0], held[1],
                   joint_action[0] in orientations and now[0] == old[0], collision, sparse[0], shaped[0],
-                  *[f[0] for f in flags],
+                  *first,
                   x1, y1, x0, y0, facing[1], held[1], held[0],
                   joint_action[1] in orientations and now[1] == old[1], collision, sparse[1], shaped[1],
-                  *[f[1] for f in flags]]
+                  *second]
         return np.array(values, dtype=np.float32).reshape(2, -1)
 
     def _per_agent(self, observations, records):
@@ -257,8 +257,8 @@ def _team_wrapper_class():
         The specs and keys are the stock wrapper's (made from the first game); with n > 1 games they
         gain a leading batch dimension [n], so one TorchRL step (and one policy call) advances every
         game. Each step's TensorDict is filled by stacking arrays once, not per agent and per key
-        (`python -m styleshot.bench overcooked_env`, idle: 0.26 of the raw game's speed with one
-        game, 0.76 with 64; TorchRL's generic loop ran at 0.13 with one, under load)."""
+        (`python -m styleshot.bench overcooked_env`, idle: 0.25 of the raw game's speed with one
+        game, 0.77 with 64, 0.83 with 256; TorchRL's generic loop ran at 0.13 with one, under load)."""
 
         def __init__(self, games: list, **kwargs):
             self._games = list(games)

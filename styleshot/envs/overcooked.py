@@ -170,7 +170,7 @@ class OvercookedParallelEnv(ParallelEnv):
         held = [HELD_INDEX[p.held_object.name] if p.held_object is not None else 0 for p in state.players]
         facing = [orientations[p.orientation] for p in state.players]
         if joint_action is None:
-            zeros = [0] * (len(RECORD_FIELDS) - 7)
+            zeros = [0] * (len(RECORD_FIELDS) - FIELD["blocked"])  # nothing happened yet
             values = [x0, y0, x1, y1, facing[0], held[0], held[1], *zeros, x1, y1, x0, y0, facing[1], held[1], held[0], *zeros]
             return np.array(values, dtype=np.float32).reshape(2, -1)
         old = before.player_positions

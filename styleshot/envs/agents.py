@@ -110,8 +110,9 @@ class RuleAgent:
     def deliver(self, goals: list, state, item: str) -> list:
         """Where to take the `item` in hand: `goals`, or, on a split layout where none is reachable,
         an empty shared counter (an onion leaves one free), else a counter of our own."""
-        if not self.split or self.reachable(goals):
-            return self.reachable(goals)
+        reachable = self.reachable(goals)
+        if reachable or not self.split:
+            return reachable
         empty = [c for c in self.shared if not state.has_object(c)]
         if empty and (item != "onion" or len(empty) > 1):
             return empty
@@ -133,8 +134,9 @@ class RuleAgent:
             return self.deliver(soup_coming or mdp.get_full_but_not_cooking_pots(pots) or needs_onion, state, held)
         if held == "onion":
             return self.deliver(needs_onion or mdp.get_empty_counter_locations(state), state, held)
-        if self.reachable(mdp.get_full_but_not_cooking_pots(pots)):
-            return self.reachable(mdp.get_full_but_not_cooking_pots(pots))
+        full = self.reachable(mdp.get_full_but_not_cooking_pots(pots))
+        if full:
+            return full
         missing = sum(3 - len(state.get_object(p).ingredients) if state.has_object(p) else 3 for p in needs_onion)
         dishes = mdp.get_dish_dispenser_locations() + counters.get("dish", [])
         onions = mdp.get_onion_dispenser_locations() + counters.get("onion", [])

@@ -261,7 +261,10 @@ def _team_wrapper_class():
         game, 0.77 with 64, 0.83 with 256; TorchRL's generic loop ran at 0.13 with one, under load)."""
 
         def __init__(self, games: list, **kwargs):
+            from overcooked import Action
+
             self._games = list(games)
+            self._moves = Action.ALL_ACTIONS  # action index k → the package's action
             super().__init__(self._games[0], **kwargs)
             if len(self._games) > 1:  # the stock wrapper refuses a batch size: expand its specs ourselves
                 locked = self.is_spec_locked
@@ -299,12 +302,10 @@ def _team_wrapper_class():
             return self._outputs(*zip(*arrays), {"done": false, "terminated": false, "truncated": false})
 
         def _step(self, tensordict):
-            from overcooked import Action
-
             actions = tensordict.get((GROUP, "action")).reshape(len(self._games), -1)
             if actions.is_floating_point() or bool(((actions < 0) | (actions >= NUM_ACTIONS)).any()):
                 raise StyleshotError(f"Overcooked actions must be integers in 0-5, got {actions.tolist()}.")
-            moves = Action.ALL_ACTIONS
+            moves = self._moves
             steps = [game.advance_joint((moves[a], moves[b])) for game, (a, b) in zip(self._games, actions.tolist())]
             observations, records, rewards, over = zip(*steps)
             done = torch.tensor(over).reshape(-1, 1, 1)

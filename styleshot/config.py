@@ -14,6 +14,8 @@ from typing import Any, Dict, List, Optional
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, OmegaConf
 
+from styleshot.choices import Exploration, RewardKind, Scoring, Stage, StyleKind
+
 HOPPER_STYLES = ["smooth", "energy", "posture", "speed"]
 OVERCOOKED_STYLES = ["selfish", "cooperative", "enjoyable", "efficient"]
 
@@ -89,7 +91,7 @@ class StyleConfig:
     """A target style. ``vector`` is raw; styleshot.styles L2-normalises it before use."""
 
     name: str = MISSING
-    kind: str = MISSING  # mix | named | vector | demo | random
+    kind: StyleKind = MISSING
     vector: Any = None  # list of floats; `Any` so named styles can hold a lazy resolver
     demo: Optional[str] = None
     index: Optional[int] = None
@@ -104,13 +106,18 @@ class DiscriminatorConfig:
 
 
 @dataclass
-class ScheduleConfig:
-    name: str = MISSING
-    w: Optional[float] = None
+class LinearScheduleConfig:
+    _target_: str = "styleshot.schedules.LinearSchedule"
     w_min: float = 0.1
     w_max: float = 1.0
     c_min: int = 40
     c_max: int = 400
+
+
+@dataclass
+class ConstantScheduleConfig:
+    _target_: str = "styleshot.schedules.ConstantSchedule"
+    w: Optional[float] = None
 
 
 @dataclass
@@ -143,8 +150,8 @@ class TrackingConfig:
 class RewardConfig:
     alpha: float = 0.4
     window: int = 40
-    kind: str = "cos2"  # cos2 | distance
-    scoring: str = "batch"  # batch | step
+    kind: RewardKind = RewardKind.cos2
+    scoring: Scoring = Scoring.batch
     observe_style: bool = False
 
 
@@ -160,7 +167,7 @@ class FinetuneConfig:
 @dataclass
 class EvaluateConfig:
     policy: Optional[str] = None
-    exploration: str = "random"  # random | deterministic
+    exploration: Exploration = Exploration.random
 
 
 @dataclass
@@ -174,10 +181,10 @@ class Config:
     algo: Any = MISSING
     style: StyleConfig = MISSING
     discriminator: DiscriminatorConfig = MISSING
-    schedule: ScheduleConfig = MISSING
+    schedule: Any = MISSING  # a `_target_` node: styleshot.schedules.LinearSchedule or ConstantSchedule
     profile: ProfileConfig = MISSING
     tracking: TrackingConfig = MISSING
-    stage: str = "finetune"
+    stage: Stage = Stage.finetune
     seed: int = 42
     pipeline: PipelineConfig = field(default_factory=PipelineConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
@@ -202,12 +209,26 @@ def register_configs() -> None:
         OmegaConf.register_new_resolver("named_style_vector", named_style_vector_or_none)
     cs = ConfigStore.instance()
     cs.store(name="config_schema", node=Config)
-    cs.store(group="env", name="hopper_schema", node=HopperEnvConfig)
-    cs.store(group="env", name="overcooked_schema", node=OvercookedEnvConfig)
-    cs.store(group="algo", name="sac_schema", node=SACConfig)
-    cs.store(group="algo", name="ppo_schema", node=PPOConfig)
-    cs.store(group="style", name="style_schema", node=StyleConfig)
-    cs.store(group="discriminator", name="discriminator_schema", node=DiscriminatorConfig)
-    cs.store(group="schedule", name="schedule_schema", node=ScheduleConfig)
-    cs.store(group="profile", name="profile_schema", node=ProfileConfig)
-    cs.store(group="tracking", name="tracking_schema", node=TrackingConfig)
+    cs.store(group="schema/env", name="hopper", node=HopperEnvConfig)
+    cs.store(group="schema/env", name="overcooked", node=OvercookedEnvConfig)
+    cs.store(group="schema/algo", name="sac", node=SACConfig)
+    cs.store(group="schema/algo", name="ppo", node=PPOConfig)
+    cs.store(group="schema/style", name="style", node=StyleConfig)
+    cs.store(group="schema/discriminator", name="discriminator", node=DiscriminatorConfig)
+    cs.store(group="schema/schedule", name="linear", node=LinearScheduleConfig)
+    cs.store(group="schema/schedule", name="constant", node=ConstantScheduleConfig)
+    cs.store(group="schema/profile", name="profile", node=ProfileConfig)
+    cs.store(group="schema/tracking", name="tracking", node=TrackingConfig)
+
+
+def compose(overrides: list[str]):
+    """The `conf/` config for `overrides` on top of `profile=quick tracking=none` (no Hydra job)."""
+    from pathlib import Path
+
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+
+    register_configs()
+    conf = Path(__file__).resolve().parents[1] / "conf"
+    with initialize_config_dir(str(conf), version_base="1.3"):
+        return hydra_compose("config", overrides=["profile=quick", "tracking=none", *overrides])

@@ -103,9 +103,8 @@ def record(policy_path, out, env_cfg, seed: int = 0, style: str | None = None, a
     (`exploration="random"`, as the experts' dataset was collected) or the policy's mode."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-    from styleshot.envs import make_env
-    from styleshot.envs.hopper import max_episode_steps
-    from styleshot.algos.common import load_actor
+    from styleshot.algos.registry import load_actor
+    from styleshot.envs import make_env, max_episode_steps
 
     if exploration not in ("random", "deterministic"):
         raise StyleshotError(f"--exploration must be random or deterministic, got '{exploration}'.")
@@ -142,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
                      help="sample the actions (default, as the dataset was collected) or take the mode")
     rec.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. env=hopper profile=smoke")
     args = parser.parse_args(argv)
-    from styleshot.bench import compose
+    from styleshot.config import compose
 
     try:
         cfg = compose(list(args.overrides))

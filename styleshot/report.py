@@ -1,33 +1,28 @@
-"""MLflow runs → tables: `python -m styleshot.report sweep=last [tracking.uri=URI] [--out PATH.md]`.
+"""MLflow runs → paper tables: `python -m styleshot.report sweep=last|ID[,ID...] [tracking.uri=URI] [metrics=a,b] [--out PATH.md]`.
 
-`sweep=ID1,ID2` merges several sweeps into one table (seeds added by a later sweep, for instance).
-
-A sweep's children are grouped by the params that vary across them (the seed excluded), and each
-final metric is shown as mean ± std over the seeds of a group. A sweep of `stage=discriminator`
-jobs (`experiment=table1_discriminator`) also gets the paper's Table 1 layout per group: per-style
-test precision, recall, F1 and support, accuracy, macro and weighted averages, beside the paper's
-numbers (its labels 0-3 are the env's styles in order). `--out` writes the markdown and a CSV
-beside it (small files to commit under experiments/results/).
+The sweeps' children become one DataFrame (a row per run) that every table groups by the params that
+vary, the seed excluded, through `aggregate`: mean ± sample std over seeds, n, Student-t 95% interval.
+`--out` writes the markdown and a CSV beside it; a fine-tune sweep's return bars go beside them too.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import os
-import statistics
 import sys
 from pathlib import Path
 
+import pandas as pd
+
 from styleshot import StyleshotError
+from styleshot.stats import t_half_width
 
 SEED_PARAMS = ("seed", "pipeline.seed")
 DEFAULT_METRICS = ("eval/return", "eval/return_std", "train/episode_return", "eval/style_cos", "eval/style_mse",
                    "test/accuracy", "test/macro_f1", "test/weighted_f1", "test/log_loss", "val/macro_f1", "fit_seconds")
-
-
-def default_uri() -> str:
-    return f"sqlite:///{os.path.abspath('mlruns/mlflow.db')}"
+COLUMNS = [*(f"params.{k}" for k in ("seed", "style.name", "env.name", "env.styles", "schedule.w", "finetune.lr")),
+           *(f"metrics.eval/{k}" for k in ("return", "base/return", "style_cos", "base/style_cos", "success_rate"))]
+PAPER_TABLES = Path(__file__).resolve().parents[1] / "experiments" / "paper_tables.yaml"
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -35,13 +30,12 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("items", nargs="*", help="sweep=last|RUN_ID[,RUN_ID...]  tracking.uri=URI  metrics=a,b")
     parser.add_argument("--out", help="write the markdown table here and a CSV beside it")
     args = parser.parse_args(argv)
-    opts = {"sweep": "last", "tracking.uri": default_uri(), "metrics": None}
+    args.opts = {"sweep": "last", "tracking.uri": f"sqlite:///{os.path.abspath('mlruns/mlflow.db')}", "metrics": None}
     for item in args.items:
         key, sep, value = item.partition("=")
-        if not sep or key not in opts:
+        if not sep or key not in args.opts:
             raise StyleshotError(f"Unknown report argument '{item}': expected sweep=last|ID, tracking.uri=URI or metrics=a,b.")
-        opts[key] = value
-    args.opts = opts
+        args.opts[key] = value
     return args
 
 
@@ -59,53 +53,69 @@ def find_sweep(client, sweep: str):
     return runs[0]
 
 
-def children_of(client, parent):
-    exps = [e.experiment_id for e in client.search_experiments()]
-    runs = client.search_runs(exps, filter_string=f"tags.`mlflow.parentRunId` = '{parent.info.run_id}'")
-    return sorted(runs, key=lambda r: r.info.start_time)
+def runs_frame(runs) -> pd.DataFrame:
+    """A row per run in `mlflow.search_runs`' columns (run_id, status, start_time, tags.styleshot.stage,
+    params.<k>, metrics.<k>, COLUMNS at least), oldest first; a param a run lacks reads "–"."""
+    frame = pd.DataFrame([{"run_id": r.info.run_id, "status": r.info.status, "start_time": r.info.start_time,
+                           "tags.styleshot.stage": r.data.tags.get("styleshot.stage"),
+                           **{f"params.{k}": v for k, v in r.data.params.items()},
+                           **{f"metrics.{k}": v for k, v in r.data.metrics.items()}} for r in runs])
+    frame = frame.reindex(columns=[*frame, *(c for c in COLUMNS if c not in frame)])
+    params = [c for c in frame if c.startswith("params.")]
+    frame[params] = frame[params].fillna("–")
+    return frame.sort_values("start_time", kind="stable", ignore_index=True)
 
 
-def fmt(values: list[float]) -> str:
-    if not values:
+def varying(frame: pd.DataFrame) -> list[str]:
+    """The params (the seeds excluded) whose values differ across the runs of `frame`, sorted."""
+    return [c.removeprefix("params.") for c in sorted(frame) if c.startswith("params.")
+            and c.removeprefix("params.") not in SEED_PARAMS and frame[c].nunique(dropna=False) > 1]
+
+
+def finished_finetunes(frame: pd.DataFrame) -> pd.DataFrame:
+    return frame[frame["status"].eq("FINISHED") & frame["metrics.eval/return"].notna()]
+
+
+def aggregate(frame: pd.DataFrame, by: list[str], metrics: list[str], confidence: float = 0.95) -> pd.DataFrame:
+    """A row per group of runs sharing the params `by` (first-seen order): the `by` values, `seeds`,
+    `finished` (runs FINISHED), `n` (runs), then per metric `<m> mean`, `<m> std` (sample std, ddof=1;
+    0 for a single value, whose interval is NaN), `<m> n` (runs that have it) and `<m> low`/`<m> high`
+    (the Student-t interval of the mean at `confidence`, n − 1 dof; NaN for n < 2)."""
+    keys, cols = [f"params.{k}" for k in by], [f"metrics.{m}" for m in metrics]
+    data = frame.reindex(columns=[*keys, *cols, "params.seed", "status"])
+    data[cols] = data[cols].astype(float)
+    data = data.assign(finished=data["status"].eq("FINISHED"))
+    grouped = data.groupby(keys or (lambda _: 0), sort=False, dropna=False)
+    mean, std, n = grouped[cols].mean(), grouped[cols].std(ddof=1), grouped[cols].count()
+    std = std.mask(n == 1, 0.0)
+    half = pd.DataFrame(t_half_width(std, n, confidence), index=std.index, columns=cols)
+    out = {"seeds": grouped["params.seed"].agg(lambda s: ",".join(sorted(set(s)))),
+           "finished": grouped["finished"].sum().astype(int), "n": grouped.size()}
+    for m, c in zip(metrics, cols):
+        out |= {f"{m} mean": mean[c], f"{m} std": std[c], f"{m} n": n[c],
+                f"{m} low": mean[c] - half[c], f"{m} high": mean[c] + half[c]}
+    table = pd.DataFrame(out)
+    table.index.names = by or [None]
+    return table.reset_index(drop=not by)
+
+
+def cell(row, metric: str, style: str = "std") -> str:
+    """A metric of an `aggregate` row ("–" without values): "mean ± std", with "(n=k)" where fewer of the
+    row's runs have it; `style="count"`: the bare number when every run has the same (a support);
+    `style="ci"`: "mean [low, high] (n=k)", the Student-t interval."""
+    mean, std, low, high, k = (row[f"{metric} {s}"] for s in ("mean", "std", "low", "high", "n"))
+    if not k:
         return "–"
-    mean = statistics.fmean(values)
-    std = statistics.stdev(values) if len(values) > 1 else 0.0
-    return f"{mean:.4g} ± {std:.2g}"
+    if style == "ci":
+        return f"{mean:+.3f} " + (f"[{low:+.3f}, {high:+.3f}]" if k > 1 else "[–, –]") + f" (n={k})"
+    if style == "count" and std == 0:
+        return str(int(mean))
+    return f"{mean:.4g} ± {std:.2g}" + ("" if k == row["n"] else f" (n={k})")
 
 
-def varying_params(children) -> list[str]:
-    """The params (the seeds excluded) whose values differ across `children`, sorted."""
-    keys = sorted({k for r in children for k in r.data.params})
-    return [k for k in keys if k not in SEED_PARAMS and len({r.data.params.get(k) for r in children}) > 1]
-
-
-def sweep_table(children, metrics: list[str] | None = None) -> tuple[list[str], list[list], list[dict]]:
-    """(header, markdown rows, csv rows) of children grouped by their varying non-seed params."""
-    varying = varying_params(children)
-    if metrics is None:
-        present = {k for r in children for k in r.data.metrics}
-        metrics = [m for m in DEFAULT_METRICS if m in present] + sorted(
-            m for m in present if m.startswith("eval/") and m.count("/") == 1 and m not in DEFAULT_METRICS)
-    groups: dict[tuple, list] = {}
-    for r in children:
-        groups.setdefault(tuple(r.data.params.get(k) for k in varying), []).append(r)
-    header = varying + ["seeds", "finished"] + metrics
-    rows, csv_rows = [], []
-    for values, runs in groups.items():
-        seeds = ",".join(sorted({r.data.params.get("seed", "?") for r in runs}, key=str))
-        finished = sum(r.info.status == "FINISHED" for r in runs)
-        cells = [fmt([r.data.metrics[m] for r in runs if m in r.data.metrics]) for m in metrics]
-        rows.append(list(values) + [seeds, f"{finished}/{len(runs)}"] + cells)
-        row = dict(zip(varying, values), seeds=seeds, finished=finished, n=len(runs))
-        for m in metrics:
-            vals = [r.data.metrics[m] for r in runs if m in r.data.metrics]
-            row[f"{m} mean"] = statistics.fmean(vals) if vals else ""
-            row[f"{m} std"] = (statistics.stdev(vals) if len(vals) > 1 else 0.0) if vals else ""
-        csv_rows.append(row)
-    return header, rows, csv_rows
-
-
-PAPER_TABLES = Path(__file__).resolve().parents[1] / "experiments" / "paper_tables.yaml"
+def markdown(header: list[str], rows: list[list]) -> str:
+    table = pd.DataFrame(rows, columns=header).map(lambda c: "–" if c is None else str(c))
+    return table.to_markdown(index=False, disable_numparse=True)
 
 
 def paper(table: str) -> dict:
@@ -116,195 +126,159 @@ def paper(table: str) -> dict:
     return {str(k): v for k, v in (data.get(table) or {}).items()}
 
 
-def paired_bootstrap_ci(diffs: list[float], n: int = 10_000, seed: int = 0) -> tuple[float, float]:
-    """95% percentile-bootstrap CI of the mean of paired differences (resampling seeds)."""
-    import numpy as np
+def sweep_table(frame: pd.DataFrame, metrics: list[str] | None = None) -> tuple[str, pd.DataFrame]:
+    """(markdown, the aggregate for the CSV) of all the runs, each metric as mean ± std."""
+    if metrics is None:
+        present = [c.removeprefix("metrics.") for c in frame if c.startswith("metrics.") and frame[c].notna().any()]
+        metrics = [m for m in DEFAULT_METRICS if m in present] + sorted(
+            m for m in present if m.startswith("eval/") and m.count("/") == 1 and m not in DEFAULT_METRICS)
+    by = varying(frame)
+    table = aggregate(frame, by, metrics)
+    rows = [[*(row[k] for k in by), row["seeds"], f"{row['finished']}/{row['n']}", *(cell(row, m) for m in metrics)]
+            for _, row in table.iterrows()]
+    return markdown([*by, "seeds", "finished", *metrics], rows), table
 
-    d = np.asarray(diffs, dtype=float)
-    means = np.random.default_rng(seed).choice(d, size=(n, len(d)), replace=True).mean(axis=1)
-    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
 
-
-def fmt_count(values: list[float]) -> str:
-    """A support count: the number when every seed has the same, else mean ± std."""
-    return str(int(values[0])) if values and len(set(values)) == 1 else fmt(values)
-
-
-def table1(children, split: str = "test") -> str:
-    """Table 1 per group of discriminator runs (mean ± std over seeds), beside the paper's rows."""
-    varying = varying_params(children)
-    groups: dict[tuple, list] = {}
-    for r in children:
-        if r.info.status == "FINISHED":
-            groups.setdefault(tuple(r.data.params.get(k) for k in varying), []).append(r)
+def table1(frame: pd.DataFrame, split: str = "test") -> str:
+    """Table 1 per group of finished discriminator runs (mean ± std over seeds), beside the paper's rows."""
+    by, done = varying(frame), frame[frame["status"] == "FINISHED"]
+    order = str(done["params.env.styles"].iloc[0]) if len(done) else ""
+    styles = sorted((c.removeprefix(f"metrics.{split}/f1_") for c in done if c.startswith(f"metrics.{split}/f1_")),
+                    key=lambda s: (order.find(s), s))
+    kinds = ["precision", "recall", "f1", "support"]
+    summary = [f"{split}/{k}" for k in ("accuracy", "support", "log_loss")] + [
+        f"{split}/{avg}_{k}" for avg in ("macro", "weighted") for k in kinds[:3]]
+    table, ours = aggregate(done, by, [f"{split}/{k}_{s}" for s in styles for k in kinds] + summary), paper("table1")
+    header = ["label", "precision", "recall", "F1", "support", "paper P", "paper R", "paper F1", "paper support"]
     out = []
-    for values, runs in groups.items():
-        styles = [m.removeprefix(f"{split}/f1_") for m in sorted(runs[0].data.metrics, key=str)
-                  if m.startswith(f"{split}/f1_")]
-        styles = sorted(styles, key=lambda s: runs[0].data.params.get("env.styles", "").find(s))
-        seeds = ",".join(sorted({r.data.params.get("seed", "?") for r in runs}, key=str))
-        name = ", ".join(f"{k}={v}" for k, v in zip(varying, values)) or "all runs"
-        get = lambda m: [r.data.metrics[m] for r in runs if m in r.data.metrics]  # noqa: E731
-        header = ["label", "precision", "recall", "F1", "support", "paper P", "paper R", "paper F1", "paper support"]
-        rows, table = [], paper("table1")
-        for k, style in enumerate(styles):
-            paper_row = table.get(str(k), [None] * 4)
-            rows.append([f"{k} ({style})", fmt(get(f"{split}/precision_{style}")), fmt(get(f"{split}/recall_{style}")),
-                         fmt(get(f"{split}/f1_{style}")), fmt_count(get(f"{split}/support_{style}")), *paper_row])
-        rows.append(["accuracy", "", "", fmt(get(f"{split}/accuracy")), fmt_count(get(f"{split}/support")),
-                     "", "", *table.get("accuracy", [None] * 4)[2:]])
-        for avg, prefix in (("macro avg", "macro"), ("weighted avg", "weighted")):
-            rows.append([avg, fmt(get(f"{split}/{prefix}_precision")), fmt(get(f"{split}/{prefix}_recall")),
-                         fmt(get(f"{split}/{prefix}_f1")), fmt_count(get(f"{split}/support")), *table.get(avg, [None] * 4)])
-        rows = [[("–" if c is None else c) for c in row] for row in rows]
-        out.append(f"### Table 1, {name} ({split} windows, seeds {seeds}, {len(runs)} runs; "
-                   f"{split} log loss {fmt(get(f'{split}/log_loss'))})\n\n{markdown(header, rows)}\n")
+    for _, row in table.iterrows():
+        get = lambda m: cell(row, f"{split}/{m}")  # noqa: E731
+        mine = [s for s in styles if row[f"{split}/f1_{s} n"]]
+        rows = [[f"{k} ({s})", get(f"precision_{s}"), get(f"recall_{s}"), get(f"f1_{s}"),
+                 cell(row, f"{split}/support_{s}", "count"), *ours.get(str(k), [None] * 4)] for k, s in enumerate(mine)]
+        rows.append(["accuracy", "", "", get("accuracy"), cell(row, f"{split}/support", "count"), "", "",
+                     *ours.get("accuracy", [None] * 4)[2:]])
+        rows += [[avg, get(f"{prefix}_precision"), get(f"{prefix}_recall"), get(f"{prefix}_f1"),
+                  cell(row, f"{split}/support", "count"), *ours.get(avg, [None] * 4)]
+                 for avg, prefix in (("macro avg", "macro"), ("weighted avg", "weighted"))]
+        name = ", ".join(f"{k}={row[k]}" for k in by) or "all runs"
+        out.append(f"### Table 1, {name} ({split} windows, seeds {row['seeds']}, {row['n']} runs; "
+                   f"{split} log loss {get('log_loss')})\n\n{markdown(header, rows)}\n")
     return "\n".join(out)
 
 
-def finetune_table(children) -> str:
+
+def finetune_table(frame: pd.DataFrame) -> str:
     """Fine-tunes per group (mean ± std over seeds) beside the Original-RL control (`eval/base/*`,
-    the same seed's base policy under the same grader), the gain's paired-bootstrap 95% CI over
-    seeds, and the paper's Table 2 / Table 5 numbers where the group is one of their rows."""
-    varying = varying_params(children)
-    groups: dict[tuple, list] = {}
-    for r in children:
-        if r.info.status == "FINISHED" and "eval/return" in r.data.metrics:
-            groups.setdefault(tuple(r.data.params.get(k) for k in varying), []).append(r)
+    the same seed's base policy under the same grader), the paired t-interval of the cos gain over it
+    (the t-interval of each run's `eval/style_cos` − `eval/base/style_cos`, as `stats.paired_t_interval`),
+    and the paper's Table 2 / Table 5 numbers where the group is one of their rows."""
+    by, done = varying(frame), finished_finetunes(frame)
+    done = done.assign(**{"metrics.gain/style_cos": done["metrics.eval/style_cos"] - done["metrics.eval/base/style_cos"]})
+    metrics = ["eval/return", "eval/base/return", "eval/style_cos", "eval/base/style_cos", "gain/style_cos",
+               "eval/style_mse", "eval/top1_accuracy", "eval/top2_accuracy"]
     t2, t5 = paper("table2"), paper("table5")
-    header = [*varying, "seeds", "return", "base return", "style cos", "base cos", "cos gain [95% CI]",
-              "style MSE", "top-1/top-2 acc", "paper cos", "paper MSE", "paper return"]
     rows = []
-    for values, runs in groups.items():
-        get = lambda m: [r.data.metrics[m] for r in runs if m in r.data.metrics]  # noqa: E731
-        gains = [r.data.metrics["eval/style_cos"] - r.data.metrics["eval/base/style_cos"] for r in runs
-                 if {"eval/style_cos", "eval/base/style_cos"} <= set(r.data.metrics)]
-        low, high = paired_bootstrap_ci(gains) if gains else (float("nan"), float("nan"))
-        gain = f"{statistics.fmean(gains):+.3f} [{low:+.3f}, {high:+.3f}]" if gains else "–"
-        acc = get("eval/top1_accuracy") or get("eval/top2_accuracy")
-        name = runs[0].data.params.get("style.name", "")
+    for _, row in aggregate(done, by, metrics).iterrows():
+        name = row["style.name"] if "style.name" in by else done["params.style.name"].iloc[0]
         p2, p5 = t2.get(name, [None] * 4), t5.get(name, [None] * 2)
-        rows.append([*values, ",".join(sorted({r.data.params.get("seed", "?") for r in runs}, key=str)),
-                     fmt(get("eval/return")), fmt(get("eval/base/return")), fmt(get("eval/style_cos")),
-                     fmt(get("eval/base/style_cos")), gain, fmt(get("eval/style_mse")), fmt(acc),
-                     p2[1] if p2[1] is not None else "–", p2[0] if p2[0] is not None else "–",
-                     f"{p5[0]} ± {p5[1]}" if p5[0] is not None else "–"])
-    return ("### Fine-tunes beside the Original-RL control (evaluation discriminator)\n\n"
-            + markdown(header, rows) + "\n")
+        acc = cell(row, "eval/top1_accuracy") if row["eval/top1_accuracy n"] else cell(row, "eval/top2_accuracy")
+        rows.append([*(row[k] for k in by), row["seeds"], row["n"], *(cell(row, m) for m in metrics[:4]),
+                     cell(row, "gain/style_cos", "ci"), cell(row, "eval/style_mse"), acc, p2[1], p2[0],
+                     f"{p5[0]} ± {p5[1]}" if p5[0] is not None else None])
+    header = [*by, "seeds", "n", "return", "base return", "style cos", "base cos", "cos gain [95% t-CI]",
+              "style MSE", "top-1/top-2 acc", "paper cos", "paper MSE", "paper return"]
+    return "### Fine-tunes beside the Original-RL control (evaluation discriminator)\n\n" + markdown(header, rows) + "\n"
 
 
-def team_tables(children) -> str:
-    """Overcooked fine-tunes in the layout of the paper's Table 3 (per constant style weight) and
-    Table 4 (per learning rate), beside its rows: mean over seeds of the graded games' delivery
-    reward, its std over seeds, the mean ẑ (evaluation discriminator), the top-1 accuracy, the
-    success rate (graded games with a delivery) and the convergence round (the first iteration whose
-    10-iteration moving average of the composite reward is within 5 % of its best)."""
-    done = [r for r in children if r.info.status == "FINISHED" and "eval/return" in r.data.metrics]
-    styles = sorted({k.removeprefix("eval/style_vector_") for r in done for k in r.data.metrics
-                     if k.startswith("eval/style_vector_")})
-    order = ["selfish", "cooperative", "enjoyable", "efficient"]
-    styles = [s for s in order if s in styles]
+def team_tables(frame: pd.DataFrame) -> str:
+    """Overcooked fine-tunes as the paper's Table 3 (per constant style weight: delivery reward, its
+    std, mean ẑ, top-1 accuracy) and Table 4 (per learning rate: success rate, reward, convergence
+    round), beside its rows, then `partner_style_table`."""
+    done = finished_finetunes(frame)
+    done = done.assign(**{"metrics.success_pct": 100 * done["metrics.eval/success_rate"]})
+    styles = [s for s in ("selfish", "cooperative", "enjoyable", "efficient")
+              if f"metrics.eval/style_vector_{s}" in done and done[f"metrics.eval/style_vector_{s}"].notna().any()]
+    vector = [f"eval/style_vector_{s}" for s in styles]
     text = ""
-    for key, table, title, header in (
+    for key, name, title, header, metrics in (
             ("schedule.w", "table3", "Table 3 (Overcooked, constant style weight)",
-             ["style weight", "seeds", "avg reward", "std", "avg predicted prob", "accuracy",
-              "paper avg reward", "paper std", "paper avg predicted prob", "paper accuracy"]),
+             ["style weight", "seeds", "n", "avg reward", "std", "avg predicted prob", "accuracy",
+              "paper avg reward", "paper std", "paper avg predicted prob", "paper accuracy"],
+             ["eval/return", "eval/top1_accuracy", *vector]),
             ("finetune.lr", "table4", "Table 4 (Overcooked, learning rate)",
-             ["learning rate", "seeds", "success rate (%)", "avg reward", "convergence round",
-              "paper success rate (%)", "paper avg reward", "paper convergence round"])):
-        groups: dict[str, list] = {}
-        for r in done:
-            if r.data.params.get(key) not in (None, "None"):
-                groups.setdefault(r.data.params[key], []).append(r)
-        if len(groups) < 2:
+             ["learning rate", "seeds", "n", "success rate (%)", "avg reward", "convergence round",
+              "paper success rate (%)", "paper avg reward", "paper convergence round"],
+             ["success_pct", "eval/return", "train/convergence_round"])):
+        runs = done[~done[f"params.{key}"].isin(["–", "None"])]
+        table = aggregate(runs, [key], metrics)
+        if len(table) < 2:
             continue
-        rows, ours = [], paper(table)
-        for value, runs in sorted(groups.items(), key=lambda kv: -float(kv[0]) if key == "finetune.lr" else float(kv[0])):
-            get = lambda m: [r.data.metrics[m] for r in runs if m in r.data.metrics]  # noqa: E731
-            returns = get("eval/return")
-            seeds = ",".join(sorted({r.data.params.get("seed", "?") for r in runs}, key=str))
-            row_paper = next((v for k, v in ours.items() if float(k) == float(value)), [None] * 4)
-            if table == "table3":
-                vector = "[" + ", ".join(f"{statistics.fmean(get(f'eval/style_vector_{s}')):.2f}" for s in styles) + "]"
-                rows.append([value, seeds, f"{statistics.fmean(returns):.1f}",
-                             f"{statistics.pstdev(returns):.2f}", vector, fmt(get("eval/top1_accuracy")),
-                             *(x if x is not None else "–" for x in row_paper)])
+        table = table.sort_values(key, key=lambda v: -v.astype(float) if key == "finetune.lr" else v.astype(float))
+        ours, width = paper(name), sum(h.startswith("paper") for h in header)
+        rows = []
+        for _, row in table.iterrows():
+            theirs = next((v for k, v in ours.items() if float(k) == float(row[key])), [None] * width)
+            if name == "table3":
+                mine = [f"{row['eval/return mean']:.1f}", f"{row['eval/return std']:.2f}",
+                        "[" + ", ".join(f"{row[f'{m} mean']:.2f}" for m in vector) + "]", cell(row, "eval/top1_accuracy")]
             else:
-                success = [100 * v for v in get("eval/success_rate")]
-                rows.append([value, seeds, fmt(success), f"{statistics.fmean(returns):.1f}",
-                             fmt(get("train/convergence_round")),
-                             *(x if x is not None else "–" for x in row_paper)])
+                mine = [cell(row, "success_pct"), f"{row['eval/return mean']:.1f}", cell(row, "train/convergence_round")]
+            rows.append([row[key], row["seeds"], row["n"], *mine, *theirs])
         text += f"### {title}, beside the paper's\n\n" + markdown(header, rows) + "\n"
     return text + partner_style_table(done, styles)
 
 
-def partner_style_table(done, styles: list[str]) -> str:
-    """Overcooked fine-tunes per target partner style (issue 5's goal): the mean ẑ of the graded
-    games (evaluation discriminator) and whether it peaks on the target, beside the base team's
-    player 0 under the same grader; the team's delivery reward against the base team's (the task
-    floor is half of it). A row per target and per value of the other params that vary (a
-    weight, a schedule), so merged sweeps keep their conditions apart."""
-    done = [r for r in done if r.data.params.get("style.name") in styles]
-    other = [k for k in varying_params(done) if not k.startswith("style.")]
-    groups: dict[tuple, list] = {}
-    for r in done:
-        groups.setdefault((r.data.params["style.name"], *(r.data.params.get(k, "–") for k in other)), []).append(r)
-    if len({key[0] for key in groups}) < 2:
+def partner_style_table(done: pd.DataFrame, styles: list[str]) -> str:
+    """Overcooked fine-tunes per target partner style and other varying params: the mean ẑ of the graded
+    games and whether it peaks on the target, beside the base team's, and the reward against the base's."""
+    done = done[done["params.style.name"].isin(styles)]
+    if done["params.style.name"].nunique() < 2:
         return ""
-    header = ["target", *other, "seeds", "avg predicted prob", "peaks on target", "base's predicted prob",
-              "top-1 acc (base)", "avg reward", "base reward", "reward ÷ base"]
+    other = [k for k in varying(done) if not k.startswith("style.")]
+    ours, base = [f"eval/style_vector_{s}" for s in styles], [f"eval/base/style_vector_{s}" for s in styles]
+    metrics = [*ours, *base, "eval/top1_accuracy", "eval/base/top1_accuracy", "eval/return", "eval/base/return"]
+    table = aggregate(done, ["style.name", *other], metrics)
+    table = table.sort_values(["style.name", *other], key=lambda v: v.map(styles.index) if v.name == "style.name" else v)
+    show = lambda row, ms: "[" + ", ".join(f"{row[f'{m} mean']:.2f}" for m in ms) + "]"  # noqa: E731
     rows = []
-    for key in sorted(groups, key=lambda key: (styles.index(key[0]), key[1:])):
-        runs, name = groups[key], key[0]
-        get = lambda m: [r.data.metrics[m] for r in runs if m in r.data.metrics]  # noqa: E731
-        mean_vector = lambda prefix: [statistics.fmean(get(f"{prefix}style_vector_{s}") or [float("nan")])  # noqa: E731
-                                      for s in styles]
-        ours, base = mean_vector("eval/"), mean_vector("eval/base/")
-        show = lambda v: "[" + ", ".join(f"{x:.2f}" for x in v) + "]"  # noqa: E731
-        returns, base_returns = statistics.fmean(get("eval/return")), statistics.fmean(get("eval/base/return") or [float("nan")])
-        rows.append([name, *key[1:], ",".join(sorted({r.data.params.get("seed", "?") for r in runs}, key=str)), show(ours),
-                     "yes" if max(range(len(styles)), key=ours.__getitem__) == styles.index(name) else "no", show(base),
-                     f"{fmt(get('eval/top1_accuracy'))} ({fmt(get('eval/base/top1_accuracy'))})",
-                     f"{returns:.1f}", f"{base_returns:.1f}", f"{returns / base_returns:.2f}" if base_returns else "–"])
+    for _, row in table.iterrows():
+        mine, theirs = row["eval/return mean"], row["eval/base/return mean"]
+        peak = max(range(len(styles)), key=lambda j: row[f"{ours[j]} mean"])
+        rows.append([row["style.name"], *(row[k] for k in other), row["seeds"], row["n"], show(row, ours),
+                     "yes" if styles[peak] == row["style.name"] else "no", show(row, base),
+                     f"{cell(row, 'eval/top1_accuracy')} ({cell(row, 'eval/base/top1_accuracy')})",
+                     f"{mine:.1f}", f"{theirs:.1f}", f"{mine / theirs:.2f}" if theirs else "–"])
+    header = ["target", *other, "seeds", "n", "avg predicted prob", "peaks on target", "base's predicted prob",
+              "top-1 acc (base)", "avg reward", "base reward", "reward ÷ base"]
     return ("### Overcooked: per target partner style (evaluation discriminator)\n\n"
             f"Styles in order {', '.join(styles)}.\n\n" + markdown(header, rows) + "\n")
 
 
-def return_bars(children, path: Path) -> Path | None:
+def return_bars(frame: pd.DataFrame, path: Path) -> Path | None:
     """Figs. 4/5: per target style, the return of Original RL (`eval/base/return`) and of the
     fine-tunes (`eval/return`) over seeds, as a bar chart PNG at `path` (None without finished runs)."""
     from styleshot.plots import return_bars_png
 
-    varying = varying_params(children)
-    rows: dict[str, dict] = {}
-    for r in children:
-        if r.info.status == "FINISHED" and "eval/return" in r.data.metrics:
-            other = [f"{k}={r.data.params.get(k)}" for k in varying if not k.startswith("style.")]
-            label = ", ".join(([r.data.params.get("style.name", "?")] if "style.name" in varying or not other else []) + other)
-            row = rows.setdefault(label, {"label": label, "Original RL": [], "Fine-tune RL": []})
-            row["Fine-tune RL"].append(r.data.metrics["eval/return"])
-            if "eval/base/return" in r.data.metrics:
-                row["Original RL"].append(r.data.metrics["eval/base/return"])
-    if not rows:
+    by, done = varying(frame), finished_finetunes(frame)
+    if done.empty:
         return None
-    return return_bars_png(list(rows.values()), path, "episode return, mean ± std over seeds")
+    other = [k for k in by if not k.startswith("style.")]
+    labels = done.apply(lambda r: ", ".join(([r["params.style.name"]] if "style.name" in by or not other else [])
+                                            + [f"{k}={r[f'params.{k}']}" for k in other]), axis=1)
+    rows = [{"label": label, "Original RL": runs["metrics.eval/base/return"].dropna().tolist(),
+             "Fine-tune RL": runs["metrics.eval/return"].tolist()} for label, runs in done.groupby(labels, sort=False)]
+    return return_bars_png(rows, path, "episode return, mean ± std over seeds")
 
 
-def markdown(header: list[str], rows: list[list]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
-    return "\n".join(lines)
-
-
-def log_report_figure(client, parent, children, out: str | None) -> Path | None:
+def log_report_figure(client, parent, frame: pd.DataFrame, out: str | None) -> Path | None:
     """The return bar chart of a fine-tune sweep: beside `--out` (its stem + `_returns.png`) and
     logged to the sweep's parent run as `report/returns.png`."""
     import tempfile
 
     folder = Path(out).parent if out else Path(tempfile.mkdtemp(prefix="styleshot-report-"))
     folder.mkdir(parents=True, exist_ok=True)
-    name = f"{Path(out).stem}_returns.png" if out else "returns.png"
-    path = return_bars(children, folder / name)
+    path = return_bars(frame, folder / (f"{Path(out).stem}_returns.png" if out else "returns.png"))
     if path is None:
         return None
     with tempfile.TemporaryDirectory(prefix="styleshot-report-") as tmp:
@@ -321,29 +295,28 @@ def main(argv: list[str] | None = None) -> int:
         args = parse_args(sys.argv[1:] if argv is None else argv)
         client = MlflowClient(tracking_uri=args.opts["tracking.uri"])
         parents = [find_sweep(client, sweep.strip()) for sweep in args.opts["sweep"].split(",")]
-        children = []
-        for parent in parents:
-            found = children_of(client, parent)
-            if not found:
-                raise StyleshotError(f"Sweep {parent.info.run_id} has no child runs.")
-            children += found
-        metrics = args.opts["metrics"].split(",") if args.opts["metrics"] else None
-        header, rows, csv_rows = sweep_table(children, metrics)
+        exps = [e.experiment_id for e in client.search_experiments()]
+        children = [client.search_runs(exps, filter_string=f"tags.`mlflow.parentRunId` = '{p.info.run_id}'") for p in parents]
+        if empty := [p.info.run_id for p, runs in zip(parents, children) if not runs]:
+            raise StyleshotError(f"Sweep {empty[0]} has no child runs.")
+        frame = runs_frame([run for runs in children for run in runs])
+        text, table = sweep_table(frame, args.opts["metrics"].split(",") if args.opts["metrics"] else None)
     except StyleshotError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     sweeps = "; ".join(f"`{p.info.run_name}` ({p.info.run_id}, {p.info.status}): `{p.data.tags.get('hydra.overrides', '')}`"
                        for p in parents)
-    title = f"Sweep{'s' if len(parents) > 1 else ''} {sweeps}, {len(children)} runs, mean ± std over seeds"
-    text = f"{title}\n\n{markdown(header, rows)}\n"
-    if all(r.data.tags.get("styleshot.stage") == "discriminator" for r in children):
-        text += "\n" + table1(children)
+    text = (f"Sweep{'s' if len(parents) > 1 else ''} {sweeps}, {len(frame)} runs, mean ± std over seeds "
+            f"(sample std; intervals: Student-t 95%, n − 1 dof)\n\n{text}\n")
+    stages = set(frame["tags.styleshot.stage"])
+    if stages == {"discriminator"}:
+        text += "\n" + table1(frame)
     figure = None
-    if all(r.data.tags.get("styleshot.stage") == "finetune" for r in children):
-        text += "\n" + finetune_table(children)
-        if any(r.data.params.get("env.name") == "overcooked" for r in children):
-            text += "\n" + team_tables(children)
-        figure = log_report_figure(client, parents[0], children, args.out)
+    if stages == {"finetune"}:
+        text += "\n" + finetune_table(frame)
+        if frame["params.env.name"].eq("overcooked").any():
+            text += "\n" + team_tables(frame)
+        figure = log_report_figure(client, parents[0], frame, args.out)
     print(text)
     if figure is not None:
         print(f"wrote {figure} (also logged to run {parents[0].info.run_id} as report/returns.png)")
@@ -351,10 +324,7 @@ def main(argv: list[str] | None = None) -> int:
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(text)
-        with open(out.with_suffix(".csv"), "w", newline="") as handle:
-            writer = csv.DictWriter(handle, fieldnames=list(csv_rows[0]))
-            writer.writeheader()
-            writer.writerows(csv_rows)
+        table.to_csv(out.with_suffix(".csv"), index=False)
         print(f"wrote {out} and {out.with_suffix('.csv')}")
     return 0
 

@@ -11,10 +11,12 @@ It scores either at every env step (`scoring="step"`), or once per collected bat
 `score_batch(batch)` embeds every full window of the batch in one call, the windows cut from the
 batch plus the last L − 1 steps of the previous one, full where `step_count` ≥ L. Both give the same
 windows and ẑ; the batch path costs one discriminator call per batch instead of one per step. The
-policy never sees ẑ in either mode, so scoring after collection changes nothing it does. `mix_rewards` is the ONE place where
-`reward = env_reward + s_w * style_reward` is formed: in the transform itself when it is given a
-weight (PPO, on-policy: mixed at collection), or in `MixStyleReward` at replay-buffer sampling
-(SAC, off-policy: the buffer keeps both rewards unweighted, so every sample gets the current s_w).
+policy never sees ẑ in either mode, so scoring after collection changes nothing it does.
+
+The transform never mixes the two rewards: each training loop forms Eq. 3,
+`reward = env_reward + s_w · style_reward` (`mix_rewards`), in one line of its own: SAC on every
+sampled minibatch (the buffer keeps both rewards unweighted, so each sample gets the current s_w),
+PPO on each collected batch before GAE.
 """
 
 from __future__ import annotations
@@ -28,20 +30,16 @@ from torch import Tensor
 from torchrl.data import Bounded, Unbounded
 from torchrl.envs import Transform
 
-from styleshot import StyleshotError
+from styleshot.choices import RewardKind, Scoring
 
-KINDS = ("cos2", "distance")
 OBSERVATION_STYLE = "observation_style"  # reward.observe_style: the observation followed by the running ẑ
-SCORINGS = ("step", "batch")
 
 
 def style_reward(z_hat: Tensor, target: Tensor, kind: str = "cos2", alpha: float = 0.4) -> Tensor:
     """Reward [B] of ẑ [B, d] against a unit target [d]: α·cos(ẑ, z)², or 1 − ‖ẑ − z‖/√d (Alg. 3)."""
-    if kind == "cos2":
+    if kind == RewardKind.cos2:
         return alpha * torch.nn.functional.cosine_similarity(z_hat, target.expand_as(z_hat), dim=-1, eps=1e-12).square()
-    if kind == "distance":
-        return 1.0 - (z_hat - target).norm(dim=-1) / math.sqrt(target.shape[-1])
-    raise StyleshotError(f"Unknown reward.kind '{kind}': expected one of {', '.join(KINDS)}.")
+    return 1.0 - (z_hat - target).norm(dim=-1) / math.sqrt(target.shape[-1])
 
 
 def mix_rewards(env_reward: Tensor, style: Tensor, weight: float) -> Tensor:
@@ -50,7 +48,7 @@ def mix_rewards(env_reward: Tensor, style: Tensor, weight: float) -> Tensor:
 
 
 class StyleReward(Transform):
-    """Writes `env_reward`, `style_reward` and `style_vector`; mixes `reward` only if `weight` is set.
+    """Writes `env_reward`, `style_reward` and `style_vector` beside the env's own `reward`.
 
     `embed(obs [N, L, *], act [N, L, *]) -> ẑ [N, d]` is the fitted discriminator's fast path.
     `observe=True` (reward.observe_style, step scoring only) also writes `observation_style`, the
@@ -64,25 +62,20 @@ class StyleReward(Transform):
     """
 
     def __init__(self, embed: Callable[[Tensor, Tensor], Tensor], target, window: int = 40,
-                 alpha: float = 0.4, kind: str = "cos2", weight: float | None = None,
+                 alpha: float = 0.4, kind: str = "cos2",
                  in_keys: tuple = ("observation", "action"), scoring: str = "step",
                  observe: bool = False, agent: int | None = None, obs_after_step: bool = False,
                  reward_key="reward"):
         super().__init__(in_keys=[], out_keys=[])
+        kind, scoring = RewardKind(kind), Scoring(scoring)  # the config's schema names the valid values
         if window < 2:
-            raise StyleshotError(f"reward.window must be at least 2 steps, got {window}.")
-        if kind not in KINDS:
-            raise StyleshotError(f"Unknown reward.kind '{kind}': expected one of {', '.join(KINDS)}.")
-        if scoring not in SCORINGS:
-            raise StyleshotError(f"Unknown reward.scoring '{scoring}': expected one of {', '.join(SCORINGS)}.")
-        if observe and scoring != "step":
-            raise StyleshotError("reward.observe_style=true needs per-step scoring: the policy reads ẑ at every step.")
-        if observe and (agent is not None or obs_after_step):
-            raise StyleshotError("reward.observe_style=true is for single-agent envs that score their own observation.")
+            raise ValueError(f"window must be at least 2 steps, got {window}.")
+        if observe and (scoring != Scoring.step or agent is not None or obs_after_step):
+            raise ValueError("observe=True needs step scoring in a single-agent env that scores its own observation.")
         self.agent, self.obs_after_step, self.reward_key = agent, obs_after_step, reward_key
         target = torch.as_tensor(target, dtype=torch.float32).flatten()
         self.observe = observe
-        self.embed, self.window, self.alpha, self.kind, self.weight = embed, int(window), float(alpha), kind, weight
+        self.embed, self.window, self.alpha, self.kind = embed, int(window), float(alpha), kind
         self.obs_key, self.action_key, self.scoring = *in_keys, scoring
         self.register_buffer("target", target / target.norm())
         self._obs = self._act = self._count = None
@@ -101,15 +94,6 @@ class StyleReward(Transform):
         """The scored agent's env reward [*batch, 1]."""
         reward = nxt[self.reward_key]
         return reward if self.agent is None else reward.select(len(nxt.batch_size), self.agent)
-
-    def _set_reward(self, nxt: TensorDictBase, mixed: Tensor) -> None:
-        """Write the mixed reward back where the env reward was (the scored agent's entry only)."""
-        if self.agent is None:
-            nxt.set(self.reward_key, mixed)
-            return
-        reward = nxt[self.reward_key].clone()
-        reward.select(len(nxt.batch_size), self.agent).copy_(mixed)
-        nxt.set(self.reward_key, reward)
 
     def _clear(self, mask: Tensor | None) -> None:
         if self._count is not None:
@@ -130,7 +114,7 @@ class StyleReward(Transform):
 
     @torch.no_grad()
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        if self.scoring == "batch":  # placeholders; score_batch fills them
+        if self.scoring == Scoring.batch:  # placeholders; score_batch fills them
             shape = next_tensordict.batch_size
             next_tensordict.set("env_reward", self._env_reward(next_tensordict))
             next_tensordict.set("style_reward", torch.zeros(*shape, 1))
@@ -164,8 +148,6 @@ class StyleReward(Transform):
         next_tensordict.set("style_vector", z.reshape(*batch, -1))
         if self.observe:
             next_tensordict.set(OBSERVATION_STYLE, torch.cat([next_tensordict[self.obs_key], next_tensordict["style_vector"]], -1))
-        if self.weight is not None:
-            self._set_reward(next_tensordict, mix_rewards(env_reward, style, self.weight))
         return next_tensordict
 
     @torch.no_grad()
@@ -191,8 +173,6 @@ class StyleReward(Transform):
         style = r.reshape(*batch.shape, 1)
         nxt.set("style_vector", z.reshape(*batch.shape, -1))
         nxt.set("style_reward", style)
-        if self.weight is not None:
-            self._set_reward(nxt, mix_rewards(nxt["env_reward"], style, self.weight))
         return batch
 
     def transform_observation_spec(self, observation_spec):
@@ -205,22 +185,6 @@ class StyleReward(Transform):
             width = observation_spec[self.obs_key].shape[-1] + self.target.shape[0]
             observation_spec[OBSERVATION_STYLE] = Unbounded(shape=(*shape, width), dtype=torch.float32, device=device)
         return observation_spec
-
-
-class MixStyleReward(Transform):
-    """Replay-buffer transform: `("next", "reward")` = env_reward + s_w · style_reward with the
-    CURRENT weight (set `weight` each iteration), so stale weights never enter the target."""
-
-    def __init__(self, weight: float = 0.0):
-        super().__init__(in_keys=[], out_keys=[])
-        self.weight = float(weight)
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        nxt = tensordict["next"]
-        nxt.set("reward", mix_rewards(nxt["env_reward"], nxt["style_reward"], self.weight))
-        return tensordict
-
-    _call = forward
 
 
 def batch_style_metrics(batch: TensorDictBase, weight: float, target: Tensor, prefix: str = "train") -> dict:
@@ -239,23 +203,19 @@ def batch_style_metrics(batch: TensorDictBase, weight: float, target: Tensor, pr
 
 
 class StyleTraining:
-    """What a trainer needs to fine-tune on the style reward: the env transform, the schedule and the
-    replay-buffer mixer. Batch c (1-based) is mixed with s_w(c): at sampling for SAC, at collection
-    for PPO (`on_policy`), where the transform is given s_w(c + 1) for the next batch."""
+    """What a trainer needs to fine-tune on the style reward: the env transform and the schedule.
+    Batch c (1-based) is scored, then mixed by the loop with s_w(c)."""
 
-    def __init__(self, transform: StyleReward, schedule, on_policy: bool):
-        self.transform, self.schedule, self.on_policy = transform, schedule, on_policy
+    def __init__(self, transform: StyleReward, schedule):
+        self.transform, self.schedule = transform, schedule
         self.obs_key = OBSERVATION_STYLE if transform.observe else "observation"  # what actor and critic read
-        self.mixer = MixStyleReward(schedule(1))
-        if on_policy:
-            transform.weight = schedule(1)
+        key = transform.reward_key
+        self.reward_key = ("next", *(key if isinstance(key, tuple) else (key,)))  # where PPO writes the mix
+        self.agent = transform.agent  # the scored agent of a team, or None
 
-    def start_iteration(self, iteration: int, batch: TensorDictBase) -> dict:
-        """Score batch `iteration` (scoring="batch"), set the weights, return its style metrics."""
-        if self.transform.scoring == "batch":
+    def start_iteration(self, iteration: int, batch: TensorDictBase) -> tuple[float, dict]:
+        """Score batch `iteration` (scoring="batch"); its weight s_w(iteration) and style metrics."""
+        if self.transform.scoring == Scoring.batch:
             self.transform.score_batch(batch)
         weight = self.schedule(iteration)
-        self.mixer.weight = weight
-        if self.on_policy:
-            self.transform.weight = self.schedule(iteration + 1)
-        return batch_style_metrics(batch, weight, self.transform.target)
+        return weight, batch_style_metrics(batch, weight, self.transform.target)

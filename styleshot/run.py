@@ -7,7 +7,6 @@ with "unrecognized arguments"; `main()` moves `-m`/`--multirun` to the front of 
 from __future__ import annotations
 
 import os
-import re
 import sys
 from pathlib import Path
 
@@ -19,9 +18,6 @@ from styleshot.config import register_configs
 
 register_configs()
 
-STAGES = ("pretrain", "experts", "collect", "discriminator", "finetune", "evaluate")
-OVERCOOKED_STAGES = ("pretrain", "collect", "discriminator", "finetune", "evaluate")
-
 
 def move_multirun_flag_first(argv: list[str]) -> list[str]:
     """['prog', 'a=1', '-m', 'b=1,2'] → ['prog', '-m', 'a=1', 'b=1,2']."""
@@ -30,49 +26,11 @@ def move_multirun_flag_first(argv: list[str]) -> list[str]:
     return argv[:1] + flags[:1] + rest
 
 
-CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
-CHECKED_GROUPS = ("env", "algo", "style", "discriminator", "schedule", "profile", "tracking", "experiment")
-
-
-def check_group_options(argv: list[str]) -> None:
-    """`env=nope` → one sentence naming the valid options (Hydra's own message is a page long).
-
-    Only plain `group=a` or `group=a,b` overrides are checked; anything else is left to Hydra.
-    """
-    for arg in argv[1:]:
-        group, sep, value = arg.partition("=")
-        if not sep or group not in CHECKED_GROUPS or not re.fullmatch(r"[\w-]+(,[\w-]+)*", value):
-            continue
-        options = sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
-        for name in value.split(","):
-            if name not in options:
-                raise StyleshotError(f"Unknown {group} '{name}': expected one of {', '.join(options)}.")
-
-
-def validate(cfg: DictConfig) -> None:
-    """Checks that need no training, done before any run is created."""
-    from styleshot.styles import resolve_target
-
-    if cfg.stage not in STAGES:
-        raise StyleshotError(f"Unknown stage '{cfg.stage}': expected one of {', '.join(STAGES)}.")
-    if cfg.env.name == "overcooked":
-        from styleshot.envs.overcooked import check_settings
-
-        check_settings(cfg.env.layout, cfg.env.horizon, cfg.env.observation)
-    if cfg.style.kind in ("mix", "named", "vector"):
-        resolve_target(cfg.style, cfg.env.styles)
-    if cfg.env.name == "overcooked" and cfg.stage not in OVERCOOKED_STAGES:
-        raise StyleshotError(f"env=overcooked has no stage={cfg.stage}: it runs stage="
-                             f"{', '.join(OVERCOOKED_STAGES[:-1])} and {OVERCOOKED_STAGES[-1]}.")
-    if cfg.env.name == "overcooked" and cfg.algo.name != "ppo":
-        raise StyleshotError(f"env=overcooked trains with algo=ppo (a team of discrete-action agents), not algo={cfg.algo.name}.")
-    if cfg.resume and not os.path.isfile(cfg.resume):
-        raise StyleshotError(f"Checkpoint '{cfg.resume}' does not exist: expected a checkpoint.pt written by styleshot.")
-
-
 def dispatch(cfg: DictConfig):
     """Validate, then run the stage's module (`styleshot.stages.<stage>.run`)."""
     import importlib
+
+    from styleshot.validation import validate
 
     validate(cfg)
     if cfg.threads:
@@ -109,11 +67,6 @@ def main() -> None:
 
     os.environ.setdefault("STYLESHOT_LAUNCH_DIR", os.getcwd())
     sys.argv = move_multirun_flag_first(sys.argv)
-    try:
-        check_group_options(sys.argv)
-    except StyleshotError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        sys.exit(2)
     ok = False
     try:
         hydra_main()

@@ -1,4 +1,4 @@
-"""MLflow tracking without the fluent run stack.
+"""MLflow runs without the fluent run stack: one run per job, a sweep as a parent run with children.
 
 - One experiment per env (`styleshot-hopper`); one run per Hydra job.
 - A multirun sweep is a parent run created with `MlflowClient` in the launching process
@@ -6,23 +6,15 @@
   `mlflow.parentRunId`, so basic, joblib and submitit jobs nest the same way.
 - Hydra skips `on_multirun_end` when a job fails, so `close_open_sweeps()` also runs from
   `styleshot.run`'s `finally` (and atexit): the parent always ends, FAILED if any child did.
-- Stage outputs are found by a content key (a Merkle hash, tag `styleshot.content_key`) and
-  prerequisites are built once, under a file lock, as top-level runs; their artifacts are
-  downloaded once into `downloads/` beside the locks (`mlruns/downloads/` for the default store).
+- Prerequisites are found and built by `styleshot.cache`; they log here as top-level runs.
 """
 
 from __future__ import annotations
 
 import atexit
 import contextlib
-import fcntl
-import hashlib
-import json
 import os
-import shutil
 import subprocess
-import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any, Callable, Iterator, Optional
@@ -31,6 +23,7 @@ from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
 from styleshot import StyleshotError
+from styleshot.console import timed
 
 KEY_TAG = "styleshot.content_key"
 STAGE_TAG = "styleshot.stage"
@@ -43,7 +36,7 @@ os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")  # one ba
 
 # ---------------------------------------------------------------- store
 
-def _retry(fn: Callable, attempts: int = 12):
+def retry(fn: Callable, attempts: int = 12):
     """Call `fn`, retrying with backoff while sqlite reports a lock (parallel jobs on one file)."""
     for i in range(attempts):
         try:
@@ -72,7 +65,7 @@ def open_client(tcfg):
     os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "5")
     try:
         client = MlflowClient(tracking_uri=uri)
-        _retry(lambda: client.search_experiments(max_results=1))
+        retry(lambda: client.search_experiments(max_results=1))
     except Exception as exc:  # noqa: BLE001 - any failure to open is the same user error
         reason = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else type(exc).__name__
         raise StyleshotError(f"tracking.uri '{uri}' cannot be opened: {reason}") from None
@@ -88,16 +81,16 @@ def open_client(tcfg):
 def experiment_id(client, tcfg, env_name: str) -> str:
     """The id of the env's experiment, created once (artifacts under `tracking.artifact_location`)."""
     name = f"{tcfg.experiment_prefix}-{env_name}"
-    exp = _retry(lambda: client.get_experiment_by_name(name))
+    exp = retry(lambda: client.get_experiment_by_name(name))
     if exp is not None:
         return exp.experiment_id
     location = None
     if tcfg.artifact_location:
         location = Path(tcfg.artifact_location, name).absolute().as_uri()
     try:
-        return _retry(lambda: client.create_experiment(name, artifact_location=location))
+        return retry(lambda: client.create_experiment(name, artifact_location=location))
     except Exception:  # noqa: BLE001 - another process created it first
-        exp = _retry(lambda: client.get_experiment_by_name(name))
+        exp = retry(lambda: client.get_experiment_by_name(name))
         if exp is None:
             raise
         return exp.experiment_id
@@ -129,34 +122,33 @@ class Run:
 
         now = int(time.time() * 1000)
         items = [Metric(k, float(v), now, int(step)) for k, v in metrics.items()]
-        for i in range(0, len(items), 200):
-            _retry(lambda chunk=items[i:i + 200]: self.client.log_batch(self.run_id, metrics=chunk))
+        retry(lambda: self.client.log_batch(self.run_id, metrics=items))  # MLflow splits it into batches
 
     def log_params(self, params: dict) -> None:
+        """Params as MLflow stores them: keys up to 250 characters, values up to 6,000."""
         from mlflow.entities import Param
 
         items = [Param(k[:250], str(v)[:6000]) for k, v in params.items()]
-        for i in range(0, len(items), 100):
-            _retry(lambda chunk=items[i:i + 100]: self.client.log_batch(self.run_id, params=chunk))
+        retry(lambda: self.client.log_batch(self.run_id, params=items))
 
     def set_tags(self, tags: dict) -> None:
         from mlflow.entities import RunTag
 
         items = [RunTag(k, str(v)[:5000]) for k, v in tags.items()]
-        _retry(lambda: self.client.log_batch(self.run_id, tags=items))
+        retry(lambda: self.client.log_batch(self.run_id, tags=items))
 
     def log_artifact(self, path, artifact_path: str | None = None) -> None:
-        _retry(lambda: self.client.log_artifact(self.run_id, str(path), artifact_path))
+        retry(lambda: self.client.log_artifact(self.run_id, str(path), artifact_path))
 
     def log_artifacts(self, path, artifact_path: str | None = None) -> None:
-        _retry(lambda: self.client.log_artifacts(self.run_id, str(path), artifact_path))
+        retry(lambda: self.client.log_artifacts(self.run_id, str(path), artifact_path))
 
     def metric_history(self, key: str) -> list[tuple[int, float]]:
         """(step, value) of every logged value of `key`, by step."""
-        return sorted((m.step, m.value) for m in _retry(lambda: self.client.get_metric_history(self.run_id, key)))
+        return sorted((m.step, m.value) for m in retry(lambda: self.client.get_metric_history(self.run_id, key)))
 
     def end(self, status: str) -> None:
-        _retry(lambda: self.client.set_terminated(self.run_id, status))
+        retry(lambda: self.client.set_terminated(self.run_id, status))
 
 
 def flatten(cfg: DictConfig | dict, prefix: str = "") -> dict:
@@ -222,40 +214,51 @@ def run_tags(cfg, stage: str, info: dict, content_key: str | None) -> dict:
     return tags
 
 
-@contextlib.contextmanager
-def start_run(cfg, stage: str, content_key: str | None = None, nested_in_sweep: bool = True,
-              resume_run_id: str | None = None, name: str | None = None) -> Iterator[Run | NullRun]:
-    """A run for one job (or one prerequisite), ended in `finally`: FINISHED, or FAILED on error.
+# What a job asks for but a prerequisite built for it does not depend on: left out of its params.
+JOB_ONLY_KEYS = ("stage", "style", "schedule", "reward", "finetune", "evaluate", "resume")
 
-    Its wall time, less the prerequisites built inside it, is logged (`wall_time_s`) and printed
-    when it ends.
+
+@contextlib.contextmanager
+def start_run(cfg, stage: str, content_key: str | None = None, resume_run_id: str | None = None,
+              name: str | None = None, prerequisite: dict | None = None) -> Iterator[Run | NullRun]:
+    """A run for one job, ended in `finally`: FINISHED, or FAILED on error.
+
+    `prerequisite` ({param: value}, e.g. {"expert.style": "smooth"}) marks a run built for another
+    job: top-level (never a sweep's child), logging its own config without the job's `style.*`,
+    `reward.*`, ... (`JOB_ONLY_KEYS`), and those values as params and `styleshot.<param>` tags.
+    Its wall time, less the prerequisites built inside it, is logged (`wall_time_s`) and printed.
     """
     if not cfg.tracking.enabled:
         with timed(stage):
             yield NullRun()
         return
     client = open_client(cfg.tracking)
-    info = hydra_info() if nested_in_sweep else {}
+    info = hydra_info() if prerequisite is None else {}
     if resume_run_id:
         try:
-            _retry(lambda: client.get_run(resume_run_id))
+            retry(lambda: client.get_run(resume_run_id))
         except Exception:  # noqa: BLE001
             raise StyleshotError(f"The checkpoint's MLflow run {resume_run_id} is not in tracking.uri '{cfg.tracking.uri}'.") from None
-        _retry(lambda: client.update_run(resume_run_id, status="RUNNING"))
+        retry(lambda: client.update_run(resume_run_id, status="RUNNING"))
         run = Run(client, resume_run_id)
     else:
         exp_id = experiment_id(client, cfg.tracking, cfg.env.name)
         tags = run_tags(cfg, stage, info, content_key)
-        parent = sweep_parent_id(info) if nested_in_sweep else None
-        if parent:
-            tags[PARENT_TAG] = parent
+        params = flatten(cfg)
+        if prerequisite is None:
+            parent = sweep_parent_id(info)
+            if parent:
+                tags[PARENT_TAG] = parent
+        else:
+            params = {k: v for k, v in params.items() if k.split(".")[0] not in JOB_ONLY_KEYS} | prerequisite
+            tags |= {f"styleshot.{k}": v for k, v in prerequisite.items()}
         run_name = name or _run_name(stage, info, cfg)
-        mlflow_run = _retry(lambda: client.create_run(exp_id, run_name=run_name, tags={k: str(v) for k, v in tags.items()}))
+        mlflow_run = retry(lambda: client.create_run(exp_id, run_name=run_name, tags={k: str(v) for k, v in tags.items()}))
         run = Run(client, mlflow_run.info.run_id)
-        run.log_params(flatten(cfg))
+        run.log_params(params)
     status = "FAILED"
     try:
-        with timed(stage, run) as own:
+        with timed(stage, run.run_id) as own:
             yield run
         run.log_metrics({"wall_time_s": own()}, step=0)
         status = "FINISHED"
@@ -266,118 +269,9 @@ def start_run(cfg, stage: str, content_key: str | None = None, nested_in_sweep: 
         run.end(status)
 
 
-_NESTED_SECONDS: list[float] = []  # per open run: seconds spent building prerequisites inside it
-
-
-@contextlib.contextmanager
-def timed(stage: str, run=None) -> Iterator[Callable[[], float]]:
-    """Time a run's body; yields a getter of its own seconds (prerequisites built inside excluded)."""
-    started, own = time.perf_counter(), [0.0]
-    _NESTED_SECONDS.append(0.0)
-    try:
-        yield lambda: own[0]
-    finally:
-        wall = time.perf_counter() - started
-        own[0] = wall - _NESTED_SECONDS.pop()
-        if _NESTED_SECONDS:
-            _NESTED_SECONDS[-1] += wall
-    where = f" (run {run.run_id[:8]})" if run is not None else ""
-    extra = f", {minutes(wall)} with the prerequisites it built" if wall - own[0] > 1 else ""
-    say(f"{stage} finished in {minutes(own[0])}{extra}{where}")
-
-
-def say(message: str) -> None:
-    """One progress line on stderr (stage starts, reuses and wall times)."""
-    print(f"[styleshot] {message}", file=sys.stderr, flush=True)
-
-
-def minutes(seconds: float) -> str:
-    return f"{int(seconds // 60)} min {seconds % 60:.0f} s"
-
-
 def _run_name(stage: str, info: dict, cfg) -> str:
     extra = [o for o in info.get("overrides", []) if not o.startswith(("stage=", "profile=", "tracking"))]
     return f"{stage}-{cfg.env.name}-" + (",".join(extra)[:200] if extra else f"seed={cfg.seed}")
-
-
-# ---------------------------------------------------------------- content keys
-
-def content_key(stage: str, sub_config: Any, upstream: list[str], code_version: str, profile: str) -> str:
-    """Merkle hash of a stage's own sub-config, its upstream keys, its code version and the profile."""
-    if isinstance(sub_config, DictConfig):
-        sub_config = OmegaConf.to_container(sub_config, resolve=True)
-    payload = json.dumps({"stage": stage, "config": sub_config, "upstream": sorted(upstream),
-                          "code": code_version, "profile": profile}, sort_keys=True, default=str)
-    return hashlib.sha256(payload.encode()).hexdigest()[:20]
-
-
-def find_finished(client, tcfg, env_name: str, key: str):
-    """The newest FINISHED run tagged with `key`, or None."""
-    exp_id = experiment_id(client, tcfg, env_name)
-    runs = _retry(lambda: client.search_runs(
-        [exp_id], filter_string=f"tags.`{KEY_TAG}` = '{key}' and attributes.status = 'FINISHED'",
-        order_by=["attributes.start_time DESC"], max_results=1))
-    return runs[0] if runs else None
-
-
-def lock_dir(tcfg) -> Path:
-    if tcfg.uri and tcfg.uri.startswith("sqlite:///"):
-        return Path(tcfg.uri[len("sqlite:///"):]).parent / "locks"
-    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "styleshot" / "locks"
-
-
-@contextlib.contextmanager
-def key_lock(tcfg, key: str):
-    """An exclusive file lock per content key: parallel jobs needing one prerequisite build it once."""
-    path = lock_dir(tcfg)
-    path.mkdir(parents=True, exist_ok=True)
-    with open(path / f"{key}.lock", "w") as handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
-
-
-def ensure(cfg, stage: str, key: str, artifact: str, build: Callable[[Run | NullRun, Path], Path]) -> Path:
-    """A local copy of `artifact` from the finished run with `key`, building it first if missing.
-
-    `build(run, out_dir)` trains the prerequisite and logs into `run`, `artifact` included.
-    The prerequisite is a top-level run (never a sweep's child), so a 3-seed sweep shows 3 children.
-    """
-    if not cfg.tracking.enabled:
-        return build(NullRun(), Path(tempfile.mkdtemp(prefix=f"styleshot-{stage}-")))
-    client = open_client(cfg.tracking)
-    with key_lock(cfg.tracking, key):
-        found = find_finished(client, cfg.tracking, cfg.env.name, key)
-        if found is not None:
-            say(f"{stage} {key[:8]}: reused from run {found.info.run_id[:8]}")
-        else:
-            say(f"{stage} {key[:8]}: not in the store, building it")
-            out_dir = Path(tempfile.mkdtemp(prefix=f"styleshot-{stage}-"))
-            try:
-                with start_run(cfg, stage, content_key=key, nested_in_sweep=False,
-                               name=f"{stage}-{cfg.env.name}-{key[:8]}") as run:
-                    build(run, out_dir)
-            finally:
-                shutil.rmtree(out_dir, ignore_errors=True)  # what matters was logged to the run
-            found = _retry(lambda: client.get_run(run.run_id))
-        return cached_artifact(client, cfg.tracking, found.info.run_id, artifact)
-
-
-def cached_artifact(client, tcfg, run_id: str, artifact: str) -> Path:
-    """A local copy of a finished run's `artifact`, downloaded once per store and machine into
-    `downloads/<run id>/` beside the locks (a finished run's artifacts never change), so jobs and
-    sweeps do not leave a copy of every checkpoint behind them."""
-    target = lock_dir(tcfg).parent / "downloads" / run_id / artifact
-    if not target.exists():
-        target.parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=".part-", dir=target.parent))
-        try:
-            os.replace(_retry(lambda: client.download_artifacts(run_id, artifact, str(staging))), target)
-        finally:
-            shutil.rmtree(staging, ignore_errors=True)
-    return target
 
 
 # ---------------------------------------------------------------- sweeps
@@ -396,7 +290,7 @@ class SweepCallback(Callback):
         commit = git_commit()
         if commit:
             tags["mlflow.source.git.commit"] = commit
-        run = _retry(lambda: client.create_run(exp_id, run_name=f"sweep-{config.stage}-{time.strftime('%Y%m%d-%H%M%S')}", tags=tags))
+        run = retry(lambda: client.create_run(exp_id, run_name=f"sweep-{config.stage}-{time.strftime('%Y%m%d-%H%M%S')}", tags=tags))
         run_id = run.info.run_id
         sweep_dir = Path(config.hydra.sweep.dir)
         sweep_dir.mkdir(parents=True, exist_ok=True)
@@ -418,13 +312,13 @@ def close_open_sweeps(failed: bool = False) -> None:
         uri, run_id = _OPEN_SWEEPS.pop()
         with contextlib.suppress(Exception):
             client = MlflowClient(tracking_uri=uri)
-            parent = _retry(lambda: client.get_run(run_id))
+            parent = retry(lambda: client.get_run(run_id))
             if parent.info.status != "RUNNING":
                 continue
-            children = _retry(lambda: client.search_runs(
+            children = retry(lambda: client.search_runs(
                 [parent.info.experiment_id], filter_string=f"tags.`{PARENT_TAG}` = '{run_id}'"))
             ok = not failed and bool(children) and all(c.info.status == "FINISHED" for c in children)
-            _retry(lambda: client.set_terminated(run_id, "FINISHED" if ok else "FAILED"))
+            retry(lambda: client.set_terminated(run_id, "FINISHED" if ok else "FAILED"))
 
 
 atexit.register(close_open_sweeps)

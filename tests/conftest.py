@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
+from torchrl.objectives import SACLoss
+from torchrl.objectives.value import GAE
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
@@ -83,3 +85,27 @@ def chain(tmp_path_factory):
         result = dispatch(cfg)
         (tmp / "chain_end").write_text(str(int(time.time() * 1000)))
         yield tmp, cfg, result
+
+
+REWARD_KEYS = (("next", "reward"), ("next", "env_reward"), ("next", "style_reward"))
+
+
+class RecordingSACLoss(SACLoss):
+    """TorchRL's SACLoss that keeps the rewards of every minibatch it consumes (`algo.loss._target_`)."""
+
+    seen: list = []
+
+    def forward(self, tensordict):
+        RecordingSACLoss.seen.append(tensordict.select(*REWARD_KEYS, strict=False).clone())
+        return super().forward(tensordict)
+
+
+class RecordingGAE(GAE):
+    """TorchRL's GAE that keeps the rewards of every batch it reads (`algo.value_estimator._target_`)."""
+
+    seen: list = []
+
+    def forward(self, tensordict, **kwargs):
+        keys = [("next", *k) if isinstance(k, tuple) else ("next", k) for k in (self.tensor_keys.reward,)]
+        RecordingGAE.seen.append(tensordict.select(*REWARD_KEYS, *keys, strict=False).clone())
+        return super().forward(tensordict, **kwargs)

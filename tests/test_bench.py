@@ -8,18 +8,22 @@ import json
 import pytest
 
 from conftest import run_cli
-from styleshot import bench
+from styleshot.bench import interleaved
+from styleshot.bench.overcooked_env import bench_overcooked_env
+from styleshot.bench.reward_overhead import bench_reward_overhead
+from styleshot.bench.sac_update import bench_sac_update
+from styleshot.config import compose
 
 
 def test_interleaved_reports_medians_and_their_ratio():
     ours, base = itertools.cycle([10.0, 30.0, 20.0]), itertools.cycle([5.0, 100.0, 10.0])
-    out = bench.interleaved("x", lambda: next(ours), lambda: next(base), trials=3, unit="u")
+    out = interleaved("x", lambda: next(ours), lambda: next(base), trials=3, unit="u")
     assert (out["value"], out["baseline"], out["ratio"]) == (20.0, 10.0, 2.0)
 
 
 def test_sac_update_bench_times_both_updates(tmp_path):
-    cfg = bench.compose(["profile=smoke"])
-    out = bench.bench_sac_update(cfg, trials=3, updates=5, fill=300)
+    cfg = compose(["profile=smoke"])
+    out = bench_sac_update(cfg, trials=3, updates=5, fill=300)
     assert out["name"] == "sac_update" and out["value"] > 0 and out["baseline"] > 0
     assert out["ratio"] == pytest.approx(out["value"] / out["baseline"], rel=1e-2)
 
@@ -38,15 +42,24 @@ def test_cli_prints_one_json_line_and_rejects_too_few_trials(tmp_path):
 
 @pytest.mark.parametrize("scoring", ["batch", "step"])
 def test_reward_overhead_scores_windows_and_reports_its_ratio(scoring):
-    cfg = bench.compose(["profile=smoke", f"reward.scoring={scoring}"])
-    out = bench.bench_reward_overhead(cfg, trials=3, frames=120, windows=400)
+    cfg = compose(["profile=smoke", f"reward.scoring={scoring}"])
+    out = bench_reward_overhead(cfg, trials=3, frames=120, windows=400)
     assert out["name"] == "reward_overhead" and out["scoring"] == scoring and out["frames_per_batch"] == 20
     assert out["ratio"] == pytest.approx(out["value"] / out["baseline"], rel=1e-2)
     assert out["scored_fraction"] > 0.3  # windows filled, so the styled collector really scored them
 
 
 def test_overcooked_env_bench_times_the_wrapped_env_against_the_raw_game():
-    out = bench.bench_overcooked_env(bench.compose(["profile=smoke"]), trials=3, steps=300)
+    out = bench_overcooked_env(compose(["profile=smoke"]), trials=3, steps=300)
     assert out["name"] == "overcooked_env" and out["layout"] == "cramped_room" and out["horizon"] == 400
     assert out["ratio"] == pytest.approx(out["value"] / out["baseline"], rel=1e-2)
     assert 0 < out["ratio"] < 1.5  # the wrapped env does the raw game's work and more
+
+
+def test_the_package_registers_every_bench_and_re_exports_compose():
+    import styleshot.bench as bench
+    import styleshot.config
+
+    assert set(bench.BENCHES) == {"sac_update", "collector", "discriminator_infer", "discriminator_fit",
+                                  "reward_overhead", "overcooked_env"}
+    assert bench.compose is styleshot.config.compose and bench.BENCHES["sac_update"] is bench_sac_update

@@ -42,6 +42,23 @@ def test_one_job_builds_the_whole_chain_once(chain):
     assert job.data.tags["styleshot.content_key"] == discriminator.content_key(cfg, cfg.seed)
 
 
+def test_prerequisite_runs_describe_themselves_not_the_job_that_built_them(chain):
+    tmp, cfg, _ = chain
+    stages = runs_by_stage(client_for(tmp), before=chain_end(tmp))
+    experts = {r.data.tags["styleshot.expert.style"]: r for r in stages["experts"]}
+    assert sorted(experts) == sorted(STYLES)
+    for style, run in experts.items():
+        assert run.data.params["expert.style"] == style and f"-{style}-" in run.info.run_name
+    graders = runs_by_stage(client_for(tmp))["discriminator"]  # the fine-tune tests add the evaluation one
+    for run in [*stages["pretrain"], *stages["experts"], *stages["collect"]]:
+        assert not any(k.startswith(("style.", "reward.", "finetune.", "schedule.")) for k in run.data.params), run.info.run_name
+        assert "stage" not in run.data.params  # the job's stage (discriminator) is not theirs
+    for run in graders:
+        if run.info.run_id != chain_job(tmp).info.run_id:  # a prerequisite discriminator
+            family, fit_on = run.data.tags["styleshot.discriminator.family"], run.data.tags["styleshot.discriminator.fit_on"]
+            assert f"-{family}-{fit_on}-" in run.info.run_name and run.data.params["discriminator.fit_on"] == fit_on
+
+
 def test_the_dataset_holds_every_style_with_its_provenance(chain):
     tmp, cfg, _ = chain
     data = read_dataset(collect.ensure(cfg), env="hopper", styles=STYLES)

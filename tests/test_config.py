@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
@@ -18,7 +20,10 @@ def test_every_option_composes_and_resolves(group, option):
     extra = {"style=vector": ["style.vector=[1,0,0,0]"], "style=demo": ["style.demo=x.h5"]}.get(f"{group}={option}", [])
     cfg = compose_cfg([f"{group}={option}", *extra])
     node = OmegaConf.to_container(cfg, resolve=True)
-    assert node[group]["name"] == option
+    if group == "schedule":  # a `_target_` node: the class it names
+        assert node[group]["_target_"] == f"styleshot.schedules.{option.capitalize()}Schedule"
+    else:
+        assert node[group]["name"] == option
     assert cfg.algo.total_frames == cfg.profile.budget[cfg.algo.name]["total_frames"]
 
 
@@ -31,11 +36,15 @@ def test_every_group_has_a_schema():
     repo = ConfigStore.instance().repo
     for group in GROUPS:
         for path in (CONF / group).glob("*.yaml"):
-            assert "_schema" in path.read_text().split("_self_")[0], f"{path} does not start from a schema"
-        assert any(name.endswith("_schema.yaml") for name in repo[group]), group
+            first = path.read_text().split("_self_")[0]
+            schema = re.search(rf"- /schema/{group}/(\w+)@_here_", first)
+            assert schema, f"{path} does not start from a schema"
+            assert f"{schema.group(1)}.yaml" in repo["schema"][group], path
+        assert group not in repo or not any("schema" in name for name in repo[group])  # not listed as options
 
 
-@pytest.mark.parametrize("override", ["algo.batch_sz=12", "profile.eval_episods=1", "stag=pretrain"])
+@pytest.mark.parametrize("override", ["algo.batch_sz=12", "profile.eval_episods=1", "stag=pretrain", "stage=pretrian",
+                                      "reward.kind=cosine", "reward.scoring=window", "evaluate.exploration=greedy"])
 def test_schema_rejects_a_typo(override):
     with pytest.raises(ConfigCompositionException):
         compose_cfg([override])

@@ -36,16 +36,31 @@ def test_bad_input_is_one_sentence(args, message, tmp_path):
     assert_no_running_runs(tmp_path)
 
 
-@pytest.mark.parametrize("args,message", [
-    (["env=nope"], "error: Unknown env 'nope': expected one of hopper, overcooked."),
-    (["algo=nope"], "error: Unknown algo 'nope': expected one of ppo, sac."),
-    (["style=nope"], "error: Unknown style 'nope': expected one of cooperative, demo,"),
-    (["-m", "algo=sac,nope"], "error: Unknown algo 'nope': expected one of ppo, sac."),
+@pytest.mark.parametrize("args,group,valid", [
+    (["env=nope"], "env", ["hopper", "overcooked"]),
+    (["algo=nope"], "algo", ["ppo", "sac"]),
+    (["style=nope"], "style", ["cooperative", "demo", "mix_0011", "vector"]),
+    (["-m", "algo=sac,nope"], "algo", ["ppo", "sac"]),
 ])
-def test_unknown_group_option_is_named_with_the_valid_ones(args, message, tmp_path):
+def test_unknown_group_option_is_named_with_the_valid_ones(args, group, valid, tmp_path):
+    """Hydra's own message: the missing option, then the group's options (and no schema among them)."""
     out = run_cli([*BASE, *args], cwd=tmp_path)
-    lines = [line for line in out.stderr.splitlines() if line.strip()]
-    assert out.returncode == 2 and len(lines) == 1 and lines[0].startswith(message), out.stderr
+    assert out.returncode == 1 and "Traceback" not in out.stderr
+    assert f"Could not find '{group}/nope'" in out.stderr, out.stderr
+    listed = out.stderr.split(f"Available options in '{group}':")[1].split("Config search path")[0].split()
+    assert set(valid) <= set(listed) and not any("schema" in name for name in listed), listed
+    if "-m" in args:  # the sweep's parent run was opened before Hydra composed its first job: it ends FAILED
+        runs = all_runs(client_for(tmp_path))
+        assert [(r.data.tags.get("styleshot.sweep"), r.info.status) for r in runs] == [("true", "FAILED")]
+    else:
+        assert not (tmp_path / "mlruns").exists()
+
+
+@pytest.mark.parametrize("override,valid", [("reward.kind=cosine", "[cos2, distance]"),
+                                             ("stage=pretrian", "[pretrain, experts, collect")])
+def test_a_choice_outside_its_enum_is_rejected_at_compose_time(override, valid, tmp_path):
+    out = run_cli([*BASE, override], cwd=tmp_path)
+    assert out.returncode == 1 and f"expected one of {valid}" in out.stderr and "Traceback" not in out.stderr
     assert not (tmp_path / "mlruns").exists()
 
 

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import SMOKE, client_for, compose_cfg, run_cli, runs_by_stage, store_overrides
+from conftest import (SMOKE, RecordingGAE, RecordingSACLoss, client_for, compose_cfg, run_cli, runs_by_stage,
+                      store_overrides)
 from styleshot import StyleshotError
-from styleshot.algos.common import load_checkpoint
+from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.run import dispatch
 from styleshot.stages import discriminator, experts
 
@@ -26,7 +27,8 @@ def in_store(tmp, overrides):
 @pytest.fixture(scope="module")
 def mix_0011(chain):
     tmp = chain[0]
-    cfg, result = in_store(tmp, ["style=mix_0011"])
+    RecordingSACLoss.seen.clear()
+    cfg, result = in_store(tmp, ["style=mix_0011", "algo.loss._target_=conftest.RecordingSACLoss"])
     (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params.get("style.name") == "mix_0011"]
     return tmp, cfg, result, run
 
@@ -40,10 +42,35 @@ def test_each_iteration_logs_the_rewards_and_the_weight_anneals(mix_0011):
     assert all(len(v) == iterations for v in history.values())
     w = history["train/style_weight"]
     assert w[0] == pytest.approx(0.1) and w[-1] == pytest.approx(1.0) and w == sorted(w)
-    for env_r, style_r, weight, total in zip(*(history[k] for k in ("train/env_reward", "train/style_reward",
-                                                                   "train/style_weight", "train/total_reward"))):
-        assert total == pytest.approx(env_r + weight * style_r, abs=1e-5)
     assert max(history["train/style_reward"]) > 0  # windows filled and were scored
+
+
+def mixing_weights(batches) -> list[float]:
+    """Per batch the loss consumed: the one w with reward = env_reward + w · style_reward (asserted)."""
+    weights = []
+    for td in batches:
+        reward, env_r, style_r = (td[k].flatten() for k in (("next", "reward"), ("next", "env_reward"), ("next", "style_reward")))
+        scored = style_r > 0
+        assert scored.any()
+        w = ((reward - env_r)[scored] / style_r[scored]).mean().item()
+        assert torch.allclose(reward, env_r + w * style_r, atol=1e-5)
+        weights.append(w)
+    return weights
+
+
+def test_the_sac_loss_consumes_env_plus_the_current_weight_times_style(mix_0011):
+    """Eq. 3 at sampling: every minibatch of iteration c is mixed with s_w(c), not a stale weight."""
+    from styleshot.schedules import make_schedule
+
+    _, cfg, _, _ = mix_0011
+    schedule = make_schedule(cfg.schedule, cfg.finetune.schedule_scale)
+    per_batch = cfg.finetune.frames_per_batch
+    first = -(-cfg.finetune.learning_starts // per_batch)  # the first iteration that updates
+    iterations = range(first, cfg.finetune.total_frames // per_batch + 1)
+    expected = [schedule(c) for c in iterations for _ in range(per_batch)]  # utd 1: one update per frame
+    assert len(RecordingSACLoss.seen) == len(expected)
+    assert mixing_weights(RecordingSACLoss.seen) == pytest.approx(expected, abs=1e-4)
+    assert len(set(expected)) > 5  # the weight moved while the loss trained
 
 
 def test_the_buffer_keeps_both_rewards_unweighted(mix_0011):
@@ -107,7 +134,6 @@ def test_bad_demos_get_one_sentence_before_anything_runs(tmp_path, make_demo, me
     (["reward.window=1"], "reward.window must be at least 2 steps, got 1"),
     (["schedule.c_min=50", "schedule.c_max=50"], r"schedule.c_max \(50\) must be greater than schedule.c_min \(50\)"),
     (["schedule=constant", "schedule.w=null"], "schedule=constant needs schedule.w"),
-    (["reward.kind=cosine"], "Unknown reward.kind 'cosine'"),
     (["discriminator.window=20"], r"discriminator.window \(20\) must equal reward.window \(40\)"),
     (["style=vector", "style.vector=[0,0,0,0]"], "all zeros"),
     (["style=vector", "style.vector=[1,0]"], "has 2 entries but this env has 4 styles"),
@@ -131,11 +157,12 @@ def test_a_fine_tune_sweep_reports_the_gain_over_original_rl_beside_the_paper(ch
     assert out.returncode == 0, out.stderr
     section = out.stdout.split("### Fine-tunes beside the Original-RL control")[1]
     (row,) = [l for l in section.splitlines() if l.startswith("| 42,56 ")]
-    cells = [c.strip() for c in row.strip("|").split("|")]
-    gain, ci = cells[5].split(" [")
-    low, high = (float(x) for x in ci.rstrip("]").split(", "))
-    assert low <= float(gain) <= high
-    assert cells[8:10] == ["0.9113", "0.2244"]  # the paper's Table 2 row for 0_0_1_1
+    cells = [c.strip() for c in row.strip().strip("|").split("|")]
+    assert cells[1] == "2"  # n, beside the seeds
+    gain, ci = cells[6].split(" [")
+    low, high = (float(x) for x in ci.split("]")[0].split(", "))
+    assert low <= float(gain) <= high and ci.endswith("(n=2)")
+    assert cells[9:11] == ["0.9113", "0.2244"]  # the paper's Table 2 row for 0_0_1_1
     parent = client_for(tmp).search_runs([run.info.experiment_id for run in runs_by_stage(client_for(tmp))["finetune"]][:1],
                                          filter_string="tags.`styleshot.sweep` = 'true'",
                                          order_by=["attributes.start_time DESC"], max_results=1)[0]
@@ -159,7 +186,8 @@ def test_a_fine_tune_logs_its_reward_curves_and_style_vector_plots(mix_0011):
 
 
 def test_observe_style_feeds_the_running_z_hat_to_actor_and_critic_and_evaluates(chain):
-    from styleshot.algos.common import actor_obs_key, load_actor
+    from styleshot.algos.checkpoint import actor_obs_key
+    from styleshot.algos.registry import load_actor
     from styleshot.envs import make_env
 
     tmp = chain[0]
@@ -183,17 +211,18 @@ def test_observe_style_feeds_the_running_z_hat_to_actor_and_critic_and_evaluates
 def test_a_ppo_fine_tune_mixes_at_collection_and_is_graded_the_same_way(chain, observe):
     tmp, sac_cfg, _ = chain
     before = {s: experts.content_key(sac_cfg, s) for s in STYLES}
-    cfg, result = in_store(tmp, ["style=mix_0011", "algo=ppo", f"reward.observe_style={str(observe).lower()}", "seed=11"])
+    RecordingGAE.seen.clear()
+    cfg, result = in_store(tmp, ["style=mix_0011", "algo=ppo", f"reward.observe_style={str(observe).lower()}", "seed=11",
+                                 "algo.value_estimator._target_=conftest.RecordingGAE"])
     assert {s: experts.content_key(cfg, s) for s in STYLES} == before  # the same SAC experts and discriminators
     (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"]
               if r.data.params.get("algo.name") == "ppo" and r.data.params.get("reward.observe_style") == str(observe)]
     history = {k: [m.value for m in sorted(client_for(tmp).get_metric_history(run.info.run_id, k), key=lambda m: m.step)]
                for k in ("train/style_weight", "train/env_reward", "train/style_reward", "train/total_reward")}
     assert len(history["train/style_weight"]) == cfg.finetune.total_frames // cfg.finetune.frames_per_batch
-    for env_r, style_r, weight, total in zip(*(history[k] for k in ("train/env_reward", "train/style_reward",
-                                                                   "train/style_weight", "train/total_reward"))):
-        assert total == pytest.approx(env_r + weight * style_r, abs=1e-5)
-    assert max(history["train/style_reward"]) > 0
+    # GAE reads batch c's reward mixed with s_w(c) (Eq. 3 at collection), the logged weight.
+    assert mixing_weights(RecordingGAE.seen) == pytest.approx(history["train/style_weight"], abs=1e-4)
+    assert len(set(history["train/style_weight"])) > 5
     policy = load_checkpoint(result["policy"], "ppo")
     assert policy["obs_key"] == ("observation_style" if observe else "observation")
     assert {"eval/style_cos", "eval/base/style_cos", "eval/top2_accuracy"} <= set(run.data.metrics)

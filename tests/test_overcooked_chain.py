@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import CONF, SMOKE, client_for, compose_cfg, runs_by_stage, store_overrides
+from conftest import CONF, SMOKE, RecordingGAE, client_for, compose_cfg, runs_by_stage, store_overrides
 from styleshot.data import read_dataset
 from styleshot.envs.overcooked import FIELD, RECORD_FIELDS
 from styleshot.run import dispatch
@@ -62,7 +62,7 @@ def test_style_reward_scores_player_0_from_its_records_as_the_dataset_pairs_them
         disc = discriminator.ensure(cfg)  # the chain's GB, from the store
         reward = StyleReward(disc.embed, [0.0, 1.0, 0.0, 0.0], window=40, scoring=scoring, agent=0,
                              obs_after_step=True, in_keys=(("player", "info", "record"), ("player", "action")),
-                             reward_key=("player", "reward"), weight=1.0)
+                             reward_key=("player", "reward"))
         env = make_env(cfg.env, seed=0, style_reward=reward)
     torch.manual_seed(0)
     td = env.rollout(100)
@@ -77,7 +77,7 @@ def test_style_reward_scores_player_0_from_its_records_as_the_dataset_pairs_them
     both = td["next", "player", "info", "record"]
     team = both[..., FIELD["sparse_reward"]].sum(-1) + cfg.env.shaping_factor * both[..., FIELD["shaped_reward"]].sum(-1)
     assert torch.equal(env_r, team) and (style[39:] > 0).all()
-    assert torch.allclose(td["next", "player", "reward"][:, 0, 0], env_r + style)  # player 0's reward carries its style
+    assert torch.equal(td["next", "player", "reward"][:, 0, 0], env_r)  # the transform leaves the env's reward
     assert torch.equal(td["next", "player", "reward"][:, 1, 0], team)  # the partner's does not
 
 
@@ -96,11 +96,12 @@ def in_chain(tmp, overrides):
 
 @pytest.fixture(scope="module")
 def team_finetune(chain):
-    from styleshot.algos.common import load_checkpoint
+    from styleshot.algos.checkpoint import load_checkpoint
     from styleshot.stages import pretrain
 
     tmp = chain[0]
-    ft_cfg, result = in_chain(tmp, ["stage=finetune", *FINETUNE])
+    RecordingGAE.seen.clear()
+    ft_cfg, result = in_chain(tmp, ["stage=finetune", *FINETUNE, "algo.value_estimator._target_=conftest.RecordingGAE"])
     with pytest.MonkeyPatch.context() as mp:
         mp.chdir(tmp)
         mp.setenv("STYLESHOT_CACHE", str(tmp / "cache"))
@@ -112,7 +113,7 @@ def team_finetune(chain):
 def test_a_smoke_fine_tune_trains_player_0_toward_a_partner_style_and_leaves_the_partner(team_finetune):
     import torch
 
-    from styleshot.algos.common import load_checkpoint
+    from styleshot.algos.checkpoint import load_checkpoint
 
     tmp, result, run, base = team_finetune
     weights = sorted(client_for(tmp).get_metric_history(run.info.run_id, "train/style_weight"), key=lambda m: m.step)
@@ -125,6 +126,13 @@ def test_a_smoke_fine_tune_trains_player_0_toward_a_partner_style_and_leaves_the
             assert not torch.equal(policy["actor"][key][0], shared)  # player 0 learned
     m = run.data.metrics
     assert {"eval/top1_accuracy", "eval/reward_disc/style_cos", "eval/base/style_cos"} <= set(m)
+    # GAE reads player 0's reward as env + s_w(c) · style (Eq. 3); the partner's stays the team's reward.
+    assert len(RecordingGAE.seen) == len(weights)
+    for td, weight in zip(RecordingGAE.seen, weights):
+        team, env_r, style = td["next", "player", "reward"], td["next", "env_reward"], td["next", "style_reward"]
+        assert torch.allclose(team[..., 0, :], env_r + weight.value * style, atol=1e-6)
+        assert torch.equal(team[..., 1, :], env_r)
+    assert any((td["next", "style_reward"] > 0).any() for td in RecordingGAE.seen)
     assert m["eval/style_cos"] > m["eval/base/style_cos"] + 0.1  # measured: 0.434 against 0.312
 
 
@@ -137,6 +145,11 @@ def test_the_table_3_and_4_recipes_pin_overcooked_and_their_sweep(recipe):
     assert cfg.finetune.total_frames == cfg.profile.finetune.overcooked_ppo.total_frames
     sweep = OmegaConf.load(CONF / "experiment" / f"{recipe}.yaml").hydra.sweeper.params
     assert sweep.seed == "42,56,73" and (sweep.get("schedule.w") == "0.2,0.6,1.0" or sweep.get("finetune.lr") == "1e-4,5e-5,1e-6")
+
+
+def cells(line: str) -> list[str]:
+    """A markdown table row's cells, stripped."""
+    return [c.strip() for c in line.strip().strip("|").split("|")]
 
 
 def test_the_report_renders_tables_3_and_4_beside_the_papers_rows(tmp_path):
@@ -170,13 +183,15 @@ def test_the_report_renders_tables_3_and_4_beside_the_papers_rows(tmp_path):
         assert text.startswith("Sweeps ") and ", 6 runs, mean ± std over seeds" in text.splitlines()[0]
         if key == "schedule.w":
             section = text.split("### Table 3 (Overcooked, constant style weight), beside the paper's")[1]
-            row = next(l for l in section.splitlines() if l.startswith("| 0.6 "))
-            assert row == "| 0.6 | 42,56 | 120.0 | 10.00 | [0.10, 0.10, 0.70, 0.10] | 0.6 ± 0 | 169.5 | 16.12 | [0.02, 0.02, 0.22, 0.66] | 0.15 |"
+            row = next(cells(l) for l in section.splitlines() if l.startswith("| 0.6 "))
+            # 14.14: the sample std of [110, 130] (the population std would be 10.00)
+            assert row == ["0.6", "42,56", "2", "120.0", "14.14", "[0.10, 0.10, 0.70, 0.10]", "0.6 ± 0", "169.5", "16.12",
+                           "[0.02, 0.02, 0.22, 0.66]", "0.15"]
         else:
             section = text.split("### Table 4 (Overcooked, learning rate), beside the paper's")[1]
-            rows = [l for l in section.splitlines() if l.startswith("| ") and l[2].isdigit()]
-            assert [r.split(" | ")[0] for r in rows] == ["| 0.0001", "| 5e-05", "| 1e-06"]
-            assert rows[1].endswith("| 98.0 | 189.5 | 170 |") and "| 75 ± 0 | 120.0 | 101 ± 0 |" in rows[1]
+            rows = [cells(l) for l in section.splitlines() if l.startswith("| ") and l[2].isdigit()]
+            assert [r[0] for r in rows] == ["0.0001", "5e-05", "1e-06"]
+            assert rows[1][1:] == ["42,56", "2", "75 ± 0", "120.0", "101 ± 0", "98.0", "189.5", "170"]
 
 
 def test_the_report_shows_where_each_target_styles_vector_peaks(tmp_path):
@@ -204,11 +219,11 @@ def test_the_report_shows_where_each_target_styles_vector_peaks(tmp_path):
     out = tmp_path / "styles.md"
     assert report.main([f"tracking.uri=sqlite:///{tmp_path}/mlflow.db", f"sweep={parent.info.run_id}", "--out", str(out)]) == 0
     section = out.read_text().split("### Overcooked: per target partner style (evaluation discriminator)")[1]
-    rows = [l for l in section.splitlines() if l.startswith("| selfish") or l.startswith("| cooperative")]
-    assert section.split("\n\n")[2].startswith("| target | schedule.w | seeds |")
-    assert rows == ["| selfish | 0.2 | 42 | [0.70, 0.10, 0.10, 0.10] | yes | [0.25, 0.25, 0.25, 0.25] | 0.7 ± 0 (0 ± 0) | 120.0 | 200.0 | 0.60 |",
-                    "| selfish | 1.0 | 42 | [0.10, 0.20, 0.30, 0.40] | no | [0.25, 0.25, 0.25, 0.25] | 0.1 ± 0 (0 ± 0) | 120.0 | 200.0 | 0.60 |",
-                    "| cooperative | 0.2 | 42 | [0.10, 0.20, 0.30, 0.40] | no | [0.25, 0.25, 0.25, 0.25] | 0.2 ± 0 (0 ± 0) | 120.0 | 200.0 | 0.60 |"]
+    rows = [cells(l) for l in section.splitlines() if l.startswith("| selfish") or l.startswith("| cooperative")]
+    assert cells(section.split("\n\n")[2].splitlines()[0])[:4] == ["target", "schedule.w", "seeds", "n"]
+    assert rows == [["selfish", "0.2", "42", "1", "[0.70, 0.10, 0.10, 0.10]", "yes", "[0.25, 0.25, 0.25, 0.25]", "0.7 ± 0 (0 ± 0)", "120.0", "200.0", "0.60"],
+                    ["selfish", "1.0", "42", "1", "[0.10, 0.20, 0.30, 0.40]", "no", "[0.25, 0.25, 0.25, 0.25]", "0.1 ± 0 (0 ± 0)", "120.0", "200.0", "0.60"],
+                    ["cooperative", "0.2", "42", "1", "[0.10, 0.20, 0.30, 0.40]", "no", "[0.25, 0.25, 0.25, 0.25]", "0.2 ± 0 (0 ± 0)", "120.0", "200.0", "0.60"]]
 
 
 def test_the_convergence_round_is_where_the_moving_average_nears_its_best():
@@ -221,7 +236,7 @@ def test_the_convergence_round_is_where_the_moving_average_nears_its_best():
 def test_a_one_shot_demo_of_a_partner_style_infers_its_target(chain, tmp_path):
     from styleshot.demo import main as demo_main
     from styleshot.stages import discriminator, pretrain
-    from styleshot.stages.finetune import target_vector
+    from styleshot.targets import target_vector
 
     tmp, cfg, _ = chain
     with pytest.MonkeyPatch.context() as mp:

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from conftest import SMOKE, client_for, compose_cfg, runs_by_stage, store_overrides
-from styleshot.algos.common import load_checkpoint
+from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.run import dispatch
 
 
@@ -70,7 +70,8 @@ def test_env_algo_picks_the_overcooked_ppo_settings_and_leaves_hopper_alone():
 def test_a_shared_team_splits_into_agents_and_only_player_0_learns():
     from tensordict import TensorDict
 
-    from styleshot.algos.ppo import make_team_actor, per_agent_weights, train_only_agent
+    from styleshot.algos.common import per_agent_weights
+    from styleshot.algos.ppo import make_team_actor, train_only_agent
     from styleshot.envs.overcooked import make_overcooked_torchrl
 
     env = make_overcooked_torchrl(seed=0)

@@ -69,13 +69,21 @@ def test_resume_continues_the_same_run(algo, half, full, in_tmp):
     assert run.info.run_id == ckpt["run_id"] and run.info.status == "FINISHED"
     steps = [m.step for m in client.get_metric_history(run.info.run_id, "train/fps")]
     assert max(s for s in steps if s <= half) == half and max(steps) == full
-    # Training went on from the checkpoint's weights, not from scratch.
-    state = torch.load(second["checkpoint"], weights_only=True)
-    assert state["batches"] == (full // cfg_fpb(algo))
+    # Training went on from the checkpoint's weights and optimiser: a resume with nothing left to train
+    # keeps the checkpoint's actor exactly, and the continued run's Adam counted both halves' updates,
+    # as many as one uninterrupted run of `full` frames makes.
+    idle = dispatch(compose_cfg(["stage=pretrain", f"algo={algo}", *SMOKE, "tracking=none",
+                                 f"algo.total_frames={half}", f"resume={first['checkpoint']}"]))
+    kept = torch.load(idle["policy"], weights_only=True)["actor"]
+    assert all(torch.equal(kept[k], v) for k, v in ckpt["policy"]["actor"].items())
+    straight = dispatch(compose_cfg(["stage=pretrain", f"algo={algo}", *SMOKE, "tracking=none", f"algo.total_frames={full}"]))
+    resumed = torch.load(second["checkpoint"], weights_only=True)
+    assert adam_steps(resumed) == adam_steps(torch.load(straight["checkpoint"], weights_only=True)) > adam_steps(ckpt) > 0
 
 
-def cfg_fpb(algo: str) -> int:
-    return compose_cfg([f"algo={algo}", *SMOKE]).algo.frames_per_batch
+def adam_steps(state: dict) -> int:
+    """The update count Adam keeps in a training state (the same for every parameter)."""
+    return int(next(iter(state["optim"]["state"].values()))["step"])
 
 
 def test_collection_policy_draws_the_actors_own_actions():

@@ -11,7 +11,7 @@ from tensordict import TensorDict
 from conftest import compose_cfg
 from styleshot import StyleshotError
 from styleshot.envs import make_env
-from styleshot.reward import MixStyleReward, StyleReward, StyleTraining, style_reward
+from styleshot.reward import StyleReward, StyleTraining, mix_rewards, style_reward
 from styleshot.schedules import ConstantSchedule, LinearSchedule, make_schedule
 
 L = 4
@@ -63,16 +63,14 @@ def test_a_reset_clears_only_the_reset_sub_env():
     assert out["style_reward"].flatten().tolist() == [1.0, 1.0]
 
 
-def test_a_weight_mixes_in_the_transform_and_the_buffer_mixer_uses_the_current_weight():
-    t = StyleReward(embed_by_last_obs, target=[0.0, 1.0], window=2, alpha=1.0, weight=0.5)
+def test_the_transform_leaves_the_env_reward_and_eq3_mixes_the_two():
+    t = StyleReward(embed_by_last_obs, target=[0.0, 1.0], window=2, alpha=1.0)
     step(t, (1, 1), reward=2.0)
     out = step(t, (1, 1), reward=2.0)
-    assert torch.allclose(out["reward"], torch.full((2, 1), 2.5)) and torch.allclose(out["env_reward"], torch.full((2, 1), 2.0))
-    stored = TensorDict({"next": {"env_reward": torch.ones(3, 1), "style_reward": torch.full((3, 1), 2.0),
-                                  "reward": torch.zeros(3, 1)}}, batch_size=[3])
-    mixer = MixStyleReward(0.1)
-    mixer.weight = 0.75
-    assert torch.allclose(mixer(stored.clone())["next", "reward"], torch.full((3, 1), 2.5))
+    assert torch.equal(out["reward"], torch.full((2, 1), 2.0)) and torch.equal(out["env_reward"], out["reward"])
+    assert torch.equal(out["style_reward"], torch.ones(2, 1))  # scored, not mixed: the loops mix (Eq. 3)
+    mixed = mix_rewards(torch.tensor([1.0, 2.0]), torch.tensor([2.0, 0.0]), 0.75)
+    assert mixed.tolist() == [2.5, 2.0]
 
 
 def test_schedules_follow_eq2_and_reject_bad_bounds():
@@ -87,19 +85,18 @@ def test_schedules_follow_eq2_and_reject_bad_bounds():
 
 def test_style_training_weights_each_batch_by_the_schedule():
     t = StyleReward(embed_by_last_obs, target=[0.0, 1.0], window=2)
-    training = StyleTraining(t, LinearSchedule(0.0, 1.0, 0, 10), on_policy=True)
+    training = StyleTraining(t, LinearSchedule(0.0, 1.0, 0, 10))
     batch = TensorDict({"next": {"env_reward": torch.ones(4, 1), "style_reward": torch.full((4, 1), 0.4),
                                  "style_vector": torch.tensor([[0.0, 1.0]] * 4)}}, batch_size=[4])
-    logged = training.start_iteration(3, batch)
-    assert logged["train/style_weight"] == pytest.approx(0.3) and training.mixer.weight == pytest.approx(0.3)
-    assert t.weight == pytest.approx(0.4)  # on-policy: the next batch is collected with s_w(4)
+    weight, logged = training.start_iteration(3, batch)
+    assert weight == pytest.approx(0.3) and logged["train/style_weight"] == weight
     assert logged["train/total_reward"] == pytest.approx(1 + 0.3 * 0.4) and logged["train/style_cos"] == pytest.approx(1.0)
 
 
 def test_bad_reward_settings_get_one_sentence():
-    with pytest.raises(StyleshotError, match="reward.window must be at least 2 steps, got 1"):
+    with pytest.raises(ValueError, match="window must be at least 2 steps, got 1"):
         StyleReward(embed_by_last_obs, [1.0, 0.0], window=1)
-    with pytest.raises(StyleshotError, match="Unknown reward.kind 'cos'"):
+    with pytest.raises(ValueError, match="'cos' is not a valid RewardKind"):
         StyleReward(embed_by_last_obs, [1.0, 0.0], kind="cos")
 
 
@@ -160,7 +157,7 @@ def test_observe_style_appends_the_running_z_hat_to_the_next_observation():
         nxt = t._step(td, TensorDict({"reward": torch.ones(2, 1), "observation": torch.full((2, 2), float(k))}, batch_size=[2]))
         z = torch.zeros(2, 2) if k < L - 1 else torch.eye(2)  # ẑ of the window that ends at this action
         assert torch.equal(nxt["observation_style"], torch.cat([torch.full((2, 2), float(k)), z], -1)), k
-    with pytest.raises(StyleshotError, match="observe_style=true needs per-step scoring"):
+    with pytest.raises(ValueError, match="observe=True needs step scoring"):
         StyleReward(embed_by_last_obs, [1.0, 0.0], observe=True, scoring="batch")
 
 

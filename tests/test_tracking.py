@@ -8,16 +8,16 @@ import pytest
 import torch
 
 from conftest import SMOKE, all_runs, client_for, compose_cfg, store_overrides
-from styleshot import StyleshotError, tracking
+from styleshot import StyleshotError, cache, tracking
 from styleshot.stages import pretrain
 
 
 def test_content_key_is_a_merkle_hash_of_its_inputs():
-    base = dict(stage="pretrain", sub_config={"a": 1}, upstream=["u1"], code_version="1", profile="smoke")
-    key = tracking.content_key(**base)
-    assert key == tracking.content_key(**base)
-    for change in [{"sub_config": {"a": 2}}, {"upstream": ["u2"]}, {"code_version": "2"}, {"profile": "quick"}]:
-        assert tracking.content_key(**{**base, **change}) != key, change
+    base = dict(stage="pretrain", sub_config={"a": 1}, upstream=["u1"], env_name="hopper", profile="smoke")
+    key = cache.content_key(**base)
+    assert key == cache.content_key(**base)
+    for change in [{"sub_config": {"a": 2}}, {"upstream": ["u2"]}, {"profile": "quick"}]:
+        assert cache.content_key(**{**base, **change}) != key, change
 
 
 def test_prerequisite_key_uses_pipeline_seed_not_job_seed():
@@ -88,3 +88,42 @@ def test_flatten_gives_dotted_params():
     assert flat["seed"] == 3 and flat["algo.loss._target_"] == "torchrl.objectives.SACLoss"
     assert flat["env.styles"] == ["smooth", "energy", "posture", "speed"]
     assert all(len(k) <= 250 for k in flat)
+
+
+def package_copy(tmp_path):
+    """A copy of the styleshot package to edit, and a fingerprint of one stage's code in it."""
+    import shutil
+    from pathlib import Path
+
+    import styleshot
+
+    root = tmp_path / "styleshot"
+    shutil.copytree(Path(styleshot.__file__).parent, root, ignore=shutil.ignore_patterns("__pycache__"))
+    return root, lambda stage, env="hopper": cache.code_fingerprint(f"styleshot.stages.{stage}", env, root)
+
+
+def test_a_stage_key_changes_with_the_code_it_runs_not_with_its_docstrings(tmp_path):
+    root, fingerprint = package_copy(tmp_path)
+    before = {stage: fingerprint(stage) for stage in ("pretrain", "experts", "collect", "discriminator")}
+    assert before["pretrain"] == cache.code_fingerprint("styleshot.stages.pretrain", "hopper")  # the same code
+    sac = root / "algos" / "sac.py"
+    source = sac.read_text()
+    # Docstrings, comments and output-neutral modules (tracking, plots, reports) leave every key as it was.
+    sac.write_text(source.replace('"""SAC from TorchRL parts', '"""Reworded: SAC from TorchRL parts').replace(
+        "# Keys the SAC loss reads", "# Reworded: keys the SAC loss reads"))
+    (root / "tracking.py").write_text((root / "tracking.py").read_text() + "\nX = 1\n")
+    cache.code_fingerprint.cache_clear()
+    assert {stage: fingerprint(stage) for stage in before} == before
+    # A change to the SAC update (imported by pretrain through the algorithm registry) changes every key
+    # downstream of the base policy.
+    sac.write_text(source.replace("total = loss_td[\"loss_actor\"]", "total = 2 * loss_td[\"loss_actor\"]"))
+    cache.code_fingerprint.cache_clear()
+    after = {stage: fingerprint(stage) for stage in before}
+    assert all(after[stage] != before[stage] for stage in before), after
+    # The other env's modules are left out: an Overcooked change keeps a Hopper key, not an Overcooked one.
+    overcooked_before = fingerprint("pretrain", "overcooked")
+    env = root / "envs" / "overcooked.py"
+    env.write_text(env.read_text() + "\nY = 2\n")
+    cache.code_fingerprint.cache_clear()
+    assert fingerprint("pretrain") == after["pretrain"] and fingerprint("pretrain", "overcooked") != overcooked_before
+    cache.code_fingerprint.cache_clear()

@@ -1,7 +1,7 @@
 # PPO (Schulman et al. 2017) with the usual MuJoCo settings: 64x64 tanh MLPs, 2048 frames a batch,
 # 10 epochs of minibatch 64, Adam 3e-4, clip 0.2, GAE(0.99, 0.95). Budgets come from the profile.
 defaults:
-  - ppo_schema
+  - /schema/algo/ppo@_here_
   - _self_
 
 name: ppo

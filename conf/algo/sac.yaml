@@ -1,7 +1,7 @@
 # SAC (Haarnoja et al. 2018) with the usual Hopper settings: 256x256 MLPs, batch 256, Adam 3e-4,
 # tau 0.005, gamma 0.99, automatic entropy tuning (target entropy -|A|). Budgets come from the profile.
 defaults:
-  - sac_schema
+  - /schema/algo/sac@_here_
   - _self_
 
 name: sac

@@ -1,6 +1,6 @@
 # Style discriminator (stage=discriminator); `params` go to its constructor.
 defaults:
-  - discriminator_schema
+  - /schema/discriminator/discriminator@_here_
   - _self_
 
 name: random_forest

@@ -1,6 +1,6 @@
 # MuJoCo Hopper-v5 (gymnasium). `styles` orders the dimensions of every style vector.
 defaults:
-  - hopper_schema
+  - /schema/env/hopper@_here_
   - _self_
 
 name: hopper

@@ -1,7 +1,7 @@
 # Overcooked (PettingZoo over the `overcooked` package, paper §4.1): two chefs, player 0 is the one
 # styleshot fine-tunes. `styles` orders the dimensions of every style vector (App. B / C.1).
 defaults:
-  - overcooked_schema
+  - /schema/env/overcooked@_here_
   - _self_
 
 name: overcooked

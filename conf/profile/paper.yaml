@@ -1,6 +1,6 @@
 # The paper's budgets (1M SAC steps for a Hopper base policy).
 defaults:
-  - profile_schema
+  - /schema/profile/profile@_here_
   - _self_
 
 name: paper

@@ -1,7 +1,7 @@
 # A laptop: the whole chain (`make run`) in about 30 minutes on 2 CPU cores (30 min 14 s measured,
 # install included): 60k SAC steps of pretraining, 10k per expert, a 22k-step fine-tune.
 defaults:
-  - profile_schema
+  - /schema/profile/profile@_here_
   - _self_
 
 name: quick

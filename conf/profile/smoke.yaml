@@ -1,6 +1,6 @@
 # Seconds: tests and CI. Early termination off and short episodes, so 40-step windows always exist.
 defaults:
-  - profile_schema
+  - /schema/profile/profile@_here_
   - _self_
 
 name: smoke

@@ -1,7 +1,7 @@
 # A fixed style weight (paper Table 3 uses 0.2, 0.6 and 1.0).
 defaults:
-  - schedule_schema
+  - /schema/schedule/constant@_here_
   - _self_
 
-name: constant
+_target_: styleshot.schedules.ConstantSchedule
 w: 0.6

@@ -1,9 +1,9 @@
 # Eq. 2: s_w = w_min + (w_max - w_min) (c - c_min) / (c_max - c_min), clipped; c = training iteration.
 defaults:
-  - schedule_schema
+  - /schema/schedule/linear@_here_
   - _self_
 
-name: linear
+_target_: styleshot.schedules.LinearSchedule
 w_min: 0.1
 w_max: 1.0
 c_min: 40

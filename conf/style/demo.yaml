@@ -1,6 +1,6 @@
 # One demonstration: style.demo=PATH (one trajectory); z_target is inferred by the discriminator.
 defaults:
-  - style_schema
+  - /schema/style/style@_here_
   - _self_
 
 name: demo

@@ -1,6 +1,6 @@
 # A named style, resolved against the env's `styles`: 0.95 on it, 0.05 elsewhere (App. D).
 defaults:
-  - style_schema
+  - /schema/style/style@_here_
   - _self_
 
 name: efficient

@@ -1,6 +1,6 @@
 # A single style: 0.95 on the target, 0.05 elsewhere (paper App. D). L2-normalised before use.
 defaults:
-  - style_schema
+  - /schema/style/style@_here_
   - _self_
 
 name: mix_0100

@@ -1,6 +1,6 @@
 # A pair: the sum of two one-hots (paper 4.4). L2-normalised before use.
 defaults:
-  - style_schema
+  - /schema/style/style@_here_
   - _self_
 
 name: mix_0101

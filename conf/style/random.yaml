@@ -1,6 +1,6 @@
 # One of the unseen random target vectors of paper 4.4, by index (and pipeline seed).
 defaults:
-  - style_schema
+  - /schema/style/style@_here_
   - _self_
 
 name: random

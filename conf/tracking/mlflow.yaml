@@ -1,7 +1,7 @@
 # Embedded MLflow store: an sqlite database and artifacts under mlruns/ of the launch directory.
 # Any MLflow URI works instead: tracking.uri=http://host:5000, tracking.uri=postgresql://...
 defaults:
-  - tracking_schema
+  - /schema/tracking/tracking@_here_
   - _self_
 
 name: mlflow

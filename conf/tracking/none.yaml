@@ -1,6 +1,6 @@
 # Tracking off (tests): nothing is written to MLflow.
 defaults:
-  - tracking_schema
+  - /schema/tracking/tracking@_here_
   - _self_
 
 name: none

@@ -1,8 +1,7 @@
-"""What SAC and PPO share: seeding, evaluation, episode metrics, atomic checkpoints, progress."""
+"""What SAC and PPO share: the tanh-Gaussian actor, warm starts, seeding, evaluation, episode metrics, progress."""
 
 from __future__ import annotations
 
-import os
 import random
 from pathlib import Path
 
@@ -16,8 +15,8 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal
 from tqdm import tqdm
 
 from styleshot import StyleshotError
-from styleshot.atomic import atomic_path
-from styleshot.envs.hopper import max_episode_steps
+from styleshot.algos.checkpoint import atomic_torch_save, policy_state
+from styleshot.envs import max_episode_steps
 
 
 def make_tanh_gaussian_actor(obs_dim: int, action_spec, hidden_sizes, activation=nn.ReLU,
@@ -38,20 +37,6 @@ def make_tanh_gaussian_actor(obs_dim: int, action_spec, hidden_sizes, activation
         return_log_prob=return_log_prob,
         default_interaction_type=ExplorationType.RANDOM,
     )
-
-
-def policy_state(actor, algo_cfg, obs_dim: int, act_dim: int) -> dict:
-    """What later stages load: the actor's weights, the shapes to rebuild it and the key it reads."""
-    state = {"kind": "policy", "algo": algo_cfg.name, "actor": actor.state_dict(), "obs_dim": obs_dim,
-             "act_dim": act_dim, "hidden_sizes": list(algo_cfg.hidden_sizes), "obs_key": actor_obs_key(actor)}
-    if isinstance(state["obs_key"], tuple):  # a multi-agent team's policy: (group, "observation")
-        state["share_params"] = bool(algo_cfg.share_params)
-    return state
-
-
-def actor_obs_key(actor) -> str:
-    """The observation key an actor reads (`observation`, or `observation_style` with observe_style)."""
-    return next(k for k in actor.in_keys if k not in ("loc", "scale"))
 
 
 def widen_inputs(base: dict, target: dict, at: int, extra: int) -> dict:
@@ -80,8 +65,6 @@ def load_init_state(loss, init_state: dict, env, obs_key) -> None:
     A team (`obs_key` = (group, "observation")) trained with shared weights starts every agent as them."""
     state = init_state["loss"]
     if isinstance(obs_key, tuple):
-        from styleshot.algos.ppo import per_agent_weights
-
         own = loss.state_dict()
         n_agents = env.observation_spec[obs_key].shape[0]
         shared = {k: v for k, v in state.items() if k in own and v.ndim + 1 == own[k].ndim}
@@ -91,6 +74,13 @@ def load_init_state(loss, init_state: dict, env, obs_key) -> None:
     if extra:
         state = widen_inputs(state, loss.state_dict(), env.observation_spec["observation"].shape[-1], extra)
     loss.load_state_dict(state)
+
+
+def per_agent_weights(shared: dict, n_agents: int) -> dict:
+    """A shared-parameter team actor's state dict as a per-agent one: every agent starts as the shared
+    net (a `MultiAgentMLP`'s weights gain a leading agent dimension when it does not share them)."""
+    return {k: v.unsqueeze(0).repeat(n_agents, *([1] * v.ndim)) if ".params." in f".{k}" else v.clone()
+            for k, v in shared.items()}
 
 
 def seed_everything(seed: int) -> None:
@@ -139,43 +129,6 @@ def finish_training(cfg, actor, eval_env, tracker, frames: int, metrics: dict, o
     policy_path = atomic_torch_save(policy_state(actor, cfg.algo, obs_dim, act_dim), out_dir / "policy.pt")
     return {"actor": actor, "frames": frames, "metrics": {**metrics, **final},
             "checkpoint": out_dir / "checkpoint.pt", "policy": policy_path}
-
-
-def atomic_torch_save(obj, path: str | os.PathLike) -> Path:
-    """torch.save, atomically (see `styleshot.atomic`)."""
-    with atomic_path(path) as tmp:
-        torch.save(obj, tmp)
-    return Path(path)
-
-
-def load_checkpoint(path: str | os.PathLike, algo: str | None = None) -> dict:
-    """Load a checkpoint without pickle (weights_only), with one-sentence errors."""
-    path = Path(path)
-    if not path.is_file():
-        raise StyleshotError(f"Checkpoint '{path}' does not exist: expected a .pt file written by styleshot.")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - any unreadable file is the same user error
-        raise StyleshotError(f"Checkpoint '{path}' could not be read ({type(exc).__name__}): expected a styleshot .pt file.") from None
-    if not isinstance(state, dict) or "kind" not in state:
-        raise StyleshotError(f"Checkpoint '{path}' is not a styleshot checkpoint.")
-    if algo is not None and state.get("algo") != algo:
-        raise StyleshotError(f"Checkpoint '{path}' was written by algo={state.get('algo')}, not algo={algo}.")
-    return state
-
-
-def load_actor(policy_path, action_spec, algo: str | None = None):
-    """The actor saved in a policy.pt or checkpoint.pt (SAC or PPO), for `action_spec`; `algo`, when
-    given, must be the one that wrote it."""
-    state = load_checkpoint(policy_path, algo)
-    state = state["policy"] if state["kind"] == "train_state" else state
-    if state["algo"] == "sac":
-        from styleshot.algos.sac import make_sac_actor as make_actor
-    else:
-        from styleshot.algos.ppo import make_ppo_actor as make_actor
-    actor = make_actor(state["obs_dim"], action_spec, state["hidden_sizes"], obs_key=state.get("obs_key", "observation"))
-    actor.load_state_dict(state["actor"])
-    return actor
 
 
 def progress_bar(total: int, initial: int, enabled: bool, desc: str):

@@ -13,9 +13,12 @@ from hydra.utils import instantiate
 from torch import nn
 from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 
-from styleshot.algos.common import (atomic_torch_save, episode_metrics, evaluate_policy, finish_training,
-                                    load_init_state, make_tanh_gaussian_actor, policy_state, progress_bar)
-from styleshot.envs.hopper import max_episode_steps
+from styleshot import StyleshotError
+from styleshot.algos.checkpoint import atomic_torch_save, policy_state, saved_policy
+from styleshot.algos.common import (episode_metrics, evaluate_policy, finish_training, load_init_state,
+                                    make_tanh_gaussian_actor, progress_bar)
+from styleshot.envs import max_episode_steps
+from styleshot.reward import mix_rewards
 
 
 def make_ppo_actor(obs_dim: int, action_spec, hidden_sizes, obs_key: str = "observation") -> ProbabilisticActor:
@@ -64,26 +67,14 @@ def make_team_actor(obs_dim: int, n_actions: int, n_agents: int, group: str, hid
 
 def load_team_actor(policy_path, env):
     """The team policy saved by a multi-agent PPO run, for the TorchRL env `env`."""
-    from styleshot.algos.common import load_checkpoint
-
-    state = load_checkpoint(policy_path, "ppo")
-    state = state["policy"] if state["kind"] == "train_state" else state
+    state = saved_policy(policy_path, "ppo")
     group = team_group(env)
     if group is None or not isinstance(state["obs_key"], tuple):
-        from styleshot import StyleshotError
-
         raise StyleshotError(f"'{policy_path}' is not a team policy for this multi-agent env.")
     actor = make_team_actor(state["obs_dim"], state["act_dim"], len(env.group_map[group]), group,
                             state["hidden_sizes"], state["share_params"], env.full_action_spec_unbatched)
     actor.load_state_dict(state["actor"])
     return actor
-
-
-def per_agent_weights(shared: dict, n_agents: int) -> dict:
-    """A shared-parameter team actor's state dict as a per-agent one: every agent starts as the shared
-    net (a `MultiAgentMLP`'s weights gain a leading agent dimension when it does not share them)."""
-    return {k: v.unsqueeze(0).repeat(n_agents, *([1] * v.ndim)) if ".params." in f".{k}" else v.clone()
-            for k, v in shared.items()}
 
 
 def train_only_agent(params, agent: int, n_agents: int) -> None:
@@ -130,7 +121,8 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
               init_state: dict | None = None, style=None) -> dict:
     """The PPO loop: collect a batch, GAE, `epochs` passes of shuffled minibatches, log, checkpoint.
 
-    `style` (a `styleshot.reward.StyleTraining`) fine-tunes on the style reward, mixed at collection.
+    `style` (a `styleshot.reward.StyleTraining`) fine-tunes on the style reward: each collected batch
+    is mixed with its weight (Eq. 3) before GAE reads it.
 
     `resume_state` continues a checkpoint; `init_state` warm-starts actor and critic from one.
     """
@@ -189,8 +181,17 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
                 factor = cfg.env.shaping_factor * max(0.0, 1.0 - frames / algo.shaping_anneal_frames)
                 set_shaping_factor(env, factor)
                 metrics["train/shaping_factor"] = factor
-            if style is not None:
-                metrics.update(style.start_iteration(batches, batch))
+            if style is not None:  # Eq. 3: R = R_env + s_w · R_style, on the scored agent's reward
+                weight, style_metrics = style.start_iteration(batches, batch)
+                metrics.update(style_metrics)
+                reward = batch[style.reward_key]
+                mixed = mix_rewards(batch["next", "env_reward"], batch["next", "style_reward"], weight)
+                if style.agent is None:
+                    reward = mixed
+                else:
+                    reward = reward.clone()
+                    reward.select(batch.ndim, style.agent).copy_(mixed)
+                batch[style.reward_key] = reward
             if algo.anneal_lr:
                 frac = max(0.0, 1.0 - (batches - 1) / total_batches)
                 for group, lr in zip(optim.param_groups, base_lr):

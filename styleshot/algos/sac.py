@@ -17,10 +17,11 @@ from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 from torchrl.modules.distributions.utils import safetanh_noeps
 from torchrl.objectives import ValueEstimators
 
-from styleshot.algos.common import (actor_obs_key, atomic_torch_save, episode_metrics, evaluate_policy,
-                                    finish_training, load_init_state, make_tanh_gaussian_actor, policy_state,
-                                    progress_bar)
-from styleshot.envs.hopper import max_episode_steps
+from styleshot.algos.checkpoint import actor_obs_key, atomic_torch_save, policy_state
+from styleshot.algos.common import (episode_metrics, evaluate_policy, finish_training, load_init_state,
+                                    make_tanh_gaussian_actor, progress_bar)
+from styleshot.envs import max_episode_steps
+from styleshot.reward import mix_rewards
 
 # Keys the SAC loss reads; everything else a batch carries stays out of the replay buffer.
 BUFFER_KEYS = ["observation", "action", ("next", "observation"), ("next", "reward"),
@@ -115,7 +116,8 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
     `resume_state` continues a checkpoint (weights, optimiser, buffer, counters); `init_state`
     warm-starts from one (actor, critics, targets and α only: a fresh optimiser and buffer).
     `style` (a `styleshot.reward.StyleTraining`) fine-tunes on the style reward: the buffer keeps
-    `env_reward` and `style_reward` unweighted and mixes them with the current weight at sampling.
+    `env_reward` and `style_reward` unweighted, and every sampled minibatch is mixed with the current
+    weight (Eq. 3), so stale weights never enter the target.
     """
     algo = cfg.algo
     # A style fine-tune grades its own rollouts afterwards (eval/*); the loop's evaluations are its
@@ -126,8 +128,7 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
     keys = buffer_keys(obs_key)
     if style is not None:
         keys = keys + [("next", "env_reward"), ("next", "style_reward")]
-        buffer.append_transform(style.mixer)
-    frames, batches = 0, 0
+    frames, batches, weight = 0, 0, 0.0
     if init_state is not None:
         load_init_state(loss, init_state, env, obs_key)
     if resume_state is not None:
@@ -164,14 +165,18 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
         start, start_frames = time.perf_counter(), frames
         for batch in collector:
             batches += 1
-            style_metrics = style.start_iteration(batches, batch) if style is not None else {}
+            weight, style_metrics = style.start_iteration(batches, batch) if style is not None else (0.0, {})
             batch = batch.reshape(-1)
             frames += batch.numel()
             buffer.extend(batch.select(*keys))
             metrics = episode_metrics(batch) | style_metrics
             if frames >= learning_starts:
-                losses = [sac_update(loss, optim, target_updater, buffer.sample(), algo.max_grad_norm)
-                          for _ in range(int(batch.numel() * algo.utd_ratio))]
+                losses = []
+                for _ in range(int(batch.numel() * algo.utd_ratio)):
+                    sample = buffer.sample()
+                    if style is not None:  # Eq. 3: R = R_env + s_w · R_style
+                        sample["next", "reward"] = mix_rewards(sample["next", "env_reward"], sample["next", "style_reward"], weight)
+                    losses.append(sac_update(loss, optim, target_updater, sample, algo.max_grad_norm))
                 if losses:
                     mean = torch.stack(losses).mean()
                     metrics.update({f"train/{k}": mean[k].item() for k in ("loss_actor", "loss_qvalue", "loss_alpha")})

@@ -1,5 +1,6 @@
 """Environments: Hopper-v5 (MuJoCo, gymnasium) and Overcooked (PettingZoo over the `overcooked` package)."""
 
+from styleshot.envs import hopper
 from styleshot.envs.hopper import make_hopper_env
 
 
@@ -22,3 +23,12 @@ def make_env(env_cfg, seed: int, num_envs: int | None = None, shaping: str | Non
             env.append_transform(style_reward)
         return env
     raise StyleshotError(f"Unknown env '{env_cfg.name}': expected hopper or overcooked.")
+
+
+def max_episode_steps(env_cfg) -> int:
+    """Steps in the env's longest episode (Hopper: its episode limit; Overcooked: its horizon)."""
+    if env_cfg.name == "overcooked":
+        from styleshot.envs.overcooked import max_episode_steps as overcooked_steps
+
+        return overcooked_steps(env_cfg)
+    return hopper.max_episode_steps(env_cfg)

@@ -55,7 +55,6 @@ STYLE_BIASES = {
 }
 
 
-HANDOVER_VERSION = "1"  # the hand-over logic of split layouts (in their collect key only)
 
 
 def player_regions(mdp) -> list[set]:

@@ -108,7 +108,5 @@ def make_hopper_env(env_cfg, seed: int, num_envs: int | None = None, shaping: st
 
 
 def max_episode_steps(env_cfg) -> int:
-    """Steps in the longest episode of the env (Overcooked: its horizon)."""
-    if env_cfg.name == "overcooked":
-        return int(env_cfg.horizon)
+    """Steps in Hopper's longest episode: the profile's limit, or gymnasium's 1000."""
     return int(env_cfg.max_episode_steps) if env_cfg.max_episode_steps is not None else 1000

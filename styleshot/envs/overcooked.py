@@ -109,6 +109,11 @@ def _game(mdp, horizon: int):
     return EventKeepingEnv(mdp_generator_fn=lambda *_, **__: mdp, horizon=horizon, info_level=0)
 
 
+def max_episode_steps(env_cfg) -> int:
+    """Steps in an Overcooked game: its horizon."""
+    return int(env_cfg.horizon)
+
+
 def check_settings(layout: str, horizon: int, observation: str = "flat") -> None:
     """One sentence for an unknown layout, a horizon ≤ 0 or an unknown observation kind."""
     if layout not in layouts():

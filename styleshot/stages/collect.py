@@ -20,14 +20,13 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
-from styleshot import StyleshotError, tracking
-from styleshot.algos.common import load_actor, seed_everything
+from styleshot import StyleshotError, cache, tracking
+from styleshot.algos.common import seed_everything
+from styleshot.algos.registry import load_actor
 from styleshot.data import Trajectory, read_dataset, write_dataset
-from styleshot.envs import make_env
-from styleshot.envs.hopper import max_episode_steps
+from styleshot.envs import make_env, max_episode_steps
 from styleshot.stages import experts, pretrain
 
-CODE_VERSION = "1"
 ARTIFACT = "dataset.h5"
 SEED_OFFSET = 20_000  # collection envs are seeded away from training (seed) and evaluation (+10_000)
 
@@ -37,10 +36,11 @@ def content_key(cfg) -> str:
         return overcooked_content_key(cfg)
     env = OmegaConf.to_container(cfg.env, resolve=True)
     env.pop("shaping", None)  # already in the experts' keys
+    env.pop("num_envs", None)  # rollouts run one env at a time
     sub = {"env": env, "trajectories_per_style": cfg.profile.trajectories_per_style,
            "exploration": "random", "seed": cfg.pipeline.seed}
     upstream = [experts.content_key(cfg, style) for style in cfg.env.styles]
-    return tracking.content_key("collect", sub, upstream, CODE_VERSION, cfg.profile.name)
+    return cache.content_key("collect", sub, upstream, cfg.env.name, cfg.profile.name)
 
 
 @torch.no_grad()
@@ -67,16 +67,16 @@ def rollouts(policy_path, env_cfg, episodes: int, seed: int, style: str) -> list
 def overcooked_content_key(cfg) -> str:
     from dataclasses import asdict
 
-    from styleshot.envs.agents import HANDOVER_VERSION, STYLE_BIASES, is_split
+    from styleshot.envs.agents import STYLE_BIASES
 
     pre = pretrain.prerequisite_cfg(cfg)
-    sub = {"env": OmegaConf.to_container(cfg.env, resolve=True),
+    env = OmegaConf.to_container(cfg.env, resolve=True)
+    env.pop("num_envs", None)  # a speed knob: the partner rollouts play one game at a time
+    sub = {"env": env,
            "trajectories_per_style": cfg.profile.trajectories_per_style,
            "agents": {style: asdict(STYLE_BIASES[style]) for style in cfg.env.styles},
            "partner": "base team, player 1, sampled", "seed": cfg.pipeline.seed}
-    if is_split(cfg.env.layout):  # connected layouts never run the hand-over code: their keys stay
-        sub["handovers"] = HANDOVER_VERSION
-    return tracking.content_key("collect", sub, [pretrain.content_key(pre, pre.seed)], CODE_VERSION, cfg.profile.name)
+    return cache.content_key("collect", sub, [pretrain.content_key(pre, pre.seed)], cfg.env.name, cfg.profile.name)
 
 
 @torch.no_grad()
@@ -137,7 +137,7 @@ def build(cfg, run, out_dir: Path) -> Path:
 
 def ensure(cfg) -> Path:
     """The trajectory file of `cfg`'s experts: reused by content key, collected if missing."""
-    return tracking.ensure(cfg, "collect", content_key(cfg), ARTIFACT, lambda run, out_dir: build(cfg, run, out_dir))
+    return cache.ensure(cfg, "collect", content_key(cfg), ARTIFACT, lambda run, out_dir: build(cfg, run, out_dir))
 
 
 def summary(trajectories: list[Trajectory], styles: list[str]) -> dict:

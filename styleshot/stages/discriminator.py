@@ -24,7 +24,7 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
-from styleshot import StyleshotError, tracking
+from styleshot import StyleshotError, cache, tracking
 from styleshot.data import SPLITS, WINDOW_STRIDE, make_windows, read_dataset, split_indices
 from styleshot.discriminator import make_discriminator
 from styleshot.discriminator import plots
@@ -32,7 +32,6 @@ from styleshot.discriminator.model import StyleDiscriminator, window_features
 from styleshot.features import Standardizer
 from styleshot.stages import collect, pretrain
 
-CODE_VERSION = {"hopper": "1", "overcooked": "2"}  # per env, as their features change apart (2: reversal, change rates)
 ARTIFACT = "discriminator"
 FIT_SETS = {"train": ("train",), "heldout": ("val", "test")}
 EVAL_SEED_OFFSET = 1  # the evaluation discriminator's seed: pipeline.seed + 1
@@ -41,7 +40,7 @@ EVAL_SEED_OFFSET = 1  # the evaluation discriminator's seed: pipeline.seed + 1
 def content_key(cfg, seed: int, fit_on: str = "train") -> str:
     sub = {"discriminator": OmegaConf.to_container(cfg.discriminator, resolve=True), "seed": seed,
            "split_seed": cfg.pipeline.seed, "stride": WINDOW_STRIDE, "fit_on": fit_on}
-    return tracking.content_key("discriminator", sub, [collect.content_key(cfg)], CODE_VERSION[cfg.env.name],
+    return cache.content_key("discriminator", sub, [collect.content_key(cfg)], cfg.env.name,
                                 cfg.profile.name)
 
 
@@ -153,8 +152,9 @@ def ensure(cfg, seed: int | None = None, fit_on: str = "train") -> StyleDiscrimi
     pre = pretrain.prerequisite_cfg(cfg)
     if seed is None:
         seed = pre.seed + (EVAL_SEED_OFFSET if fit_on == "heldout" else 0)
-    folder = tracking.ensure(pre, "discriminator", content_key(pre, seed, fit_on), ARTIFACT,
-                             lambda run, out_dir: build(pre, run, out_dir, seed, fit_on=fit_on)["folder"])
+    folder = cache.ensure(pre, "discriminator", content_key(pre, seed, fit_on), ARTIFACT,
+                          lambda run, out_dir: build(pre, run, out_dir, seed, fit_on=fit_on)["folder"],
+                          describe={"discriminator.family": cfg.discriminator.name, "discriminator.fit_on": fit_on})
     return StyleDiscriminator.load(folder, env=cfg.env.name, styles=list(cfg.env.styles))
 
 

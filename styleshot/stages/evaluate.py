@@ -7,32 +7,28 @@ return and, under the evaluation discriminator (`eval/*`) and the reward discrim
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from styleshot import StyleshotError, tracking
-from styleshot.algos.common import actor_obs_key
+from styleshot import tracking
+from styleshot.algos.checkpoint import actor_obs_key
 from styleshot.envs import make_env
+from styleshot.grading import grade, load_policy, style_observer
 from styleshot.reward import OBSERVATION_STYLE
-from styleshot.stages import discriminator, finetune
+from styleshot.stages import discriminator
+from styleshot.targets import target_vector
 
 
 def run(cfg) -> dict:
-    if not cfg.evaluate.policy:
-        raise StyleshotError("stage=evaluate needs evaluate.policy=PATH, a policy.pt or checkpoint.pt written by styleshot.")
-    if not Path(cfg.evaluate.policy).is_file():
-        raise StyleshotError(f"Checkpoint '{cfg.evaluate.policy}' does not exist: expected a .pt file written by styleshot.")
-    finetune.check(cfg)
+    """The `stage=evaluate` job: grade `evaluate.policy` toward the style target."""
     reward_disc = discriminator.ensure(cfg)
-    target, info = finetune.target_vector(cfg, reward_disc)
+    target, info = target_vector(cfg, reward_disc)
     graders = {"": discriminator.ensure(cfg, fit_on="heldout"), "reward_disc": reward_disc}
     seed = cfg.seed + 10_000
     env = make_env(cfg.env, seed=seed, num_envs=1)
-    actor = finetune.load_base_actor(cfg.evaluate.policy, cfg, env.action_spec_unbatched)  # a team too
+    actor = load_policy(cfg.evaluate.policy, cfg, env.action_spec_unbatched)  # a team too
     env.close()
     with tracking.start_run(cfg, "evaluate") as run:
         # An observe_style policy reads the running ẑ of the reward discriminator.
-        observer = finetune.style_observer(cfg, reward_disc, target, actor_obs_key(actor) == OBSERVATION_STYLE)
-        metrics = finetune.grade(actor, cfg, graders, target, seed, "eval", observer)
+        observer = style_observer(cfg, reward_disc, target, actor_obs_key(actor) == OBSERVATION_STYLE)
+        metrics = grade(actor, cfg, graders, target, seed, "eval", observer)
         run.log_metrics(metrics | info | {f"target/{s}": float(v) for s, v in zip(cfg.env.styles, target)}, step=0)
     print("evaluate: " + ", ".join(f"{k} {v:.3f}" for k, v in metrics.items() if k.count("/") == 1))
     return metrics

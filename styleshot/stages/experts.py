@@ -16,13 +16,13 @@ from pathlib import Path
 import torch
 from omegaconf import OmegaConf, open_dict
 
-from styleshot import StyleshotError, tracking
-from styleshot.algos.common import load_actor, load_checkpoint
-from styleshot.envs import make_env
-from styleshot.envs.hopper import ANGLE, X_VEL, Z, max_episode_steps
+from styleshot import StyleshotError, cache, tracking
+from styleshot.algos.checkpoint import load_checkpoint
+from styleshot.algos.registry import load_actor
+from styleshot.envs import make_env, max_episode_steps
+from styleshot.envs.hopper import ANGLE, X_VEL, Z
 from styleshot.stages import pretrain
 
-CODE_VERSION = "1"
 SAC_CONFIG = Path(__file__).resolve().parents[2] / "conf" / "algo" / "sac.yaml"
 
 
@@ -58,7 +58,7 @@ def content_key(cfg, style: str) -> str:
     sub = {"style": style, "shaping": OmegaConf.to_container(cfg.env.shaping[style]),
            "algo": OmegaConf.to_container(ecfg.algo, resolve=True), "seed": ecfg.seed}
     base = pretrain.content_key(pretrain.prerequisite_cfg(cfg), cfg.pipeline.seed)
-    return tracking.content_key("experts", sub, [base], CODE_VERSION, cfg.profile.name)
+    return cache.content_key("experts", sub, [base], cfg.env.name, cfg.profile.name)
 
 
 def base_checkpoint(cfg):
@@ -71,7 +71,7 @@ def ensure(cfg, style: str, base=None):
     base = base or base_checkpoint(cfg)
     ecfg = expert_cfg(cfg, style)
     build = lambda run, out_dir: pretrain.train(ecfg, run, out_dir, init_state=base(), shaping=style)["policy"]  # noqa: E731
-    return tracking.ensure(ecfg, "experts", content_key(cfg, style), "policy.pt", build)
+    return cache.ensure(ecfg, "experts", content_key(cfg, style), "policy.pt", build, describe={"expert.style": style})
 
 
 @torch.no_grad()

@@ -9,21 +9,12 @@ from pathlib import Path
 import torch
 from omegaconf import OmegaConf, open_dict
 
-from styleshot import StyleshotError, tracking
-from styleshot.algos.common import load_checkpoint, seed_everything
+from styleshot import StyleshotError, cache, tracking
+from styleshot.algos.checkpoint import load_checkpoint
+from styleshot.algos.common import seed_everything
+from styleshot.algos.registry import trainer
 from styleshot.envs import make_env
 
-CODE_VERSION = "1"
-
-
-def trainer(algo_name: str):
-    if algo_name == "sac":
-        from styleshot.algos.sac import train_sac
-
-        return train_sac
-    from styleshot.algos.ppo import train_ppo
-
-    return train_ppo
 
 
 def content_key(cfg, seed: int) -> str:
@@ -33,7 +24,7 @@ def content_key(cfg, seed: int) -> str:
     env.pop("shaping", None)  # only the experts use it
     sub = {"env": env,
            "algo": OmegaConf.to_container(cfg.algo, resolve=True), "seed": seed}
-    return tracking.content_key("pretrain", sub, [], CODE_VERSION, cfg.profile.name)
+    return cache.content_key("pretrain", sub, [], cfg.env.name, cfg.profile.name)
 
 
 def train(cfg, run, out_dir: Path, resume_state: dict | None = None, init_state: dict | None = None,
@@ -92,5 +83,5 @@ def ensure(cfg, artifact: str = "policy.pt") -> Path:
     """The base policy's `artifact` (policy.pt or checkpoint.pt) with `pipeline.seed`: reused by
     content key, built if missing."""
     pre = prerequisite_cfg(cfg)
-    return tracking.ensure(pre, "pretrain", content_key(pre, pre.seed), artifact,
+    return cache.ensure(pre, "pretrain", content_key(pre, pre.seed), artifact,
                            lambda run, out_dir: train(pre, run, out_dir)[artifact.removesuffix(".pt")])

@@ -1,0 +1,54 @@
+"""Policy and training-state files: what a trainer writes and what later stages load (no pickle)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import torch
+
+from styleshot import StyleshotError
+from styleshot.atomic import atomic_path
+
+
+def actor_obs_key(actor) -> str:
+    """The observation key an actor reads (`observation`, or `observation_style` with observe_style)."""
+    return next(k for k in actor.in_keys if k not in ("loc", "scale"))
+
+
+def policy_state(actor, algo_cfg, obs_dim: int, act_dim: int) -> dict:
+    """What later stages load: the actor's weights, the shapes to rebuild it and the key it reads."""
+    state = {"kind": "policy", "algo": algo_cfg.name, "actor": actor.state_dict(), "obs_dim": obs_dim,
+             "act_dim": act_dim, "hidden_sizes": list(algo_cfg.hidden_sizes), "obs_key": actor_obs_key(actor)}
+    if isinstance(state["obs_key"], tuple):  # a multi-agent team's policy: (group, "observation")
+        state["share_params"] = bool(algo_cfg.share_params)
+    return state
+
+
+def atomic_torch_save(obj, path: str | os.PathLike) -> Path:
+    """torch.save, atomically (see `styleshot.atomic`)."""
+    with atomic_path(path) as tmp:
+        torch.save(obj, tmp)
+    return Path(path)
+
+
+def load_checkpoint(path: str | os.PathLike, algo: str | None = None) -> dict:
+    """Load a checkpoint without pickle (weights_only), with one-sentence errors."""
+    path = Path(path)
+    if not path.is_file():
+        raise StyleshotError(f"Checkpoint '{path}' does not exist: expected a .pt file written by styleshot.")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is the same user error
+        raise StyleshotError(f"Checkpoint '{path}' could not be read ({type(exc).__name__}): expected a styleshot .pt file.") from None
+    if not isinstance(state, dict) or "kind" not in state:
+        raise StyleshotError(f"Checkpoint '{path}' is not a styleshot checkpoint.")
+    if algo is not None and state.get("algo") != algo:
+        raise StyleshotError(f"Checkpoint '{path}' was written by algo={state.get('algo')}, not algo={algo}.")
+    return state
+
+
+def saved_policy(path: str | os.PathLike, algo: str | None = None) -> dict:
+    """The policy part of a policy.pt or checkpoint.pt (a training state holds one under `policy`)."""
+    state = load_checkpoint(path, algo)
+    return state["policy"] if state["kind"] == "train_state" else state

@@ -1,0 +1,171 @@
+"""The build cache: stage outputs found by content key, prerequisites built once (under a lock).
+
+A content key is a Merkle hash of a stage's own sub-config, its upstream keys, the profile and
+its code: the fingerprint of the source of the stage's module and of every styleshot module it
+imports (transitively), parsed so that comments and docstrings do not count. Any change to the
+code a stage runs therefore changes its key, with no version number to forget to bump; modules
+that cannot change an output (tracking, console, plots, reports) and the other env's modules are
+left out, so a refactor of the store or an Overcooked change does not rebuild a Hopper base.
+"""
+
+from __future__ import annotations
+
+import ast
+import contextlib
+import fcntl
+import functools
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any, Callable
+
+from omegaconf import DictConfig, OmegaConf
+
+from styleshot.console import say
+from styleshot.tracking import KEY_TAG, NullRun, Run, retry, experiment_id, open_client, start_run
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+# Modules whose code cannot change a stage's output.
+OUTPUT_NEUTRAL = ("styleshot.tracking", "styleshot.cache", "styleshot.console", "styleshot.plots",
+                  "styleshot.discriminator.plots", "styleshot.report", "styleshot.config", "styleshot.run")
+OTHER_ENV_MODULES = {"hopper": ("styleshot.envs.overcooked", "styleshot.envs.agents"),
+                     "overcooked": ("styleshot.envs.hopper",)}
+
+
+def module_file(name: str, root: Path = PACKAGE_DIR) -> Path | None:
+    """The source file of styleshot module `name` under `root` (a package's __init__.py), or None."""
+    parts = name.split(".")[1:]
+    path = root.joinpath(*parts)
+    if path.with_suffix(".py").is_file():
+        return path.with_suffix(".py")
+    return path / "__init__.py" if (path / "__init__.py").is_file() else None
+
+
+def imported_modules(tree: ast.AST, root: Path = PACKAGE_DIR) -> set[str]:
+    """The styleshot modules a parsed module imports anywhere (lazy imports inside functions too)."""
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names if a.name.split(".")[0] == "styleshot"}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and (node.module or "").split(".")[0] == "styleshot":
+            out.add(node.module)
+            out |= {f"{node.module}.{a.name}" for a in node.names if module_file(f"{node.module}.{a.name}", root)}
+    return out
+
+
+def without_docstrings(tree: ast.AST) -> ast.AST:
+    """`tree` with every module, class and function docstring removed (comments never parse)."""
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+            body = node.body
+            if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant) \
+                    and isinstance(body[0].value.value, str):
+                node.body = body[1:] or [ast.Pass()]
+    return tree
+
+
+@functools.cache
+def code_fingerprint(module: str, env_name: str, root: Path = PACKAGE_DIR) -> str:
+    """Hash of the code that `module` runs for `env_name`: its source and its styleshot imports'
+    (the package at `root`)."""
+    skip = set(OUTPUT_NEUTRAL) | set(OTHER_ENV_MODULES.get(env_name, ()))
+    seen, todo, digest = set(), [module], hashlib.sha256()
+    while todo:
+        name = todo.pop()
+        path = module_file(name, root)
+        if name in seen or name in skip or path is None:
+            continue
+        seen.add(name)
+        todo += sorted(imported_modules(ast.parse(path.read_text()), root))
+    for name in sorted(seen):
+        tree = without_docstrings(ast.parse(module_file(name, root).read_text()))
+        digest.update(f"{name}\n{ast.dump(tree)}\n".encode())
+    return digest.hexdigest()[:16]
+
+
+def content_key(stage: str, sub_config: Any, upstream: list[str], env_name: str, profile: str) -> str:
+    """Merkle hash of a stage's own sub-config, its upstream keys, its code and the profile."""
+    if isinstance(sub_config, DictConfig):
+        sub_config = OmegaConf.to_container(sub_config, resolve=True, enum_to_str=True)
+    code = code_fingerprint(f"styleshot.stages.{stage}", env_name)
+    payload = json.dumps({"stage": stage, "config": sub_config, "upstream": sorted(upstream),
+                          "code": code, "profile": profile}, sort_keys=True, default=str)
+    return hashlib.sha256(payload.encode()).hexdigest()[:20]
+
+
+def find_finished(client, tcfg, env_name: str, key: str):
+    """The newest FINISHED run tagged with `key`, or None."""
+    exp_id = experiment_id(client, tcfg, env_name)
+    runs = retry(lambda: client.search_runs(
+        [exp_id], filter_string=f"tags.`{KEY_TAG}` = '{key}' and attributes.status = 'FINISHED'",
+        order_by=["attributes.start_time DESC"], max_results=1))
+    return runs[0] if runs else None
+
+
+def lock_dir(tcfg) -> Path:
+    if tcfg.uri and tcfg.uri.startswith("sqlite:///"):
+        return Path(tcfg.uri[len("sqlite:///"):]).parent / "locks"
+    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "styleshot" / "locks"
+
+
+@contextlib.contextmanager
+def key_lock(tcfg, key: str):
+    """An exclusive file lock per content key: parallel jobs needing one prerequisite build it once."""
+    path = lock_dir(tcfg)
+    path.mkdir(parents=True, exist_ok=True)
+    with open(path / f"{key}.lock", "w") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def ensure(cfg, stage: str, key: str, artifact: str, build: Callable[[Run | NullRun, Path], Path],
+           describe: dict | None = None) -> Path:
+    """A local copy of `artifact` from the finished run with `key`, building it first if missing.
+
+    `build(run, out_dir)` trains the prerequisite and logs into `run`, `artifact` included.
+    The prerequisite is a top-level run (never a sweep's child), so a 3-seed sweep shows 3 children;
+    `describe` ({param: value}: an expert's style, a discriminator's family) names what it is, in
+    its params, its tags and its run name.
+    """
+    describe = describe or {}
+    if not cfg.tracking.enabled:
+        return build(NullRun(), Path(tempfile.mkdtemp(prefix=f"styleshot-{stage}-")))
+    client = open_client(cfg.tracking)
+    with key_lock(cfg.tracking, key):
+        found = find_finished(client, cfg.tracking, cfg.env.name, key)
+        if found is not None:
+            say(f"{stage} {key[:8]}: reused from run {found.info.run_id[:8]}")
+        else:
+            say(f"{stage} {key[:8]}: not in the store, building it")
+            out_dir = Path(tempfile.mkdtemp(prefix=f"styleshot-{stage}-"))
+            try:
+                name = "-".join([stage, cfg.env.name, *map(str, describe.values()), key[:8]])
+                with start_run(cfg, stage, content_key=key, name=name, prerequisite=describe) as run:
+                    build(run, out_dir)
+            finally:
+                shutil.rmtree(out_dir, ignore_errors=True)  # what matters was logged to the run
+            found = retry(lambda: client.get_run(run.run_id))
+        return cached_artifact(client, cfg.tracking, found.info.run_id, artifact)
+
+
+def cached_artifact(client, tcfg, run_id: str, artifact: str) -> Path:
+    """A local copy of a finished run's `artifact`, downloaded once per store and machine into
+    `downloads/<run id>/` beside the locks (a finished run's artifacts never change), so jobs and
+    sweeps do not leave a copy of every checkpoint behind them."""
+    target = lock_dir(tcfg).parent / "downloads" / run_id / artifact
+    if not target.exists():
+        target.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=".part-", dir=target.parent))
+        try:
+            os.replace(retry(lambda: client.download_artifacts(run_id, artifact, str(staging))), target)
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)
+    return target
+
+

@@ -1,0 +1,110 @@
+"""Grading: roll a policy out and score its style with fitted discriminators (paper §4.1 metrics).
+
+Used by the fine-tune (the result, and the base policy as the Original-RL control) and by
+`stage=evaluate` (any saved policy). Graded rollouts sample their actions by default
+(`evaluate.exploration=random`), as the experts' dataset was collected.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from styleshot.algos.common import seed_everything
+from styleshot.algos.registry import load_actor
+from styleshot.choices import Exploration
+from styleshot.data import WINDOW_STRIDE
+from styleshot.envs import make_env, max_episode_steps
+from styleshot.features import sliding_windows
+from styleshot.reward import StyleReward
+
+
+def episode_pairs(td, env_cfg):
+    """One rollout's (observations [T, D], actions [T, A]) as the discriminator reads them, and its return."""
+    if env_cfg.name == "overcooked":  # player 0; the return is the team's delivery reward
+        obs, act = td["next", "player", "info", "record"][:, 0], td["player", "action"][:, 0, None].float()
+        return obs, act, td["next", "player", "reward"][:, 0].sum().item()
+    return td["observation"], td["action"], td["next", "reward"].sum().item()
+
+
+@torch.no_grad()
+def rollout_windows(actor, env_cfg, episodes: int, seed: int, window: int, exploration: str = "random",
+                    style_reward=None):
+    """Episodes of `actor` (its mode, or sampled actions with exploration="random"): returns, and
+    their `window`-step windows (stride 10). `style_reward`: the `StyleReward` an observe_style
+    actor reads its running ẑ from."""
+    seed_everything(seed)
+    env = make_env(env_cfg, seed=seed, num_envs=1, style_reward=style_reward)
+    if env_cfg.name == "overcooked":
+        from styleshot.envs.overcooked import set_shaping_factor
+
+        set_shaping_factor(env, 0.0)  # graded on deliveries
+    returns, obs, act = [], [], []
+    with set_exploration_type(ExplorationType.DETERMINISTIC if exploration == Exploration.deterministic else ExplorationType.RANDOM):
+        for _ in range(episodes):
+            td = env.rollout(max_episode_steps(env_cfg), actor, break_when_any_done=True)
+            episode_obs, episode_act, episode_return = episode_pairs(td, env_cfg)
+            returns.append(episode_return)
+            if td.shape[0] >= window:
+                obs.append(sliding_windows(episode_obs, window, WINDOW_STRIDE))
+                act.append(sliding_windows(episode_act, window, WINDOW_STRIDE))
+    env.close()
+    if not obs:
+        return returns, None, None
+    return returns, torch.cat(obs), torch.cat(act)
+
+
+def style_metrics(z: torch.Tensor, target: np.ndarray, styles: list[str], prefix: str) -> dict:
+    """cos and MSE of the mean ẑ to z_target, per-window cos, top-1/top-2 accuracy, ẑ per style."""
+    target_t = torch.as_tensor(target, dtype=torch.float32)
+    mean = z.mean(dim=0)
+    out = {f"{prefix}/style_cos": torch.nn.functional.cosine_similarity(mean, target_t, dim=0).item(),
+           # ẑ lies on the simplex, so the MSE compares it with the target scaled onto the simplex.
+           f"{prefix}/style_mse": (mean - target_t / target_t.sum()).square().mean().item(),
+           f"{prefix}/style_window_cos": torch.nn.functional.cosine_similarity(
+               z, target_t.expand_as(z), dim=-1).mean().item()}
+    out |= {f"{prefix}/style_vector_{s}": mean[k].item() for k, s in enumerate(styles)}
+    on = torch.as_tensor(target > target.max() * 0.5)
+    if on.sum() == 1:
+        out[f"{prefix}/top1_accuracy"] = (z.argmax(-1) == on.int().argmax()).float().mean().item()
+    elif on.sum() == 2:
+        top2 = torch.zeros_like(z, dtype=torch.bool).scatter_(1, z.topk(2, dim=-1).indices, True)
+        out[f"{prefix}/top2_accuracy"] = (top2 == on).all(-1).float().mean().item()
+    return out
+
+
+def grade(actor, cfg, graders: dict, target, seed: int, prefix: str, observer=None) -> dict:
+    """Return and style metrics of `actor` under each grader ({"": eval disc, "reward_disc": ...});
+    `observer()` makes the transform an observe_style actor needs."""
+    returns, obs, act = rollout_windows(actor, cfg.env, cfg.profile.eval_episodes, seed, cfg.reward.window,
+                                        cfg.evaluate.exploration, observer() if observer else None)
+    out = {f"{prefix}/return": float(np.mean(returns)), f"{prefix}/return_std": float(np.std(returns))}
+    if cfg.env.name == "overcooked":  # Table 4's success: a graded game in which the team delivered a soup
+        out[f"{prefix}/success_rate"] = float(np.mean([r > 0 for r in returns]))
+    if obs is None:
+        return out
+    for name, model in graders.items():
+        out |= style_metrics(model.embed(obs, act), target, list(cfg.env.styles), f"{prefix}/{name}".rstrip("/"))
+    return out
+
+
+def load_policy(policy_path, cfg, action_spec):
+    """A saved policy to grade (the base as Original RL; an Overcooked team: both chefs as saved)."""
+    if cfg.env.name == "overcooked":
+        from styleshot.algos.ppo import load_team_actor
+
+        env = make_env(cfg.env, seed=cfg.seed, num_envs=1)
+        actor = load_team_actor(policy_path, env)
+        env.close()
+        return actor
+    return load_actor(policy_path, action_spec, cfg.algo.name)
+
+
+def style_observer(cfg, reward_disc, target, enabled: bool):
+    """If `enabled` (reward.observe_style): a maker of the per-step `StyleReward` whose running ẑ the
+    actor reads (one per env, as it keeps windows); None otherwise."""
+    if not enabled:
+        return None
+    return lambda: StyleReward(reward_disc.embed, target, cfg.reward.window, cfg.reward.alpha, cfg.reward.kind,
+                               scoring="step", observe=True)

@@ -1,0 +1,59 @@
+"""Checks of a composed config that need no training: one sentence per mistake, before any run starts.
+
+A typo in a choice (an unknown option of a group, `stage`, `reward.kind`, `reward.scoring`,
+`evaluate.exploration`, `style.kind`) never gets here: Hydra rejects it at compose time against
+the schemas of `styleshot.config`.
+"""
+
+from __future__ import annotations
+
+import os
+
+from styleshot import StyleshotError
+from styleshot.choices import Stage, StyleKind
+
+OVERCOOKED_STAGES = (Stage.pretrain, Stage.collect, Stage.discriminator, Stage.finetune, Stage.evaluate)
+
+
+def validate(cfg) -> None:
+    """Raise `StyleshotError` for the first mistake in `cfg`."""
+    from styleshot.styles import resolve_target
+
+    if cfg.env.name == "overcooked":
+        from styleshot.envs.overcooked import check_settings
+
+        check_settings(cfg.env.layout, cfg.env.horizon, cfg.env.observation)
+        if cfg.stage not in OVERCOOKED_STAGES:
+            raise StyleshotError(f"env=overcooked has no stage={cfg.stage}: it runs stage="
+                                 f"{', '.join(OVERCOOKED_STAGES[:-1])} and {OVERCOOKED_STAGES[-1]}.")
+        if cfg.algo.name != "ppo":
+            raise StyleshotError(f"env=overcooked trains with algo=ppo (a team of discrete-action agents), not algo={cfg.algo.name}.")
+        if cfg.reward.observe_style:
+            raise StyleshotError("reward.observe_style=true is for Hopper: an Overcooked policy does not read ẑ.")
+    if cfg.style.kind in (StyleKind.mix, StyleKind.named, StyleKind.vector):
+        resolve_target(cfg.style, cfg.env.styles)
+    if cfg.resume and not os.path.isfile(cfg.resume):
+        raise StyleshotError(f"Checkpoint '{cfg.resume}' does not exist: expected a checkpoint.pt written by styleshot.")
+    if cfg.stage in (Stage.finetune, Stage.evaluate):
+        check_style_reward(cfg)
+    if cfg.stage == Stage.evaluate:
+        if not cfg.evaluate.policy:
+            raise StyleshotError("stage=evaluate needs evaluate.policy=PATH, a policy.pt or checkpoint.pt written by styleshot.")
+        if not os.path.isfile(cfg.evaluate.policy):
+            raise StyleshotError(f"Checkpoint '{cfg.evaluate.policy}' does not exist: expected a .pt file written by styleshot.")
+
+
+def check_style_reward(cfg) -> None:
+    """The style reward's settings, its schedule and the target's demonstration file."""
+    from styleshot.schedules import make_schedule
+
+    if cfg.reward.window < 2:
+        raise StyleshotError(f"reward.window must be at least 2 steps, got {cfg.reward.window}.")
+    if cfg.discriminator.window != cfg.reward.window:
+        raise StyleshotError(f"discriminator.window ({cfg.discriminator.window}) must equal reward.window "
+                             f"({cfg.reward.window}): the discriminator scores windows of the reward's length.")
+    make_schedule(cfg.schedule, cfg.finetune.schedule_scale)
+    if cfg.style.kind == StyleKind.demo:
+        from styleshot.demo import read_demo
+
+        read_demo(cfg.style.demo, cfg.env, cfg.reward.window)

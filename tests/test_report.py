@@ -1,0 +1,173 @@
+"""The report's statistics (Student-t intervals, sample std) and its tables on a real MLflow store."""
+
+from __future__ import annotations
+
+import csv
+import math
+import statistics
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats as scipy_stats
+
+from styleshot import report
+from styleshot.stats import paired_t_interval, t_interval
+
+
+def cells(line: str) -> list[str]:
+    return [c.strip() for c in line.strip().strip("|").split("|")]
+
+
+def table_rows(text: str, heading: str) -> dict[str, list[str]]:
+    """The rows (as cells, keyed by their first cell) of the markdown table under `heading`."""
+    section = text.split(heading)[1].split("###")[0]
+    lines = [line for line in section.splitlines() if line.startswith("|")]
+    header, rows = cells(lines[0]), [cells(line) for line in lines[2:]]
+    return {row[0]: dict(zip(header, row)) for row in rows}
+
+
+@pytest.mark.parametrize("values", [[1.0, 2.0, 3.0, 4.0], [0.81, 0.78, 0.86]])
+@pytest.mark.parametrize("confidence", [0.95, 0.9])
+def test_the_t_interval_is_scipys_student_t_with_n_minus_1_dof(values, confidence):
+    mean, low, high, n = t_interval(values, confidence)
+    expected = scipy_stats.t.interval(confidence, len(values) - 1, loc=np.mean(values), scale=scipy_stats.sem(values))
+    assert n == len(values) and mean == pytest.approx(np.mean(values))
+    assert (low, high) == pytest.approx(expected)
+
+
+def test_the_t_interval_of_one_to_four_matches_the_t_table():
+    _, low, high, _ = t_interval([1, 2, 3, 4])
+    half = 3.182 * statistics.stdev([1, 2, 3, 4]) / 2  # t_{0.975, 3 dof} = 3.182 in any t table
+    assert (low, high) == pytest.approx((2.5 - half, 2.5 + half), abs=1e-3)
+
+
+def test_one_value_has_no_interval_and_nans_are_dropped():
+    mean, low, high, n = t_interval([5.0])
+    assert (mean, n) == (5.0, 1) and math.isnan(low) and math.isnan(high)
+    assert t_interval([1.0, float("nan"), 3.0]) == t_interval([1.0, 3.0])
+    assert t_interval([])[3] == 0 and math.isnan(t_interval([])[0])
+
+
+def test_the_paired_interval_is_the_interval_of_the_differences():
+    a, b = [0.80, 0.85, 0.95, 0.70], [0.50, 0.60, 0.55, 0.52]
+    diffs = np.subtract(a, b)
+    assert paired_t_interval(a, b) == pytest.approx(t_interval(diffs))
+    ci = scipy_stats.ttest_rel(a, b).confidence_interval(0.95)
+    assert paired_t_interval(a, b)[1:3] == pytest.approx((ci.low, ci.high))
+    assert paired_t_interval(a, b)[1:3] != pytest.approx(t_interval(a)[1:3])  # not an interval of a alone
+
+
+def test_aggregate_groups_by_the_varying_params_and_uses_the_sample_std():
+    returns = {"smooth": [10.0, 12.0, 17.0], "speed": [3.0, 3.5, 5.5]}
+    frame = pd.DataFrame([{"run_id": f"{style}{seed}", "status": "FINISHED", "params.seed": seed,
+                           "params.style.name": style, "params.env.name": "hopper", "metrics.eval/return": value}
+                          for style, values in returns.items() for seed, value in zip(["42", "56", "73"], values)])
+    by = report.varying(frame)
+    assert by == ["style.name"]  # neither the seed nor the constant env
+    table = report.aggregate(frame, by, ["eval/return"])
+    assert list(table["style.name"]) == ["smooth", "speed"] and list(table["n"]) == [3, 3]
+    assert list(table["seeds"]) == ["42,56,73"] * 2
+    for (_, row), values in zip(table.iterrows(), returns.values()):
+        assert row["eval/return mean"] == pytest.approx(np.mean(values))
+        assert row["eval/return std"] == pytest.approx(np.std(values, ddof=1))
+        assert row["eval/return std"] != pytest.approx(np.std(values, ddof=0))
+        assert (row["eval/return low"], row["eval/return high"]) == pytest.approx(
+            scipy_stats.t.interval(0.95, 2, loc=np.mean(values), scale=scipy_stats.sem(values)))
+
+
+def test_aggregate_of_one_run_has_zero_std_and_no_interval_and_counts_missing_metrics():
+    frame = pd.DataFrame([{"status": "FINISHED", "params.seed": "42", "metrics.a": 1.0, "metrics.b": 2.0},
+                          {"status": "FAILED", "params.seed": "56", "metrics.a": 3.0, "metrics.b": float("nan")}])
+    (row,) = [r for _, r in report.aggregate(frame, [], ["a", "b", "absent"]).iterrows()]
+    assert (row["n"], row["finished"], row["a n"], row["b n"], row["absent n"]) == (2, 1, 2, 1, 0)
+    assert row["b std"] == 0 and math.isnan(row["b low"]) and math.isnan(row["b high"])
+    assert report.cell(row, "b") == "2 ± 0 (n=1)" and report.cell(row, "absent") == "–"
+
+
+def log_runs(client, exp, parent, params: dict, metrics: dict):
+    run = client.create_run(exp, tags={"mlflow.parentRunId": parent.info.run_id, "styleshot.stage": "finetune"})
+    for name, value in params.items():
+        client.log_param(run.info.run_id, name, value)
+    for name, value in metrics.items():
+        client.log_metric(run.info.run_id, name, value)
+    client.set_terminated(run.info.run_id)
+
+
+def test_a_fine_tune_sweep_reports_means_sample_stds_and_the_paired_t_interval(tmp_path):
+    from mlflow.tracking import MlflowClient
+
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    client = MlflowClient(tracking_uri=uri)
+    exp = client.create_experiment("t", artifact_location=str(tmp_path / "artifacts"))
+    parent = client.create_run(exp, tags={"styleshot.sweep": "true"})
+    seeds = ["42", "56", "73"]
+    data = {"mix_0011": {"eval/return": [100.0, 110.0, 130.0], "eval/base/return": [90.0, 95.0, 97.0],
+                         "eval/style_cos": [0.80, 0.85, 0.95], "eval/base/style_cos": [0.50, 0.60, 0.55]},
+            "mix_0110": {"eval/return": [50.0, 70.0], "eval/base/return": [60.0, 61.0],  # a seed short
+                         "eval/style_cos": [0.6, 0.7], "eval/base/style_cos": [0.5, 0.4]},
+            "speed": {"eval/return": [80.0], "eval/base/return": [70.0], "eval/style_cos": [0.9], "eval/base/style_cos": [0.3]}}
+    for style, metrics in data.items():
+        for k, seed in enumerate(seeds[:len(metrics["eval/return"])]):
+            log_runs(client, exp, parent, {"env.name": "hopper", "seed": seed, "style.name": style},
+                     {name: values[k] for name, values in metrics.items()})
+    client.set_terminated(parent.info.run_id)
+    out = tmp_path / "results" / "finetune.md"
+    assert report.main([f"tracking.uri={uri}", f"sweep={parent.info.run_id}", "--out", str(out)]) == 0
+    text = out.read_text()
+    assert ", 6 runs, mean ± std over seeds" in text.splitlines()[0]
+
+    finetune = table_rows(text, "### Fine-tunes beside the Original-RL control")
+    assert list(finetune) == ["mix_0011", "mix_0110", "speed"]
+    for style, metrics in data.items():
+        row, values = finetune[style], metrics["eval/return"]
+        std = statistics.stdev(values) if len(values) > 1 else 0.0
+        assert row["n"] == str(len(values)) and row["seeds"] == ",".join(seeds[:len(values)])
+        assert row["return"] == f"{statistics.fmean(values):.4g} ± {std:.2g}"
+    gains = np.subtract(data["mix_0011"]["eval/style_cos"], data["mix_0011"]["eval/base/style_cos"])
+    low, high = scipy_stats.t.interval(0.95, 2, loc=gains.mean(), scale=scipy_stats.sem(gains))
+    assert finetune["mix_0011"]["cos gain [95% t-CI]"] == f"{gains.mean():+.3f} [{low:+.3f}, {high:+.3f}] (n=3)"
+    assert finetune["speed"]["cos gain [95% t-CI]"] == "+0.600 [–, –] (n=1)"
+    assert (finetune["mix_0011"]["paper cos"], finetune["mix_0011"]["paper MSE"]) == ("0.9113", "0.2244")
+    assert finetune["speed"]["paper return"] == "1053.02 ± 78.33"
+
+    sweep = table_rows(text, text.splitlines()[0])
+    assert sweep["mix_0011"]["finished"] == "3/3"
+    assert sweep["mix_0011"]["eval/return"] == f"{statistics.fmean([100, 110, 130]):.4g} ± {statistics.stdev([100, 110, 130]):.2g}"
+
+    with open(out.with_suffix(".csv"), newline="") as handle:
+        rows = {row["style.name"]: row for row in csv.DictReader(handle)}
+    returns = data["mix_0011"]["eval/return"]
+    low, high = scipy_stats.t.interval(0.95, 2, loc=np.mean(returns), scale=scipy_stats.sem(returns))
+    row = rows["mix_0011"]
+    assert (row["n"], row["seeds"], row["eval/return n"]) == ("3", "42,56,73", "3")
+    assert float(row["eval/return mean"]) == pytest.approx(np.mean(returns))
+    assert float(row["eval/return std"]) == pytest.approx(statistics.stdev(returns))
+    assert (float(row["eval/return low"]), float(row["eval/return high"])) == pytest.approx((low, high))
+    assert rows["speed"]["eval/return low"] == ""  # n = 1: no interval
+    assert (tmp_path / "results" / "finetune_returns.png").stat().st_size > 5_000
+    assert [f.path for f in client.list_artifacts(parent.info.run_id, "report")] == ["report/returns.png"]
+
+
+def test_overcooked_table3_reports_the_sample_std_over_seeds(tmp_path):
+    from mlflow.tracking import MlflowClient
+
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    client = MlflowClient(tracking_uri=uri)
+    exp = client.create_experiment("t", artifact_location=str(tmp_path / "artifacts"))
+    parent = client.create_run(exp, tags={"styleshot.sweep": "true"})
+    returns = {"0.2": [150.0, 170.0, 200.0], "1.0": [120.0, 125.0, 160.0]}
+    for weight, values in returns.items():
+        for seed, value in zip(["42", "56", "73"], values):
+            log_runs(client, exp, parent, {"env.name": "overcooked", "seed": seed, "style.name": "enjoyable",
+                                           "schedule.w": weight},
+                     {"eval/return": value, "eval/top1_accuracy": 0.5, "eval/style_vector_enjoyable": 0.7})
+    client.set_terminated(parent.info.run_id)
+    out = tmp_path / "team.md"
+    assert report.main([f"tracking.uri={uri}", f"sweep={parent.info.run_id}", "--out", str(out)]) == 0
+    table3 = table_rows(out.read_text(), "### Table 3 (Overcooked, constant style weight)")
+    assert list(table3) == ["0.2", "1.0"]
+    for weight, values in returns.items():
+        assert table3[weight]["n"] == "3" and table3[weight]["avg reward"] == f"{statistics.fmean(values):.1f}"
+        assert table3[weight]["std"] == f"{statistics.stdev(values):.2f}" != f"{statistics.pstdev(values):.2f}"
+    assert table3["0.2"]["paper avg reward"] == "191.5"

@@ -30,6 +30,7 @@ def validate(cfg) -> None:
             raise StyleshotError(f"env=overcooked trains with algo=ppo (a team of discrete-action agents), not algo={cfg.algo.name}.")
         if cfg.reward.observe_style:
             raise StyleshotError("reward.observe_style=true is for Hopper: an Overcooked policy does not read ẑ.")
+    check_learning_rates(cfg)
     if cfg.style.kind in (StyleKind.mix, StyleKind.named, StyleKind.vector):
         resolve_target(cfg.style, cfg.env.styles)
     if cfg.resume and not os.path.isfile(cfg.resume):
@@ -57,3 +58,13 @@ def check_style_reward(cfg) -> None:
         from styleshot.demo import read_demo
 
         read_demo(cfg.style.demo, cfg.env, cfg.reward.window)
+
+
+def check_learning_rates(cfg) -> None:
+    """Every learning rate of `algo.optim` (`lr`, SAC's `actor_lr`, ...) and `finetune.lr`: a number above 0."""
+    rates = {f"algo.optim.{k}": v for k, v in cfg.algo.optim.items() if k == "lr" or k.endswith("_lr")}
+    if cfg.finetune.lr is not None:
+        rates["finetune.lr"] = cfg.finetune.lr
+    for name, value in rates.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+            raise StyleshotError(f"{name} must be a number above 0, got {value!r}.")

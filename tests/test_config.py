@@ -59,12 +59,12 @@ def test_schema_rejects_a_wrong_type(override):
 def test_algorithm_parts_are_instantiable_target_nodes():
     from hydra.utils import instantiate
 
-    cfg = compose_cfg(["algo.optim._target_=torch.optim.AdamW"])
     import torch
 
+    cfg = compose_cfg(["algo=ppo", "algo.optim._target_=torch.optim.AdamW"])
     optim = instantiate(cfg.algo.optim)([torch.nn.Parameter(torch.zeros(2))])
     assert isinstance(optim, torch.optim.AdamW) and optim.defaults["lr"] == pytest.approx(3e-4)
-    rb = instantiate(cfg.algo.replay_buffer)
+    rb = instantiate(compose_cfg([]).algo.replay_buffer)
     assert type(rb).__name__ == "TensorDictReplayBuffer" and rb._batch_size == 256
 
 
@@ -87,3 +87,20 @@ def test_cfg_job_prints_the_target_vector(tmp_path):
     assert out.returncode == 0, out.stderr
     style = OmegaConf.create(out.stdout).style
     assert list(style.vector) == [0, 0, 1, 1] and style.name == "mix_0011"
+
+
+def test_sac_trains_each_network_at_its_own_learning_rate():
+    import torch
+
+    from styleshot.algos.sac import make_sac
+    from styleshot.envs import make_env
+    from styleshot.stages.finetune import finetune_cfg
+
+    cfg = compose_cfg(["profile=smoke", "algo.optim.critic_lr=5e-4", "algo.optim.optimizer._target_=torch.optim.AdamW"])
+    _, loss, _, optim, _ = make_sac(cfg.algo, make_env(cfg.env, seed=0))
+    assert isinstance(optim, torch.optim.AdamW)
+    assert {g["name"]: g["lr"] for g in optim.param_groups} == {"actor": 3e-4, "critic": 5e-4, "alpha": 1e-3}
+    grouped = [id(p) for g in optim.param_groups for p in g["params"]]
+    assert sorted(grouped) == sorted(id(p) for p in loss.parameters())  # every parameter, once
+    ft = finetune_cfg(compose_cfg(["profile=smoke", "finetune.lr=5e-5"]))
+    assert (ft.algo.optim.actor_lr, ft.algo.optim.critic_lr, ft.algo.optim.alpha_lr) == (5e-5, 5e-5, 5e-5)

@@ -17,6 +17,10 @@ ONE_SENTENCE = [
     (["tracking.uri=http://127.0.0.1:9"], "tracking.uri 'http://127.0.0.1:9' cannot be opened"),
     (["stage=evaluate"], "stage=evaluate needs evaluate.policy=PATH"),
     (["stage=experts", "algo=ppo"], "stage=experts fine-tunes the SAC base policy: use algo=sac, not algo=ppo."),
+    (["algo.optim.critic_lr=0"], "algo.optim.critic_lr must be a number above 0, got 0."),
+    (["algo.optim.actor_lr=fast"], "algo.optim.actor_lr must be a number above 0, got 'fast'."),
+    (["algo=ppo", "algo.optim.lr=-1e-3"], "algo.optim.lr must be a number above 0, got -0.001."),
+    (["finetune.lr=0"], "finetune.lr must be a number above 0, got 0.0."),
 ]
 
 

@@ -1,5 +1,6 @@
-# SAC (Haarnoja et al. 2018) with the usual Hopper settings: 256x256 MLPs, batch 256, Adam 3e-4,
-# tau 0.005, gamma 0.99, automatic entropy tuning (target entropy -|A|). Budgets come from the profile.
+# SAC (Haarnoja et al. 2018) with CleanRL's Hopper settings: 256x256 MLPs, batch 256, Adam at 3e-4 for
+# the actor and 1e-3 for the critics and the temperature, tau 0.005, gamma 0.99, automatic entropy
+# tuning (target entropy -|A|). Budgets come from the profile.
 defaults:
   - /schema/algo/sac@_here_
   - _self_
@@ -28,10 +29,15 @@ target_update:
   _target_: torchrl.objectives.SoftUpdate
   _partial_: true
   tau: 0.005
-optim:
-  _target_: torch.optim.Adam
-  _partial_: true
-  lr: 3.0e-4
+optim:                    # one optimiser, a parameter group per network (algos.sac.make_sac_optimizer)
+  _target_: styleshot.algos.sac.make_sac_optimizer
+  _partial_: true         # the loss comes at run time
+  optimizer:
+    _target_: torch.optim.Adam
+    _partial_: true
+  actor_lr: 3.0e-4
+  critic_lr: 1.0e-3
+  alpha_lr: 1.0e-3
 replay_buffer:
   _target_: torchrl.data.TensorDictReplayBuffer
   storage:

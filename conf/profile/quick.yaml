@@ -1,12 +1,12 @@
-# A laptop: the whole chain (`make run`) in about 30 minutes on 2 CPU cores (30 min 14 s measured,
-# install included): 60k SAC steps of pretraining, 10k per expert, a 22k-step fine-tune.
+# A laptop: the whole chain (`make run`) on 2 CPU cores: 100k SAC steps of pretraining (CleanRL's
+# settings, a batch of 100 frames then 100 updates), 10k per expert, a 22k-step fine-tune.
 defaults:
   - /schema/profile/profile@_here_
   - _self_
 
 name: quick
 budget:
-  sac: {total_frames: 60000, frames_per_batch: 1000, init_random_frames: 5000}
+  sac: {total_frames: 100000, frames_per_batch: 100, init_random_frames: 5000}   # 100 updates a batch: the policy collects fresh
   ppo: {total_frames: 200000, frames_per_batch: 2048}
   overcooked_ppo: {total_frames: 600000, frames_per_batch: 4000}
 expert_frames: 10000       # per Hopper style, warm-started from the base policy
@@ -17,7 +17,7 @@ finetune:                # stage=finetune (an iteration is one collector batch)
   overcooked_ppo: {total_frames: 180000, frames_per_batch: 400}   # 450 iterations
   schedule_scale: 1.0    # 440 SAC / 450 PPO iterations: the weight reaches w_max at 400
   learning_starts: 1000  # SAC: no update on a near-empty buffer (its first 20 batches only collect)
-eval_episodes: 5
+eval_episodes: 10
 eval_every_frames: 10000
 checkpoint_every_batches: 10
 max_episode_steps: null

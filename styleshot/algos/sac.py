@@ -79,6 +79,16 @@ def make_sac_loss(algo_cfg, actor, qvalue, action_spec):
     return loss, target_updater
 
 
+def make_sac_optimizer(loss, optimizer, actor_lr: float, critic_lr: float, alpha_lr: float):
+    """One optimiser (`optimizer`, e.g. a partial `torch.optim.Adam`) with a parameter group per
+    network, each at its own learning rate: the actor, the Q critics and the temperature log α
+    (the published Hopper settings use critic and α rates above the actor's)."""
+    groups = [{"params": list(loss.actor_network_params.values(True, True)), "lr": actor_lr, "name": "actor"},
+              {"params": list(loss.qvalue_network_params.values(True, True)), "lr": critic_lr, "name": "critic"},
+              {"params": [loss.log_alpha], "lr": alpha_lr, "name": "alpha"}]
+    return optimizer(groups)
+
+
 def make_sac(algo_cfg, env, obs_key: str = "observation"):
     """Actor, loss, target updater, optimiser and replay buffer for `env`; the networks read `obs_key`."""
     obs_dim = env.observation_spec[obs_key].shape[-1]
@@ -88,7 +98,7 @@ def make_sac(algo_cfg, env, obs_key: str = "observation"):
     with torch.no_grad():  # fail here, not mid-training, if the actor does not fit the env's specs
         actor(env.fake_tensordict().reshape(-1)[:1].clone())
     loss, target_updater = make_sac_loss(algo_cfg, actor, qvalue, action_spec)
-    optim = instantiate(algo_cfg.optim)(loss.parameters())
+    optim = instantiate(algo_cfg.optim)(loss)
     buffer = instantiate(algo_cfg.replay_buffer)
     return actor, loss, target_updater, optim, buffer
 

@@ -38,18 +38,18 @@ class CleanRLActor(nn.Module):
         return y_t * self.scale + self.bias, log_prob.sum(1, keepdim=True)
 
 
-def cleanrl_sac(obs_dim, act_dim, hidden, low, high, lr, gamma=0.99, tau=0.005):
+def cleanrl_sac(obs_dim, act_dim, hidden, low, high, q_lr, policy_lr, alpha_lr, gamma=0.99, tau=0.005):
     """A plain-PyTorch SAC update in CleanRL's form (critic, actor and alpha every step)."""
     actor = CleanRLActor(obs_dim, act_dim, hidden, low, high)
     qf1, qf2 = CleanRLSoftQ(obs_dim, act_dim, hidden), CleanRLSoftQ(obs_dim, act_dim, hidden)
     qf1_t, qf2_t = CleanRLSoftQ(obs_dim, act_dim, hidden), CleanRLSoftQ(obs_dim, act_dim, hidden)
     qf1_t.load_state_dict(qf1.state_dict())
     qf2_t.load_state_dict(qf2.state_dict())
-    q_opt = torch.optim.Adam(list(qf1.parameters()) + list(qf2.parameters()), lr=lr)
-    a_opt = torch.optim.Adam(actor.parameters(), lr=lr)
+    q_opt = torch.optim.Adam(list(qf1.parameters()) + list(qf2.parameters()), lr=q_lr)
+    a_opt = torch.optim.Adam(actor.parameters(), lr=policy_lr)
     target_entropy = -float(act_dim)
     log_alpha = torch.zeros(1, requires_grad=True)
-    alpha_opt = torch.optim.Adam([log_alpha], lr=lr)
+    alpha_opt = torch.optim.Adam([log_alpha], lr=alpha_lr)
 
     def update(obs, act, rew, next_obs, done):
         alpha = log_alpha.exp().item()

@@ -22,7 +22,8 @@ def bench_sac_update(cfg, trials: int, updates: int = 200, fill: int = 5000) -> 
     samples = [buffer.sample() for _ in range(updates)]
     spec = actor.spec["action"]
     update = cleanrl_sac(11, spec.shape[-1], cfg.algo.hidden_sizes[0], spec.space.low, spec.space.high,
-                         lr=cfg.algo.optim.lr, gamma=cfg.algo.gamma)
+                         q_lr=cfg.algo.optim.critic_lr, policy_lr=cfg.algo.optim.actor_lr,
+                         alpha_lr=cfg.algo.optim.alpha_lr, gamma=cfg.algo.gamma)
     plain = [(s["observation"], s["action"], s["next", "reward"], s["next", "observation"],
               s["next", "terminated"].float()) for s in samples]
 

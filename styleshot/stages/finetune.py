@@ -30,6 +30,11 @@ from styleshot.stages import discriminator, pretrain
 from styleshot.targets import target_vector
 
 
+def learning_rate_keys(optim_cfg) -> list[str]:
+    """The learning rates of an `algo.optim` node: `lr`, or SAC's `actor_lr`, `critic_lr`, `alpha_lr`."""
+    return [k for k in optim_cfg if k == "lr" or k.endswith("_lr")]
+
+
 def finetune_cfg(cfg):
     """`cfg` with the algo budget of `finetune` (no random warm-up) and its optional learning rate; a
     team's fine-tune trains player 0's own weights (`share_params=false`), the partner's stay the base's,
@@ -44,8 +49,9 @@ def finetune_cfg(cfg):
         ft.algo.frames_per_batch = cfg.finetune.frames_per_batch
         if "init_random_frames" in ft.algo:
             ft.algo.init_random_frames = 0
-        if cfg.finetune.lr is not None:
-            ft.algo.optim.lr = cfg.finetune.lr
+        if cfg.finetune.lr is not None:  # every learning rate of the optimiser (SAC: actor, critics, α)
+            for key in learning_rate_keys(ft.algo.optim):
+                ft.algo.optim[key] = cfg.finetune.lr
     return ft
 
 

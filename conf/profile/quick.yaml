@@ -19,7 +19,7 @@ finetune:                # stage=finetune (an iteration is one collector batch)
   learning_starts: 1000  # SAC: no update on a near-empty buffer (its first 20 batches only collect)
 eval_episodes: 10
 eval_every_frames: 10000
-checkpoint_every_batches: 10
+checkpoint_every_batches: 100   # every 10k frames of a SAC base (the buffer travels with it)
 max_episode_steps: null
 terminate_when_unhealthy: true
 progress: true

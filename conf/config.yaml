@@ -35,6 +35,7 @@ finetune:
 evaluate:
   policy: null           # stage=evaluate: the policy.pt / checkpoint.pt to grade
   exploration: random    # how graded rollouts act: sampled actions, as the experts' dataset was collected; or deterministic (the mode)
+  grader: null           # the grader's family (a discriminator option); null: another family than the reward's
 resume: null         # path to a checkpoint .pt written by a previous run
 device: cpu
 threads: 1            # torch intra-op threads (1: small MLPs gain nothing from more, and oversubscribed cores cost 10x); 0 = torch default

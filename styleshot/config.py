@@ -168,6 +168,7 @@ class FinetuneConfig:
 class EvaluateConfig:
     policy: Optional[str] = None
     exploration: Exploration = Exploration.random
+    grader: Optional[str] = None  # the grader's discriminator family; None: another than the reward's
 
 
 @dataclass

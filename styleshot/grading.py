@@ -75,10 +75,19 @@ def style_metrics(z: torch.Tensor, target: np.ndarray, styles: list[str], prefix
 
 
 def grade(actor, cfg, graders: dict, target, seed: int, prefix: str, observer=None) -> dict:
-    """Return and style metrics of `actor` under each grader ({"": eval disc, "reward_disc": ...});
+    """Return and style metrics of `actor` under each grader ({"": the grader, "reward_disc": ...}):
+    under `prefix/` for `evaluate.exploration` (sampled actions by default, as the dataset was
+    collected), and the other view under `prefix/<other>/` (the policy's mode by default).
     `observer()` makes the transform an observe_style actor needs."""
+    other = next(e for e in Exploration if e != cfg.evaluate.exploration)
+    return (grade_view(actor, cfg, graders, target, seed, prefix, cfg.evaluate.exploration, observer)
+            | grade_view(actor, cfg, graders, target, seed, f"{prefix}/{other}", other, observer))
+
+
+def grade_view(actor, cfg, graders: dict, target, seed: int, prefix: str, exploration, observer=None) -> dict:
+    """`grade` for one way of acting."""
     returns, obs, act = rollout_windows(actor, cfg.env, cfg.profile.eval_episodes, seed, cfg.reward.window,
-                                        cfg.evaluate.exploration, observer() if observer else None)
+                                        exploration, observer() if observer else None)
     out = {f"{prefix}/return": float(np.mean(returns)), f"{prefix}/return_std": float(np.std(returns))}
     if cfg.env.name == "overcooked":  # Table 4's success: a graded game in which the team delivered a soup
         out[f"{prefix}/success_rate"] = float(np.mean([r > 0 for r in returns]))

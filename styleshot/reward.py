@@ -36,10 +36,15 @@ OBSERVATION_STYLE = "observation_style"  # reward.observe_style: the observation
 
 
 def style_reward(z_hat: Tensor, target: Tensor, kind: str = "cos2", alpha: float = 0.4) -> Tensor:
-    """Reward [B] of ẑ [B, d] against a unit target [d]: α·cos(ẑ, z)², or 1 − ‖ẑ − z‖/√d (Alg. 3)."""
+    """Reward [B] of ẑ [B, d] against a target [d]: α·cos(ẑ, z)², or Alg. 3's 1 − ‖ẑ − z‖/√d.
+
+    ẑ is a probability vector, so the distance compares it with the target scaled onto the simplex
+    (z / Σz, as `eval/style_mse` does): the reward peaks, at 1, where ẑ is the requested mix. Against
+    the L2-normalised target it would peak away from it (no ẑ on the simplex has unit norm but a one-hot).
+    """
     if kind == RewardKind.cos2:
         return alpha * torch.nn.functional.cosine_similarity(z_hat, target.expand_as(z_hat), dim=-1, eps=1e-12).square()
-    return 1.0 - (z_hat - target).norm(dim=-1) / math.sqrt(target.shape[-1])
+    return 1.0 - (z_hat - target / target.sum()).norm(dim=-1) / math.sqrt(target.shape[-1])
 
 
 def mix_rewards(env_reward: Tensor, style: Tensor, weight: float) -> Tensor:

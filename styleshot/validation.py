@@ -23,6 +23,9 @@ def validate(cfg) -> None:
         from styleshot.envs.overcooked import check_settings
 
         check_settings(cfg.env.layout, cfg.env.horizon, cfg.env.observation)
+    if cfg.style.kind in (StyleKind.mix, StyleKind.named, StyleKind.vector):
+        resolve_target(cfg.style, cfg.env.styles)
+    if cfg.env.name == "overcooked":
         if cfg.stage not in OVERCOOKED_STAGES:
             raise StyleshotError(f"env=overcooked has no stage={cfg.stage}: it runs stage="
                                  f"{', '.join(OVERCOOKED_STAGES[:-1])} and {OVERCOOKED_STAGES[-1]}.")
@@ -31,17 +34,30 @@ def validate(cfg) -> None:
         if cfg.reward.observe_style:
             raise StyleshotError("reward.observe_style=true is for Hopper: an Overcooked policy does not read ẑ.")
     check_learning_rates(cfg)
-    if cfg.style.kind in (StyleKind.mix, StyleKind.named, StyleKind.vector):
-        resolve_target(cfg.style, cfg.env.styles)
     if cfg.resume and not os.path.isfile(cfg.resume):
         raise StyleshotError(f"Checkpoint '{cfg.resume}' does not exist: expected a checkpoint.pt written by styleshot.")
     if cfg.stage in (Stage.finetune, Stage.evaluate):
         check_style_reward(cfg)
+        check_grader(cfg)
     if cfg.stage == Stage.evaluate:
         if not cfg.evaluate.policy:
             raise StyleshotError("stage=evaluate needs evaluate.policy=PATH, a policy.pt or checkpoint.pt written by styleshot.")
         if not os.path.isfile(cfg.evaluate.policy):
             raise StyleshotError(f"Checkpoint '{cfg.evaluate.policy}' does not exist: expected a .pt file written by styleshot.")
+
+
+def check_grader(cfg) -> None:
+    """`evaluate.grader`: a discriminator option of another family than the reward's."""
+    from styleshot.stages.discriminator import DISCRIMINATOR_CONF
+
+    grader, options = cfg.evaluate.grader, sorted(p.stem for p in DISCRIMINATOR_CONF.glob("*.yaml"))
+    if grader is None:
+        return
+    if grader not in options:
+        raise StyleshotError(f"Unknown evaluate.grader '{grader}': expected one of {', '.join(options)}.")
+    if grader == cfg.discriminator.name:
+        others = ", ".join(o for o in options if o != grader)
+        raise StyleshotError(f"evaluate.grader={grader} is the reward's own family: grade with another ({others}).")
 
 
 def check_style_reward(cfg) -> None:

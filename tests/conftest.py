@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -9,8 +10,6 @@ from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
-from torchrl.objectives import SACLoss
-from torchrl.objectives.value import GAE
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
@@ -90,22 +89,18 @@ def chain(tmp_path_factory):
 REWARD_KEYS = (("next", "reward"), ("next", "env_reward"), ("next", "style_reward"))
 
 
-class RecordingSACLoss(SACLoss):
-    """TorchRL's SACLoss that keeps the rewards of every minibatch it consumes (`algo.loss._target_`)."""
+@contextlib.contextmanager
+def recording_rewards(module_class, reward_key=("next", "reward")):
+    """While open, every call of `module_class.forward` (a TorchRL loss or value estimator) on a
+    style fine-tune's batch keeps that batch's rewards: yields the list it fills. Patching the
+    class leaves the config, and so every prerequisite's content key, as it was."""
+    seen, forward = [], module_class.forward
 
-    seen: list = []
+    def recording(self, tensordict, *args, **kwargs):
+        if ("next", "env_reward") in tensordict.keys(True):
+            seen.append(tensordict.select(*REWARD_KEYS, reward_key, strict=False).clone())
+        return forward(self, tensordict, *args, **kwargs)
 
-    def forward(self, tensordict):
-        RecordingSACLoss.seen.append(tensordict.select(*REWARD_KEYS, strict=False).clone())
-        return super().forward(tensordict)
-
-
-class RecordingGAE(GAE):
-    """TorchRL's GAE that keeps the rewards of every batch it reads (`algo.value_estimator._target_`)."""
-
-    seen: list = []
-
-    def forward(self, tensordict, **kwargs):
-        keys = [("next", *k) if isinstance(k, tuple) else ("next", k) for k in (self.tensor_keys.reward,)]
-        RecordingGAE.seen.append(tensordict.select(*REWARD_KEYS, *keys, strict=False).clone())
-        return super().forward(tensordict, **kwargs)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(module_class, "forward", recording)
+        yield seen

@@ -63,3 +63,34 @@ def test_the_package_registers_every_bench_and_re_exports_compose():
     assert set(bench.BENCHES) == {"sac_update", "collector", "discriminator_infer", "discriminator_fit",
                                   "reward_overhead", "overcooked_env"}
     assert bench.compose is styleshot.config.compose and bench.BENCHES["sac_update"] is bench_sac_update
+
+
+def test_the_baselines_do_the_same_work_as_styleshot():
+    """The CleanRL-form baselines run networks of the same shapes, and draw actions in the same form."""
+    import torch
+
+    from styleshot.algos.sac import make_collection_policy, make_sac
+    from styleshot.bench.cleanrl import CleanRLActor, CleanRLSoftQ, cleanrl_sample
+    from styleshot.envs import make_env
+
+    cfg = compose(["profile=smoke"])
+    env = make_env(cfg.env, seed=0)
+    actor, loss, *_ = make_sac(cfg.algo, env)
+    spec = actor.spec["action"]
+    hidden = cfg.algo.hidden_sizes[0]
+    sizes = lambda params: sorted(p.numel() for p in params)  # noqa: E731
+    ours_actor = sizes(loss.actor_network_params.values(True, True))
+    theirs = CleanRLActor(11, 3, hidden, spec.space.low, spec.space.high)
+    # CleanRL's two heads (mean, log std) are one layer of twice the width in ours.
+    heads = [theirs.fc_mean.weight.numel() + theirs.fc_logstd.weight.numel(), theirs.fc_mean.bias.numel() * 2]
+    assert ours_actor == sorted([p.numel() for p in (*theirs.fc1.parameters(), *theirs.fc2.parameters())] + heads)
+    q = CleanRLSoftQ(11, 3, hidden)
+    # SACLoss stacks its two critics' weights (one vmapped network): each tensor holds both.
+    assert sizes(loss.qvalue_network_params.values(True, True)) == [2 * n for n in sizes(q.parameters())]
+    # The collector's sampler and the plain loop's draw the same actions from the same network and seed.
+    obs = env.reset()["observation"].expand(64, -1)
+    torch.manual_seed(3)
+    ours = make_collection_policy(actor).module(obs)
+    torch.manual_seed(3)
+    plain = cleanrl_sample(*actor.module[0].module(obs), spec.space.low, spec.space.high)
+    assert torch.allclose(ours, plain, atol=1e-6)

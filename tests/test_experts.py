@@ -34,3 +34,19 @@ def test_experts_are_warm_started_fine_tunes_reused_by_key(in_tmp):
     assert len(all_runs(client)) == 6  # the calls above reused everything
     dispatch(cfg)
     assert len(all_runs(client)) == 7  # a second job: one new run, no retraining
+
+
+def test_an_expert_owns_its_style_only_when_it_leads_the_others_on_its_statistic():
+    row = lambda **kw: {"return": 100.0, "action_change": 1.0, "energy": 1.0, "abs_angle": 0.1, "height": 1.2,  # noqa: E731
+                        "x_vel": 1.0, **kw}
+    results = {"smooth": row(action_change=0.5), "energy": row(energy=0.5), "posture": row(abs_angle=0.05),
+               "speed": row(x_vel=2.0, **{"return": 70.0}), "base": row(**{"return": 200.0})}
+    owns = {s: experts.owns_its_style(results, s, STYLES) for s in STYLES}
+    assert all(o["leads"] == 1.0 for o in owns.values())
+    assert owns["speed"]["return_ratio"] == 0.35 and owns["smooth"]["return_ratio"] == 0.5
+    results["energy"]["energy"] = 1.0  # a tie with the others is no lead
+    assert experts.owns_its_style(results, "energy", STYLES)["leads"] == 0.0
+    results["posture"]["height"] = 1.1  # upright, but lower than the others
+    assert experts.owns_its_style(results, "posture", STYLES)["leads"] == 0.0
+    results["speed"]["x_vel"] = 0.5  # the slowest is not the speed expert
+    assert experts.owns_its_style(results, "speed", STYLES)["leads"] == 0.0

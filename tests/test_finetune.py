@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import (SMOKE, RecordingGAE, RecordingSACLoss, client_for, compose_cfg, run_cli, runs_by_stage,
-                      store_overrides)
+from conftest import SMOKE, client_for, compose_cfg, recording_rewards, run_cli, runs_by_stage, store_overrides
 from styleshot import StyleshotError
 from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.run import dispatch
@@ -27,14 +26,16 @@ def in_store(tmp, overrides):
 @pytest.fixture(scope="module")
 def mix_0011(chain):
     tmp = chain[0]
-    RecordingSACLoss.seen.clear()
-    cfg, result = in_store(tmp, ["style=mix_0011", "algo.loss._target_=conftest.RecordingSACLoss"])
+    from torchrl.objectives import SACLoss
+
+    with recording_rewards(SACLoss) as consumed:
+        cfg, result = in_store(tmp, ["style=mix_0011"])
     (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params.get("style.name") == "mix_0011"]
-    return tmp, cfg, result, run
+    return tmp, cfg, result, run, consumed
 
 
 def test_each_iteration_logs_the_rewards_and_the_weight_anneals(mix_0011):
-    tmp, cfg, _, run = mix_0011
+    tmp, cfg, _, run, _ = mix_0011
     client = client_for(tmp)
     history = {k: [m.value for m in sorted(client.get_metric_history(run.info.run_id, k), key=lambda m: m.step)]
                for k in ("train/style_weight", "train/env_reward", "train/style_reward", "train/total_reward")}
@@ -62,19 +63,19 @@ def test_the_sac_loss_consumes_env_plus_the_current_weight_times_style(mix_0011)
     """Eq. 3 at sampling: every minibatch of iteration c is mixed with s_w(c), not a stale weight."""
     from styleshot.schedules import make_schedule
 
-    _, cfg, _, _ = mix_0011
+    _, cfg, _, _, consumed = mix_0011
     schedule = make_schedule(cfg.schedule, cfg.finetune.schedule_scale)
     per_batch = cfg.finetune.frames_per_batch
     first = -(-cfg.finetune.learning_starts // per_batch)  # the first iteration that updates
     iterations = range(first, cfg.finetune.total_frames // per_batch + 1)
     expected = [schedule(c) for c in iterations for _ in range(per_batch)]  # utd 1: one update per frame
-    assert len(RecordingSACLoss.seen) == len(expected)
-    assert mixing_weights(RecordingSACLoss.seen) == pytest.approx(expected, abs=1e-4)
+    assert len(consumed) == len(expected)
+    assert mixing_weights(consumed) == pytest.approx(expected, abs=1e-4)
     assert len(set(expected)) > 5  # the weight moved while the loss trained
 
 
 def test_the_buffer_keeps_both_rewards_unweighted(mix_0011):
-    _, _, result, _ = mix_0011
+    _, _, result, _, _ = mix_0011
     state = load_checkpoint(result["checkpoint"], "sac")
     nxt = state["buffer"]["next"]
     assert torch.equal(nxt["reward"], nxt["env_reward"])  # the mix happens at sampling only
@@ -82,7 +83,7 @@ def test_the_buffer_keeps_both_rewards_unweighted(mix_0011):
 
 
 def test_eval_is_graded_by_an_independent_discriminator_beside_the_reward_one(mix_0011):
-    tmp, cfg, result, run = mix_0011
+    tmp, cfg, result, run, _ = mix_0011
     m = run.data.metrics
     for prefix in ("eval", "eval/reward_disc", "eval/base", "eval/base/reward_disc"):
         assert {f"{prefix}/style_cos", f"{prefix}/style_mse", f"{prefix}/top2_accuracy"} <= set(m), prefix
@@ -90,10 +91,18 @@ def test_eval_is_graded_by_an_independent_discriminator_beside_the_reward_one(mi
         assert sum(z) == pytest.approx(1.0, abs=1e-5)
     assert m["eval/style_cos"] != m["eval/reward_disc/style_cos"]  # two different graders
     assert [m[f"target/{s}"] for s in STYLES] == pytest.approx([0, 0, 2 ** -0.5, 2 ** -0.5])
+    grader_key = discriminator.content_key(discriminator.grader_cfg(cfg), 43, "heldout")
     graders = [r for r in runs_by_stage(client_for(tmp))["discriminator"]
-               if r.data.tags.get("styleshot.content_key") == discriminator.content_key(cfg, 43, "heldout")]
+               if r.data.tags.get("styleshot.content_key") == grader_key]
     assert len(graders) == 1 and graders[0].data.params["discriminator.fit_seed"] == "43"
-    assert graders[0].data.params["discriminator.fit_on"] == "heldout"
+    grader = graders[0].data
+    assert grader.params["discriminator.fit_on"] == "heldout"
+    # Another family than the reward's, scored only on what it never saw: its k-fold and the train split.
+    assert grader.params["discriminator.name"] == "random_forest" != cfg.discriminator.name
+    assert {"cv/macro_f1", "cv/accuracy", "train/macro_f1"} <= set(grader.metrics)
+    assert not any(k.startswith(("test/", "val/")) for k in grader.metrics), sorted(grader.metrics)
+    for prefix in ("eval/deterministic", "eval/base/deterministic"):  # the mode's view beside the sampled one
+        assert {f"{prefix}/return", f"{prefix}/style_cos", f"{prefix}/top2_accuracy"} <= set(m), prefix
     names = {f.path for f in client_for(tmp).list_artifacts(run.info.run_id)}
     assert {"policy.pt", "checkpoint.pt"} <= names
 
@@ -153,6 +162,16 @@ def test_a_fine_tune_sweep_reports_the_gain_over_original_rl_beside_the_paper(ch
     tmp = chain[0]
     sweep = run_cli(["profile=smoke", "style=mix_0011", "finetune.total_frames=60", "-m", "seed=42,56"], cwd=tmp)
     assert sweep.returncode == 0, sweep.stderr[-2000:]
+    # Each job ends with the summary: base and fine-tune side by side, and the verdict on the target.
+    tables = [part.split("\n\n")[0] for part in sweep.stdout.split("finetune: ")[1:]]
+    assert len(tables) == 2
+    for table in tables:
+        lines = table.splitlines()
+        assert lines[1].split() == ["return", "smooth", "energy", "posture", "speed", "cos", "top2", "accuracy"]
+        assert [l[:24].strip() for l in lines[2:7]] == ["base (sampled)", "fine-tune (sampled)", "base (mode)",
+                                                          "fine-tune (mode)", "target"]
+        assert lines[6].split()[1:] == ["0.000", "0.000", "0.500", "0.500"]
+        assert lines[7].startswith("Target posture + speed are the top 2 styles of the mean ẑ (sampled): fine-tune: ")
     out = run_cli([], cwd=tmp, module="styleshot.report")
     assert out.returncode == 0, out.stderr
     section = out.stdout.split("### Fine-tunes beside the Original-RL control")[1]
@@ -171,7 +190,7 @@ def test_a_fine_tune_sweep_reports_the_gain_over_original_rl_beside_the_paper(ch
 
 
 def test_stage_evaluate_grades_a_checkpoint_like_the_fine_tune_does(mix_0011):
-    tmp, _, result, run = mix_0011
+    tmp, _, result, run, _ = mix_0011
     cfg, metrics = in_store(tmp, ["stage=evaluate", f"evaluate.policy={result['policy']}", "style=mix_0011"])
     for key in ("eval/return", "eval/style_cos", "eval/top2_accuracy", "eval/reward_disc/style_cos"):
         assert metrics[key] == pytest.approx(run.data.metrics[key], abs=1e-6), key  # deterministic rollouts
@@ -179,7 +198,7 @@ def test_stage_evaluate_grades_a_checkpoint_like_the_fine_tune_does(mix_0011):
 
 
 def test_a_fine_tune_logs_its_reward_curves_and_style_vector_plots(mix_0011):
-    tmp, _, _, run = mix_0011
+    tmp, _, _, run, _ = mix_0011
     plots = {f.path: f.file_size for f in client_for(tmp).list_artifacts(run.info.run_id, "plots")}
     assert set(plots) == {"plots/training_rewards.png", "plots/style_vector.png"}
     assert all(size > 5_000 for size in plots.values())  # drawn figures, not empty files
@@ -211,9 +230,10 @@ def test_observe_style_feeds_the_running_z_hat_to_actor_and_critic_and_evaluates
 def test_a_ppo_fine_tune_mixes_at_collection_and_is_graded_the_same_way(chain, observe):
     tmp, sac_cfg, _ = chain
     before = {s: experts.content_key(sac_cfg, s) for s in STYLES}
-    RecordingGAE.seen.clear()
-    cfg, result = in_store(tmp, ["style=mix_0011", "algo=ppo", f"reward.observe_style={str(observe).lower()}", "seed=11",
-                                 "algo.value_estimator._target_=conftest.RecordingGAE"])
+    from torchrl.objectives.value import GAE
+
+    with recording_rewards(GAE) as consumed:
+        cfg, result = in_store(tmp, ["style=mix_0011", "algo=ppo", f"reward.observe_style={str(observe).lower()}", "seed=11"])
     assert {s: experts.content_key(cfg, s) for s in STYLES} == before  # the same SAC experts and discriminators
     (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"]
               if r.data.params.get("algo.name") == "ppo" and r.data.params.get("reward.observe_style") == str(observe)]
@@ -221,7 +241,7 @@ def test_a_ppo_fine_tune_mixes_at_collection_and_is_graded_the_same_way(chain, o
                for k in ("train/style_weight", "train/env_reward", "train/style_reward", "train/total_reward")}
     assert len(history["train/style_weight"]) == cfg.finetune.total_frames // cfg.finetune.frames_per_batch
     # GAE reads batch c's reward mixed with s_w(c) (Eq. 3 at collection), the logged weight.
-    assert mixing_weights(RecordingGAE.seen) == pytest.approx(history["train/style_weight"], abs=1e-4)
+    assert mixing_weights(consumed) == pytest.approx(history["train/style_weight"], abs=1e-4)
     assert len(set(history["train/style_weight"])) > 5
     policy = load_checkpoint(result["policy"], "ppo")
     assert policy["obs_key"] == ("observation_style" if observe else "observation")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import CONF, SMOKE, RecordingGAE, client_for, compose_cfg, runs_by_stage, store_overrides
+from conftest import CONF, SMOKE, client_for, compose_cfg, recording_rewards, runs_by_stage, store_overrides
 from styleshot.data import read_dataset
 from styleshot.envs.overcooked import FIELD, RECORD_FIELDS
 from styleshot.run import dispatch
@@ -99,15 +99,17 @@ def team_finetune(chain):
     from styleshot.algos.checkpoint import load_checkpoint
     from styleshot.stages import pretrain
 
+    from torchrl.objectives.value import GAE
+
     tmp = chain[0]
-    RecordingGAE.seen.clear()
-    ft_cfg, result = in_chain(tmp, ["stage=finetune", *FINETUNE, "algo.value_estimator._target_=conftest.RecordingGAE"])
+    with recording_rewards(GAE, ("next", "player", "reward")) as consumed:
+        ft_cfg, result = in_chain(tmp, ["stage=finetune", *FINETUNE])
     with pytest.MonkeyPatch.context() as mp:
         mp.chdir(tmp)
         mp.setenv("STYLESHOT_CACHE", str(tmp / "cache"))
         base = load_checkpoint(pretrain.ensure(ft_cfg), "ppo")
     (run,) = runs_by_stage(client_for(tmp))["finetune"]
-    return tmp, result, run, base
+    return tmp, result, run, base, consumed
 
 
 def test_a_smoke_fine_tune_trains_player_0_toward_a_partner_style_and_leaves_the_partner(team_finetune):
@@ -115,7 +117,7 @@ def test_a_smoke_fine_tune_trains_player_0_toward_a_partner_style_and_leaves_the
 
     from styleshot.algos.checkpoint import load_checkpoint
 
-    tmp, result, run, base = team_finetune
+    tmp, result, run, base, consumed = team_finetune
     weights = sorted(client_for(tmp).get_metric_history(run.info.run_id, "train/style_weight"), key=lambda m: m.step)
     assert len(weights) == 20 and weights[0].value == pytest.approx(0.1) and weights[-1].value == pytest.approx(1.0)
     policy = load_checkpoint(result["policy"], "ppo")
@@ -127,12 +129,12 @@ def test_a_smoke_fine_tune_trains_player_0_toward_a_partner_style_and_leaves_the
     m = run.data.metrics
     assert {"eval/top1_accuracy", "eval/reward_disc/style_cos", "eval/base/style_cos"} <= set(m)
     # GAE reads player 0's reward as env + s_w(c) · style (Eq. 3); the partner's stays the team's reward.
-    assert len(RecordingGAE.seen) == len(weights)
-    for td, weight in zip(RecordingGAE.seen, weights):
+    assert len(consumed) == len(weights)
+    for td, weight in zip(consumed, weights):
         team, env_r, style = td["next", "player", "reward"], td["next", "env_reward"], td["next", "style_reward"]
         assert torch.allclose(team[..., 0, :], env_r + weight.value * style, atol=1e-6)
         assert torch.equal(team[..., 1, :], env_r)
-    assert any((td["next", "style_reward"] > 0).any() for td in RecordingGAE.seen)
+    assert any((td["next", "style_reward"] > 0).any() for td in consumed)
     assert m["eval/style_cos"] > m["eval/base/style_cos"] + 0.1  # measured: 0.434 against 0.312
 
 
@@ -256,7 +258,7 @@ def test_a_one_shot_demo_of_a_partner_style_infers_its_target(chain, tmp_path):
 
 
 def test_stage_evaluate_grades_a_team_checkpoint_like_the_fine_tune(team_finetune):
-    tmp, result, run, _ = team_finetune
+    tmp, result, run, _, _ = team_finetune
     _, metrics = in_chain(tmp, ["stage=evaluate", f"evaluate.policy={result['policy']}", *FINETUNE])
     for key in ("eval/return", "eval/success_rate", "eval/style_cos", "eval/top1_accuracy"):
         assert metrics[key] == pytest.approx(run.data.metrics[key], abs=1e-6), key  # the same graded games

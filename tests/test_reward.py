@@ -46,7 +46,23 @@ def test_nothing_is_added_until_the_window_fills_then_alpha_cos2():
 def test_distance_kind_and_known_vectors():
     z, target = torch.tensor([[1.0, 0.0], [0.6, 0.8]]), torch.tensor([0.6, 0.8])
     assert torch.allclose(style_reward(z, target, "cos2", 0.4), torch.tensor([0.4 * 0.36, 0.4]))
-    assert torch.allclose(style_reward(z, target, "distance"), torch.tensor([1 - math.sqrt(0.16 + 0.64) / math.sqrt(2), 1.0]))
+    on_simplex = target / target.sum()  # (3/7, 4/7)
+    expected = 1 - (z - on_simplex).norm(dim=-1) / math.sqrt(2)
+    assert torch.allclose(style_reward(z, target, "distance"), expected)
+
+
+@pytest.mark.parametrize("target", [[0.0, 0.0, 1.0, 1.0], [0.05, 0.95, 0.05, 0.05], [0.2, 0.3, 0.8, 0.3]])
+def test_the_distance_reward_peaks_where_z_hat_is_the_requested_mix(target):
+    """Over the whole simplex (a dense grid and random draws), the maximum is at ẑ = z / Σz, where it is 1."""
+    unit = torch.tensor(target) / torch.tensor(target).norm()  # as StyleReward holds it
+    mix = unit / unit.sum()
+    torch.manual_seed(0)
+    draws = torch.distributions.Dirichlet(torch.ones(4)).sample((20_000,))
+    candidates = torch.cat([draws, mix[None], torch.eye(4), unit[None] / unit.sum()])
+    reward = style_reward(candidates, unit, "distance")
+    best = candidates[reward.argmax()]
+    assert torch.allclose(best, mix, atol=1e-6) and reward.max() == pytest.approx(1.0)
+    assert (reward[:-6] < 1.0).all()
 
 
 def test_a_reset_clears_only_the_reset_sub_env():

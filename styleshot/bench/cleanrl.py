@@ -7,6 +7,12 @@ import torch.nn.functional as F
 from torch import nn
 
 
+def cleanrl_sample(loc: torch.Tensor, scale: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
+    """CleanRL's action draw: `Normal.rsample` → tanh → rescaled into the action bounds."""
+    y = torch.tanh(torch.distributions.Normal(loc, scale).rsample())
+    return y * (high - low) / 2.0 + (high + low) / 2.0
+
+
 class CleanRLSoftQ(nn.Module):
     def __init__(self, obs_dim, act_dim, hidden):
         super().__init__()

@@ -1,4 +1,5 @@
-"""Env steps/s of styleshot's Collector vs the faster plain gymnasium vector loop (sync or async)."""
+"""Env steps/s of styleshot's Collector vs the faster plain gymnasium vector loop (sync or async) that
+draws its actions as CleanRL does, from the same network."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import time
 
 import torch
 
+from styleshot.bench.cleanrl import cleanrl_sample
 from styleshot.bench.harness import interleaved
 
 
@@ -17,7 +19,6 @@ def bench_collector(cfg, trials: int, frames: int = 2000) -> dict:
     from styleshot.algos.sac import make_collection_policy, make_sac_actor
     from styleshot.envs import make_env
     from styleshot.envs.hopper import gym_kwargs
-    from torchrl.modules import TanhNormal
 
     n = int(cfg.env.num_envs)
     env = make_env(cfg.env, seed=0)
@@ -45,8 +46,7 @@ def bench_collector(cfg, trials: int, frames: int = 2000) -> dict:
             t = time.perf_counter()
             with torch.no_grad():
                 for _ in range(frames // n):
-                    loc, scale = net(torch.as_tensor(obs, dtype=torch.float32))
-                    action = TanhNormal(loc, scale, low=low, high=high).sample()
+                    action = cleanrl_sample(*net(torch.as_tensor(obs, dtype=torch.float32)), low, high)
                     obs, *_ = vec.step(action.numpy())
             return (frames // n) * n / (time.perf_counter() - t)
         return run

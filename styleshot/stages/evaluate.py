@@ -20,7 +20,7 @@ def run(cfg) -> dict:
     """The `stage=evaluate` job: grade `evaluate.policy` toward the style target."""
     reward_disc = discriminator.ensure(cfg)
     target, info = target_vector(cfg, reward_disc)
-    graders = {"": discriminator.ensure(cfg, fit_on="heldout"), "reward_disc": reward_disc}
+    graders = {"": discriminator.ensure_grader(cfg), "reward_disc": reward_disc}
     seed = cfg.seed + 10_000
     env = make_env(cfg.env, seed=seed, num_envs=1)
     actor = load_policy(cfg.evaluate.policy, cfg, env.action_spec_unbatched)  # a team too

@@ -4,7 +4,8 @@ Each expert is the base policy (found or built through its content key) fine-tun
 env reward plus its style's shaping term (`styleshot.envs.hopper`) for `profile.expert_frames`
 frames, warm-started from the base checkpoint (actor, critics, α; a fresh optimiser and buffer;
 no random warm-up). The job's run logs each expert's return and style statistics, measured on the
-unshaped env, so the experts can be seen to differ.
+unshaped env with sampled actions (as the dataset is collected), beside the base policy's, and
+whether each expert leads the others on its own statistic (`expert/<style>/leads`).
 """
 
 from __future__ import annotations
@@ -74,15 +75,24 @@ def ensure(cfg, style: str, base=None):
     return cache.ensure(ecfg, "experts", content_key(cfg, style), "policy.pt", build, describe={"expert.style": style})
 
 
+# The statistic each style's shaping targets, and whether its expert should have the lowest or highest.
+OWN_STATISTIC = {"smooth": ("action_change", min), "energy": ("energy", min), "posture": ("abs_angle", min),
+                 "speed": ("x_vel", max)}
+
+
 @torch.no_grad()
 def style_statistics(policy_path, env_cfg, episodes: int, seed: int) -> dict:
-    """Deterministic rollouts on the unshaped env: return and the statistic each style shapes."""
+    """Rollouts with sampled actions on the unshaped env: return and the statistic each style shapes
+    (mean ‖a_t − a_{t−1}‖², mean ‖a_t‖², mean |torso angle|, mean torso height, mean forward velocity)."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+    from styleshot.algos.common import seed_everything
+
+    seed_everything(seed)
     env = make_env(env_cfg, seed=seed, num_envs=1)
     actor = load_actor(policy_path, env.action_spec_unbatched, "sac")
     stats = {k: [] for k in ("return", "action_change", "energy", "abs_angle", "height", "x_vel")}
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
+    with set_exploration_type(ExplorationType.RANDOM):
         for _ in range(episodes):
             td = env.rollout(max_episode_steps(env_cfg), actor, break_when_any_done=True)
             act, nxt = td["action"], td["next", "observation"]
@@ -107,7 +117,27 @@ def run(cfg) -> dict:
         for style in cfg.env.styles:
             path = ensure(cfg, style, base)
             results[style] = style_statistics(path, cfg.env, cfg.profile.eval_episodes, cfg.seed + 10_000)
+        results["base"] = style_statistics(pretrain.ensure(with_sac(cfg)), cfg.env, cfg.profile.eval_episodes,
+                                           cfg.seed + 10_000)
+        for style in cfg.env.styles:
+            results[style] |= owns_its_style(results, style, cfg.env.styles)
             run.log_metrics({f"expert/{style}/{k}": v for k, v in results[style].items()}, step=0)
-    header = "style    " + "".join(f"{k:>14}" for k in next(iter(results.values())))
-    print(header + "\n" + "\n".join(f"{s:<9}" + "".join(f"{v:14.3f}" for v in r.values()) for s, r in results.items()))
+        run.log_metrics({f"expert/base/{k}": v for k, v in results["base"].items()}, step=0)
+    keys = list(results["base"])
+    print("policy   " + "".join(f"{k:>14}" for k in keys) + f"{'leads':>8}{'÷ base':>9}")
+    for name, r in results.items():
+        extra = f"{'yes' if r.get('leads') else 'no':>8}{r['return_ratio']:9.2f}" if name != "base" else ""
+        print(f"{name:<9}" + "".join(f"{r[k]:14.3f}" for k in keys) + extra)
     return results
+
+
+def owns_its_style(results: dict, style: str, styles) -> dict:
+    """Whether `style`'s expert leads the other experts on its own statistic (posture: also a torso at
+    least as high as theirs), and its return as a fraction of the base policy's."""
+    key, best = OWN_STATISTIC[style]
+    others = [results[s] for s in styles if s != style]
+    leads = best(results[style][key], *(o[key] for o in others)) == results[style][key] and \
+        all(results[style][key] != o[key] for o in others)
+    if style == "posture":
+        leads = leads and all(results[style]["height"] >= o["height"] for o in others)
+    return {"leads": float(leads), "return_ratio": results[style]["return"] / results["base"]["return"]}

@@ -103,7 +103,7 @@ def run(cfg) -> dict:
     schedule = make_schedule(cfg.schedule, cfg.finetune.schedule_scale)
     reward_disc = discriminator.ensure(cfg)
     target, target_info = target_vector(cfg, reward_disc)
-    eval_disc = discriminator.ensure(cfg, fit_on="heldout")
+    eval_disc = discriminator.ensure_grader(cfg)
     base_ckpt = pretrain.ensure(cfg, "checkpoint.pt")
     base_state = load_checkpoint(base_ckpt, cfg.algo.name)
     resume_state = load_checkpoint(cfg.resume, cfg.algo.name) if cfg.resume else None
@@ -138,7 +138,35 @@ def run(cfg) -> dict:
         run.log_artifact(result["checkpoint"])
         run.log_artifact(result["policy"])
         log_plots(run, final, target, cfg)
-    print(f"finetune: {result['frames']} frames toward {np.round(target, 3).tolist()}: eval/return "
-          f"{final['eval/return']:.1f} (base {final['eval/base/return']:.1f}), eval/style_cos "
-          f"{final.get('eval/style_cos', float('nan')):.3f} (base {final.get('eval/base/style_cos', float('nan')):.3f})")
+    print(f"finetune: {result['frames']} frames toward {np.round(target, 3).tolist()}\n"
+          + summary_table(final, target, list(cfg.env.styles)))
     return {**result, "final": final, "target": target}
+
+
+def target_styles(target: np.ndarray, styles: list[str]) -> list[str]:
+    """The styles a target asks for: those above half its largest entry (a single style, or a pair)."""
+    return [s for s, v in zip(styles, target) if v > target.max() * 0.5]
+
+
+def summary_table(final: dict, target: np.ndarray, styles: list[str]) -> str:
+    """Base and fine-tune side by side under the grader (sampled actions, and the mode), and whether
+    the target's styles became the top of the fine-tune's mean ẑ."""
+    wanted = target_styles(target, styles)
+    acc = "top1_accuracy" if len(wanted) == 1 else "top2_accuracy"
+    header = f"{'':24}{'return':>9}" + "".join(f"{s:>9}" for s in styles) + f"{'cos':>8}{acc.replace('_', ' '):>15}"
+    lines = [header]
+    for label, prefix in (("base (sampled)", "eval/base"), ("fine-tune (sampled)", "eval"),
+                          ("base (mode)", "eval/base/deterministic"), ("fine-tune (mode)", "eval/deterministic")):
+        get = lambda key: final.get(f"{prefix}/{key}", float("nan"))  # noqa: E731
+        lines.append(f"{label:24}{get('return'):9.1f}" + "".join(f"{get(f'style_vector_{s}'):9.3f}" for s in styles)
+                     + f"{get('style_cos'):8.3f}{get(acc):15.2f}")
+    lines.append(f"{'target':24}{'':9}" + "".join(f"{v:9.3f}" for v in target / target.sum()))
+    verdicts = []
+    for label, prefix in (("fine-tune", "eval"), ("base", "eval/base")):
+        z = [final.get(f"{prefix}/style_vector_{s}", float("nan")) for s in styles]
+        top = {styles[i] for i in np.argsort(z)[::-1][:len(wanted)]}
+        verdicts.append(f"{label}: {'yes' if top == set(wanted) else 'no'}")
+    what = "the top style" if len(wanted) == 1 else f"the top {len(wanted)} styles"
+    lines.append(f"Target {' + '.join(wanted)} {'is' if len(wanted) == 1 else 'are'} {what} of the mean ẑ "
+                 f"(sampled): {', '.join(verdicts)}.")
+    return "\n".join(lines)

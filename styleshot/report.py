@@ -176,7 +176,8 @@ def finetune_table(frame: pd.DataFrame) -> str:
     by, done = varying(frame), finished_finetunes(frame)
     done = done.assign(**{"metrics.gain/style_cos": done["metrics.eval/style_cos"] - done["metrics.eval/base/style_cos"]})
     metrics = ["eval/return", "eval/base/return", "eval/style_cos", "eval/base/style_cos", "gain/style_cos",
-               "eval/style_mse", "eval/top1_accuracy", "eval/top2_accuracy"]
+               "eval/style_mse", "eval/top1_accuracy", "eval/top2_accuracy",
+               "eval/deterministic/return", "eval/deterministic/style_cos", "eval/base/deterministic/style_cos"]
     t2, t5 = paper("table2"), paper("table5")
     rows = []
     for _, row in aggregate(done, by, metrics).iterrows():
@@ -185,10 +186,13 @@ def finetune_table(frame: pd.DataFrame) -> str:
         acc = cell(row, "eval/top1_accuracy") if row["eval/top1_accuracy n"] else cell(row, "eval/top2_accuracy")
         rows.append([*(row[k] for k in by), row["seeds"], row["n"], *(cell(row, m) for m in metrics[:4]),
                      cell(row, "gain/style_cos", "ci"), cell(row, "eval/style_mse"), acc, p2[1], p2[0],
-                     f"{p5[0]} ± {p5[1]}" if p5[0] is not None else None])
+                     f"{p5[0]} ± {p5[1]}" if p5[0] is not None else None, cell(row, "eval/deterministic/return"),
+                     f"{cell(row, 'eval/deterministic/style_cos')} ({cell(row, 'eval/base/deterministic/style_cos')})"])
     header = [*by, "seeds", "n", "return", "base return", "style cos", "base cos", "cos gain [95% t-CI]",
-              "style MSE", "top-1/top-2 acc", "paper cos", "paper MSE", "paper return"]
-    return "### Fine-tunes beside the Original-RL control (evaluation discriminator)\n\n" + markdown(header, rows) + "\n"
+              "style MSE", "top-1/top-2 acc", "paper cos", "paper MSE", "paper return", "return (mode)",
+              "cos, mode (base)"]
+    return ("### Fine-tunes beside the Original-RL control (the grader; sampled actions, then the mode)\n\n"
+            + markdown(header, rows) + "\n")
 
 
 def team_tables(frame: pd.DataFrame) -> str:

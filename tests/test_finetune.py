@@ -182,6 +182,7 @@ def test_a_fine_tune_sweep_reports_the_gain_over_original_rl_beside_the_paper(ch
     low, high = (float(x) for x in ci.split("]")[0].split(", "))
     assert low <= float(gain) <= high and ci.endswith("(n=2)")
     assert cells[9:11] == ["0.9113", "0.2244"]  # the paper's Table 2 row for 0_0_1_1
+    assert "–" not in cells[-2:] and cells[-1].count("±") == 2  # the mode's return and cos (base) beside
     parent = client_for(tmp).search_runs([run.info.experiment_id for run in runs_by_stage(client_for(tmp))["finetune"]][:1],
                                          filter_string="tags.`styleshot.sweep` = 'true'",
                                          order_by=["attributes.start_time DESC"], max_results=1)[0]

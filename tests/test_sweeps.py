@@ -89,10 +89,10 @@ def test_submitit_local_launcher_nests_the_same_way(tmp_path):
 
 
 def test_a_failing_job_leaves_its_parent_ended(tmp_path):
-    # lr=-1 makes Adam raise inside the job, after its run has started.
-    out = run_cli(["stage=pretrain", "profile=smoke", "-m", "algo.optim.lr=3e-4,-1"], cwd=tmp_path)
+    # weight_decay=-1 makes Adam raise inside the job, after its run has started.
+    out = run_cli(["stage=pretrain", "profile=smoke", "-m", "+algo.optim.optimizer.weight_decay=0,-1"], cwd=tmp_path)
     assert out.returncode != 0
     _, parent, children = sweep_runs(tmp_path)
     assert parent.info.status == "FAILED"
-    status = {c.data.params["algo.optim.lr"]: c.info.status for c in children}
-    assert status == {"0.0003": "FINISHED", "-1": "FAILED"}
+    status = {c.data.params["algo.optim.optimizer.weight_decay"]: c.info.status for c in children}
+    assert status == {"0": "FINISHED", "-1": "FAILED"}

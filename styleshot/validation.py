@@ -76,9 +76,14 @@ def check_style_reward(cfg) -> None:
         read_demo(cfg.style.demo, cfg.env, cfg.reward.window)
 
 
+def learning_rate_keys(optim_cfg) -> list[str]:
+    """The learning rates of an `algo.optim` node: `lr`, or SAC's `actor_lr`, `critic_lr`, `alpha_lr`."""
+    return [k for k in optim_cfg if k == "lr" or k.endswith("_lr")]
+
+
 def check_learning_rates(cfg) -> None:
     """Every learning rate of `algo.optim` (`lr`, SAC's `actor_lr`, ...) and `finetune.lr`: a number above 0."""
-    rates = {f"algo.optim.{k}": v for k, v in cfg.algo.optim.items() if k == "lr" or k.endswith("_lr")}
+    rates = {f"algo.optim.{k}": cfg.algo.optim[k] for k in learning_rate_keys(cfg.algo.optim)}
     if cfg.finetune.lr is not None:
         rates["finetune.lr"] = cfg.finetune.lr
     for name, value in rates.items():

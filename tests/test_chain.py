@@ -143,7 +143,7 @@ def test_a_discriminator_sweep_reports_table1_beside_the_paper(chain):
     text = out.stdout
     assert "### Table 1, discriminator.name=granular_ball" in text and "### Table 1, discriminator.name=random_forest" in text
     client = client_for(tmp)
-    (gb,) = [r for r in all_runs(client) if r.data.params.get("discriminator.name") == "granular_ball"
+    (gb,) = [r for r in runs_by_stage(client)["discriminator"] if r.data.params.get("discriminator.name") == "granular_ball"
              and r.data.params.get("seed") == "56"]
     row = next(l for l in text.split("### Table 1, discriminator.name=granular_ball")[1].splitlines()
                if l.startswith("| 0 (smooth)"))

@@ -185,7 +185,8 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
                 for _ in range(int(batch.numel() * algo.utd_ratio)):
                     sample = buffer.sample()
                     if style is not None:  # Eq. 3: R = R_env + s_w · R_style
-                        sample["next", "reward"] = mix_rewards(sample["next", "env_reward"], sample["next", "style_reward"], weight)
+                        nxt = sample["next"]
+                        nxt["reward"] = mix_rewards(nxt["env_reward"], nxt["style_reward"], weight)
                     losses.append(sac_update(loss, optim, target_updater, sample, algo.max_grad_norm))
                 if losses:
                     mean = torch.stack(losses).mean()

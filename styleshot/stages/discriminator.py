@@ -150,7 +150,8 @@ def build(cfg, run, out_dir: Path, seed: int, dataset_path=None, fit_on: str = "
                    "cv": cross_validated_report(make, fit_X, fit_y, fit_ids, styles)}
         held_out, shown = "cv", "train"
 
-    metrics = {"fit_seconds": fit_seconds, "fit/windows": len(fit_y), **{f"{s}/windows": len(y[s]) for s in SPLITS if s in reports}}
+    metrics = {"fit_seconds": fit_seconds, "fit/windows": len(fit_y),
+               **{f"{s}/windows": len(y[s]) for s in SPLITS if s in reports}}
     if hasattr(estimator, "ball_centers_"):
         metrics["n_balls"] = len(estimator.ball_centers_)
     for split, report in reports.items():

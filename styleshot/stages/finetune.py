@@ -3,12 +3,12 @@
 The base policy and the reward discriminator come through their content keys (built if missing).
 The env gets a `StyleReward` transform toward z_target (a written vector, or the mean ẑ of ONE
 demonstration); the chosen algorithm's own loop trains on env_reward + s_w · style_reward, warm-
-started from the base checkpoint. The result is graded by the *evaluation* discriminator (fitted
-on the held-out splits with another seed), with the reward discriminator's view beside it as
-`eval/reward_disc/*`, and the base policy is graded the same way as the Original-RL control
-(`eval/base/*`). Graded rollouts sample their actions (`evaluate.exploration=random`), as the
-experts' dataset was collected, so the graders see the behaviour distribution they were fitted on;
-`evaluate.exploration=deterministic` grades the policy's mode instead.
+started from the base checkpoint. The result is graded by the *grader* (a discriminator of
+another family than the reward's, fitted on the held-out splits with another seed), with the
+reward discriminator's view beside it as `eval/reward_disc/*`, and the base policy is graded the
+same way as the Original-RL control (`eval/base/*`). Graded rollouts sample their actions
+(`eval/*`), as the experts' dataset was collected, so the graders see the behaviour distribution
+they were fitted on; the policy's mode is graded beside them (`eval/deterministic/*`).
 """
 
 from __future__ import annotations
@@ -28,11 +28,7 @@ from styleshot.reward import StyleReward, StyleTraining
 from styleshot.schedules import make_schedule
 from styleshot.stages import discriminator, pretrain
 from styleshot.targets import target_vector
-
-
-def learning_rate_keys(optim_cfg) -> list[str]:
-    """The learning rates of an `algo.optim` node: `lr`, or SAC's `actor_lr`, `critic_lr`, `alpha_lr`."""
-    return [k for k in optim_cfg if k == "lr" or k.endswith("_lr")]
+from styleshot.validation import learning_rate_keys
 
 
 def finetune_cfg(cfg):

@@ -13,7 +13,7 @@ import h5py
 import numpy as np
 import pytest
 
-from conftest import SMOKE, all_runs, client_for, compose_cfg, run_cli, runs_by_stage, store_overrides
+from conftest import SMOKE, client_for, compose_cfg, run_cli, runs_by_stage, store_overrides
 from styleshot import StyleshotError
 from styleshot.data import read_dataset
 from styleshot.discriminator.model import StyleDiscriminator

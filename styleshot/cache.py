@@ -72,17 +72,16 @@ def code_fingerprint(module: str, env_name: str, root: Path = PACKAGE_DIR) -> st
     """Hash of the code that `module` runs for `env_name`: its source and its styleshot imports'
     (the package at `root`)."""
     skip = set(OUTPUT_NEUTRAL) | set(OTHER_ENV_MODULES.get(env_name, ()))
-    seen, todo, digest = set(), [module], hashlib.sha256()
+    trees, todo, digest = {}, [module], hashlib.sha256()
     while todo:
         name = todo.pop()
         path = module_file(name, root)
-        if name in seen or name in skip or path is None:
+        if name in trees or name in skip or path is None:
             continue
-        seen.add(name)
-        todo += sorted(imported_modules(ast.parse(path.read_text()), root))
-    for name in sorted(seen):
-        tree = without_docstrings(ast.parse(module_file(name, root).read_text()))
-        digest.update(f"{name}\n{ast.dump(tree)}\n".encode())
+        trees[name] = ast.parse(path.read_text())
+        todo += sorted(imported_modules(trees[name], root))
+    for name in sorted(trees):
+        digest.update(f"{name}\n{ast.dump(without_docstrings(trees[name]))}\n".encode())
     return digest.hexdigest()[:16]
 
 

@@ -222,6 +222,16 @@ def register_configs() -> None:
     cs.store(group="schema/tracking", name="tracking", node=TrackingConfig)
 
 
+def group_option(group: str, name: str, schema):
+    """The `conf/<group>/<name>.yaml` option merged onto its `schema` dataclass, outside a Hydra
+    compose (a prerequisite that needs another option of a group than the job chose)."""
+    from pathlib import Path
+
+    node = OmegaConf.load(Path(__file__).resolve().parents[1] / "conf" / group / f"{name}.yaml")
+    node.pop("defaults", None)
+    return OmegaConf.merge(OmegaConf.structured(schema), node)
+
+
 def compose(overrides: list[str]):
     """The `conf/` config for `overrides` on top of `profile=quick tracking=none` (no Hydra job)."""
     from pathlib import Path

@@ -167,7 +167,6 @@ def table1(frame: pd.DataFrame, split: str = "test") -> str:
     return "\n".join(out)
 
 
-
 def finetune_table(frame: pd.DataFrame) -> str:
     """Fine-tunes per group (mean ± std over seeds) beside the Original-RL control (`eval/base/*`,
     the same seed's base policy under the same grader), the paired t-interval of the cos gain over it

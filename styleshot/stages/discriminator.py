@@ -29,7 +29,7 @@ from omegaconf import OmegaConf, open_dict
 
 from styleshot import StyleshotError, cache, tracking
 from styleshot.data import SPLITS, WINDOW_STRIDE, make_windows, read_dataset, split_indices
-from styleshot.config import DiscriminatorConfig
+from styleshot.config import DiscriminatorConfig, group_option
 from styleshot.discriminator import make_discriminator
 from styleshot.discriminator import plots
 from styleshot.discriminator.model import StyleDiscriminator, window_features
@@ -184,11 +184,9 @@ def build(cfg, run, out_dir: Path, seed: int, dataset_path=None, fit_on: str = "
 def grader_cfg(cfg):
     """`cfg` with the grader as its discriminator: `evaluate.grader`, or `GRADER_FAMILY`'s choice."""
     name = cfg.evaluate.grader or GRADER_FAMILY[cfg.discriminator.name]
-    node = OmegaConf.load(DISCRIMINATOR_CONF / f"{name}.yaml")
-    node.pop("defaults", None)
     out = copy.deepcopy(cfg)
     with open_dict(out):
-        out.discriminator = OmegaConf.merge(OmegaConf.structured(DiscriminatorConfig), node)
+        out.discriminator = group_option("discriminator", name, DiscriminatorConfig)
     return out
 
 

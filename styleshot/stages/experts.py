@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import copy
 import functools
-from pathlib import Path
+import operator
 
 import torch
 from omegaconf import OmegaConf, open_dict
@@ -24,7 +24,6 @@ from styleshot.envs import make_env, max_episode_steps
 from styleshot.envs.hopper import ANGLE, X_VEL, Z
 from styleshot.stages import pretrain
 
-SAC_CONFIG = Path(__file__).resolve().parents[2] / "conf" / "algo" / "sac.yaml"
 
 
 def with_sac(cfg):
@@ -32,13 +31,11 @@ def with_sac(cfg):
     of the SAC base policy whatever algorithm the job itself trains (a PPO fine-tune reuses them)."""
     if cfg.algo.name == "sac":
         return cfg
-    from styleshot.config import SACConfig
+    from styleshot.config import SACConfig, group_option
 
-    node = OmegaConf.load(SAC_CONFIG)
-    node.pop("defaults", None)
     out = copy.deepcopy(cfg)
     with open_dict(out):
-        out.algo = OmegaConf.merge(OmegaConf.structured(SACConfig), node)
+        out.algo = group_option("algo", "sac", SACConfig)
     return out
 
 
@@ -76,8 +73,8 @@ def ensure(cfg, style: str, base=None):
 
 
 # The statistic each style's shaping targets, and whether its expert should have the lowest or highest.
-OWN_STATISTIC = {"smooth": ("action_change", min), "energy": ("energy", min), "posture": ("abs_angle", min),
-                 "speed": ("x_vel", max)}
+OWN_STATISTIC = {"smooth": ("action_change", operator.lt), "energy": ("energy", operator.lt),
+                 "posture": ("abs_angle", operator.lt), "speed": ("x_vel", operator.gt)}
 
 
 @torch.no_grad()
@@ -134,10 +131,9 @@ def run(cfg) -> dict:
 def owns_its_style(results: dict, style: str, styles) -> dict:
     """Whether `style`'s expert leads the other experts on its own statistic (posture: also a torso at
     least as high as theirs), and its return as a fraction of the base policy's."""
-    key, best = OWN_STATISTIC[style]
+    key, better = OWN_STATISTIC[style]
     others = [results[s] for s in styles if s != style]
-    leads = best(results[style][key], *(o[key] for o in others)) == results[style][key] and \
-        all(results[style][key] != o[key] for o in others)
+    leads = all(better(results[style][key], o[key]) for o in others)
     if style == "posture":
         leads = leads and all(results[style]["height"] >= o["height"] for o in others)
     return {"leads": float(leads), "return_ratio": results[style]["return"] / results["base"]["return"]}

@@ -57,6 +57,9 @@ class SACConfig:
     batch_size: int = 256
     buffer_size: int = 1_000_000
     max_grad_norm: Optional[float] = None
+    # Keep the weights of the best periodic evaluation (the last weights are a candidate too) and
+    # re-evaluate them on fresh episodes; never for a style fine-tune, whose goal is not the return.
+    keep_best: bool = False
     loss: Any = MISSING
     target_update: Any = MISSING
     optim: Any = MISSING

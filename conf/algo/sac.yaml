@@ -1,6 +1,8 @@
-# SAC (Haarnoja et al. 2018) with CleanRL's Hopper settings: 256x256 MLPs, batch 256, Adam at 3e-4 for
-# the actor and 1e-3 for the critics and the temperature, tau 0.005, gamma 0.99, automatic entropy
-# tuning (target entropy -|A|). Budgets come from the profile.
+# SAC (Haarnoja et al. 2018) with Tianshou's published MuJoCo settings (examples/mujoco/mujoco_sac.py):
+# 256x256 MLPs, batch 256, Adam at 1e-3 for the actor and the critics, a fixed temperature
+# alpha = 0.2, tau 0.005, gamma 0.99, one update per frame. `algo.loss.fixed_alpha=false` tunes alpha
+# toward the target entropy -|A| at `algo.optim.alpha_lr` (CleanRL's form, actor at 3e-4).
+# Budgets come from the profile.
 defaults:
   - /schema/algo/sac@_here_
   - _self_
@@ -15,13 +17,15 @@ hidden_sizes: [256, 256]
 batch_size: 256
 buffer_size: 1000000
 max_grad_norm: null
+keep_best: true           # the base keeps its best periodic evaluation's weights, re-evaluated on fresh episodes
 
 loss:
   _target_: torchrl.objectives.SACLoss
   _partial_: true         # actor, critic and action spec are built at run time
   num_qvalue_nets: 2
   loss_function: l2
-  alpha_init: 1.0
+  alpha_init: 0.2
+  fixed_alpha: true
   target_entropy: auto
   delay_actor: false
   delay_qvalue: true
@@ -36,7 +40,7 @@ optim:                    # one optimiser, a parameter group per network (algos.
     _target_: torch.optim.Adam
     _partial_: true
     foreach: true         # one kernel per step for all tensors: the same Adam, 7 % more updates/s on CPU
-  actor_lr: 3.0e-4
+  actor_lr: 1.0e-3
   critic_lr: 1.0e-3
   alpha_lr: 1.0e-3
 replay_buffer:

@@ -6,7 +6,7 @@ defaults:
 
 name: quick
 budget:
-  sac: {total_frames: 100000, frames_per_batch: 100, init_random_frames: 5000}   # 100 updates a batch: the policy collects fresh
+  sac: {total_frames: 100000, frames_per_batch: 100, init_random_frames: 10000}   # 100 updates a batch: the policy collects fresh
   ppo: {total_frames: 200000, frames_per_batch: 2048}
   overcooked_ppo: {total_frames: 600000, frames_per_batch: 4000}
 expert_frames: 10000       # per Hopper style, warm-started from the base policy
@@ -18,7 +18,7 @@ finetune:                # stage=finetune (an iteration is one collector batch)
   schedule_scale: 1.0    # 440 SAC / 450 PPO iterations: the weight reaches w_max at 400
   learning_starts: 1000  # SAC: no update on a near-empty buffer (its first 20 batches only collect)
 eval_episodes: 10
-eval_every_frames: 10000
+eval_every_frames: 5000
 checkpoint_every_batches: 100   # every 10k frames of a SAC base (the buffer travels with it)
 max_episode_steps: null
 terminate_when_unhealthy: true

@@ -84,8 +84,9 @@ def make_sac_optimizer(loss, optimizer, actor_lr: float, critic_lr: float, alpha
     network, each at its own learning rate: the actor, the Q critics and the temperature log α
     (the published Hopper settings use critic and α rates above the actor's)."""
     groups = [{"params": list(loss.actor_network_params.values(True, True)), "lr": actor_lr, "name": "actor"},
-              {"params": list(loss.qvalue_network_params.values(True, True)), "lr": critic_lr, "name": "critic"},
-              {"params": [loss.log_alpha], "lr": alpha_lr, "name": "alpha"}]
+              {"params": list(loss.qvalue_network_params.values(True, True)), "lr": critic_lr, "name": "critic"}]
+    if not loss.fixed_alpha:  # `algo.loss.fixed_alpha=true`: log α is a buffer, not a parameter
+        groups.append({"params": [loss.log_alpha], "lr": alpha_lr, "name": "alpha"})
     return optimizer(groups)
 
 
@@ -139,6 +140,8 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
     if style is not None:
         keys = keys + [("next", "env_reward"), ("next", "style_reward")]
     frames, batches, weight = 0, 0, 0.0
+    keep_best = bool(algo.keep_best) and style is None
+    best: dict = {}  # with keep_best: the best evaluation's return, frames and loss state
     if init_state is not None:
         load_init_state(loss, init_state, env, obs_key)
     if resume_state is not None:
@@ -147,6 +150,7 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
         if resume_state["buffer"]:
             buffer.extend(TensorDict(resume_state["buffer"], batch_size=[resume_state["buffer_len"]]))
         frames, batches = resume_state["frames"], resume_state["batches"]
+        best.update(resume_state.get("best") or {})
         torch.set_rng_state(resume_state["torch_rng"])
 
     obs_dim = env.observation_spec[obs_key].shape[-1]
@@ -159,8 +163,25 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
             "kind": "train_state", "algo": "sac", "frames": frames, "batches": batches,
             "loss": loss.state_dict(), "optim": optim.state_dict(), "torch_rng": torch.get_rng_state(),
             "buffer": data.to_dict() if data is not None else {}, "buffer_len": len(buffer),
-            "run_id": tracker.run_id, "policy": policy_state(actor, algo, obs_dim, act_dim),
+            "run_id": tracker.run_id, "policy": policy_state(actor, algo, obs_dim, act_dim), "best": best,
         }, ckpt_path)
+
+    def consider(evaluation: dict) -> None:
+        """Keep the current weights if this evaluation's mean return is the best one yet."""
+        score = evaluation[f"{eval_prefix}/return"]
+        if keep_best and (not best or score > best["return"]):
+            best.update({"return": score, "frames": frames,
+                         "loss": {k: v.detach().clone() for k, v in loss.state_dict().items()}})
+
+    def restore_best(frames: int) -> None:
+        """The last weights are the final candidate; load the best weights for the fresh final evaluation
+        (and the checkpoint a warm start reads), and log which they were."""
+        last = evaluate_policy(actor, eval_env, cfg.profile.eval_episodes, max_episode_steps(cfg.env), eval_prefix)
+        consider(last)
+        loss.load_state_dict(best["loss"])
+        tracker.log_metrics({f"{eval_prefix}/last_return": last[f"{eval_prefix}/return"],
+                             f"{eval_prefix}/kept_frames": best["frames"],
+                             f"{eval_prefix}/kept_selection_return": best["return"]}, step=frames)
 
     learning_starts = max(algo.init_random_frames, cfg.finetune.learning_starts if style is not None else 0)
     remaining = algo.total_frames - frames
@@ -196,8 +217,10 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
             collector.update_policy_weights_()
             metrics["train/fps"] = (frames - start_frames) / (time.perf_counter() - start)
             if next_eval is not None and frames >= next_eval and frames < algo.total_frames:
-                metrics.update(evaluate_policy(actor, eval_env, cfg.profile.eval_episodes, max_episode_steps(cfg.env),
-                                               eval_prefix))
+                evaluation = evaluate_policy(actor, eval_env, cfg.profile.eval_episodes, max_episode_steps(cfg.env),
+                                             eval_prefix)
+                consider(evaluation)
+                metrics.update(evaluation)
                 next_eval += eval_every
             tracker.log_metrics(metrics, step=frames)
             bar.update(batch.numel())
@@ -206,6 +229,8 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
                 save_checkpoint()
         bar.close()
         collector.shutdown()
+    if keep_best:
+        restore_best(frames)
     save_checkpoint()
     return finish_training(cfg, actor, eval_env, tracker, frames, metrics, out_dir, obs_dim, act_dim, eval_prefix,
                            evaluate=style is None)

@@ -104,6 +104,11 @@ def find_finished(client, tcfg, env_name: str, key: str):
     return runs[0] if runs else None
 
 
+def is_built(cfg, key: str) -> bool:
+    """Whether the store holds a finished run with content key `key` (always False without tracking)."""
+    return cfg.tracking.enabled and find_finished(open_client(cfg.tracking), cfg.tracking, cfg.env.name, key) is not None
+
+
 def lock_dir(tcfg) -> Path:
     if tcfg.uri and tcfg.uri.startswith("sqlite:///"):
         return Path(tcfg.uri[len("sqlite:///"):]).parent / "locks"

@@ -67,7 +67,8 @@ def runs_by_stage(client, before: str | None = None) -> dict:
 
 @pytest.fixture(scope="session")
 def chain(tmp_path_factory):
-    """One `stage=discriminator profile=smoke` job, which builds the whole chain into a fresh store.
+    """One `stage=discriminator profile=smoke` job, which builds the whole chain into a fresh store;
+    its experts are built two at a time in worker processes (`profile.expert_jobs=2`).
 
     Yields (store dir, its cfg, the job's result); `chain_end` in the store dir holds the time the
     job ended (ms), so tests can tell the chain's runs from the ones they add.
@@ -80,7 +81,7 @@ def chain(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.chdir(tmp)
         mp.setenv("STYLESHOT_LAUNCH_DIR", str(tmp))
-        cfg = compose_cfg(["stage=discriminator", *SMOKE, *store_overrides(tmp)])
+        cfg = compose_cfg(["stage=discriminator", *SMOKE, *store_overrides(tmp), "profile.expert_jobs=2"])
         result = dispatch(cfg)
         (tmp / "chain_end").write_text(str(int(time.time() * 1000)))
         yield tmp, cfg, result

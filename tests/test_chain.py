@@ -34,6 +34,7 @@ def chain_job(tmp):
 
 
 def test_one_job_builds_the_whole_chain_once(chain):
+    """The experts, built in two worker processes, are found again by the job's own content keys."""
     tmp, cfg, _ = chain
     stages = runs_by_stage(client_for(tmp), before=chain_end(tmp))
     assert {k: len(v) for k, v in stages.items()} == {"pretrain": 1, "experts": 4, "collect": 1, "discriminator": 1}

@@ -97,14 +97,15 @@ def test_sac_trains_each_network_at_its_own_learning_rate():
     from styleshot.stages.finetune import finetune_cfg
 
     cfg = compose_cfg(["profile=smoke", "algo.optim.critic_lr=5e-4", "algo.optim.optimizer._target_=torch.optim.AdamW",
-                       "algo.loss.fixed_alpha=false", "algo.optim.alpha_lr=3e-4"])
+                       "algo.optim.actor_lr=1e-3", "algo.optim.alpha_lr=3e-4"])
     _, loss, _, optim, _ = make_sac(cfg.algo, make_env(cfg.env, seed=0))
     assert isinstance(optim, torch.optim.AdamW)
     assert {g["name"]: g["lr"] for g in optim.param_groups} == {"actor": 1e-3, "critic": 5e-4, "alpha": 3e-4}
     grouped = [id(p) for g in optim.param_groups for p in g["params"]]
     assert sorted(grouped) == sorted(id(p) for p in loss.parameters())  # every parameter, once
-    # The default temperature is fixed (Tianshou's α = 0.2): no α group, log α a buffer.
-    _, loss, _, optim, _ = make_sac(compose_cfg(["profile=smoke"]).algo, make_env(cfg.env, seed=0))
+    # A fixed temperature (Tianshou's α = 0.2): no α group, log α a buffer.
+    fixed = compose_cfg(["profile=smoke", "algo.loss.fixed_alpha=true", "algo.loss.alpha_init=0.2"])
+    _, loss, _, optim, _ = make_sac(fixed.algo, make_env(cfg.env, seed=0))
     assert [g["name"] for g in optim.param_groups] == ["actor", "critic"]
     assert abs(loss.log_alpha.exp().item() - 0.2) < 1e-6 and not loss.log_alpha.requires_grad
     ft = finetune_cfg(compose_cfg(["profile=smoke", "finetune.lr=5e-5"]))

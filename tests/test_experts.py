@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import torch
+from omegaconf import OmegaConf
 
 from conftest import SMOKE, all_runs, client_for, compose_cfg, store_overrides
 from styleshot.run import dispatch
@@ -50,3 +51,15 @@ def test_an_expert_owns_its_style_only_when_it_leads_the_others_on_its_statistic
     assert experts.owns_its_style(results, "posture", STYLES)["leads"] == 0.0
     results["speed"]["x_vel"] = 0.5  # the slowest is not the speed expert
     assert experts.owns_its_style(results, "speed", STYLES)["leads"] == 0.0
+
+
+def test_a_worker_process_computes_the_experts_content_keys_of_the_job():
+    """The worker gets the job's unresolved config (pickled): budgets the expert config overrides
+    must not be resolved before it does, or the worker would build under another key."""
+    import pickle
+
+    cfg = compose_cfg(["stage=experts", "profile=smoke"])
+    copy = pickle.loads(pickle.dumps(cfg))
+    assert [experts.content_key(copy, s) for s in cfg.env.styles] == [experts.content_key(cfg, s) for s in cfg.env.styles]
+    resolved = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    assert experts.content_key(resolved, "smooth") != experts.content_key(cfg, "smooth")  # the pitfall

@@ -1,8 +1,8 @@
-# SAC (Haarnoja et al. 2018) with Tianshou's published MuJoCo settings (examples/mujoco/mujoco_sac.py):
-# 256x256 MLPs, batch 256, Adam at 1e-3 for the actor and the critics, a fixed temperature
-# alpha = 0.2, tau 0.005, gamma 0.99, one update per frame. `algo.loss.fixed_alpha=false` tunes alpha
-# toward the target entropy -|A| at `algo.optim.alpha_lr` (CleanRL's form, actor at 3e-4).
-# Budgets come from the profile.
+# SAC (Haarnoja et al. 2018) with CleanRL's Hopper settings: 256x256 MLPs, batch 256, Adam at 3e-4 for
+# the actor and 1e-3 for the critics and the temperature, tau 0.005, gamma 0.99, automatic entropy
+# tuning (target entropy -|A|), one update per frame. Tianshou's form (both at 1e-3, a fixed
+# alpha = 0.2) is `algo.optim.actor_lr=1e-3 algo.loss.fixed_alpha=true algo.loss.alpha_init=0.2`: on
+# Hopper at 100k it learnt slower here (experiments/RESULTS.md). Budgets come from the profile.
 defaults:
   - /schema/algo/sac@_here_
   - _self_
@@ -24,8 +24,8 @@ loss:
   _partial_: true         # actor, critic and action spec are built at run time
   num_qvalue_nets: 2
   loss_function: l2
-  alpha_init: 0.2
-  fixed_alpha: true
+  alpha_init: 1.0
+  fixed_alpha: false      # true: alpha stays alpha_init (log alpha a buffer, no optimiser group)
   target_entropy: auto
   delay_actor: false
   delay_qvalue: true
@@ -40,7 +40,7 @@ optim:                    # one optimiser, a parameter group per network (algos.
     _target_: torch.optim.Adam
     _partial_: true
     foreach: true         # one kernel per step for all tensors: the same Adam, 7 % more updates/s on CPU
-  actor_lr: 1.0e-3
+  actor_lr: 3.0e-4
   critic_lr: 1.0e-3
   alpha_lr: 1.0e-3
 replay_buffer:

@@ -9,6 +9,7 @@ budget:
   ppo: {total_frames: 1000000, frames_per_batch: 2048}
   overcooked_ppo: {total_frames: 5000000, frames_per_batch: 12000}
 expert_frames: 200000       # per Hopper style, warm-started from the base policy
+expert_jobs: 2           # missing experts built 2 at a time, one process and one thread each
 trajectories_per_style: 200   # stage=collect: expert rollouts per style in the dataset
 finetune:                # stage=finetune (an iteration is one collector batch)
   sac: {total_frames: 220000, frames_per_batch: 500}

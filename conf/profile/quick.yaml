@@ -6,10 +6,11 @@ defaults:
 
 name: quick
 budget:
-  sac: {total_frames: 100000, frames_per_batch: 100, init_random_frames: 10000}   # 100 updates a batch: the policy collects fresh
+  sac: {total_frames: 100000, frames_per_batch: 100, init_random_frames: 5000}   # 100 updates a batch: the policy collects fresh
   ppo: {total_frames: 200000, frames_per_batch: 2048}
   overcooked_ppo: {total_frames: 600000, frames_per_batch: 4000}
 expert_frames: 10000       # per Hopper style, warm-started from the base policy
+expert_jobs: 2           # missing experts built 2 at a time, one process and one thread each
 trajectories_per_style: 50   # stage=collect: expert rollouts per style in the dataset
 finetune:                # stage=finetune (an iteration is one collector batch)
   sac: {total_frames: 22000, frames_per_batch: 50}

@@ -9,6 +9,7 @@ budget:
   ppo: {total_frames: 1024, frames_per_batch: 256}
   overcooked_ppo: {total_frames: 8000, frames_per_batch: 800}   # 20 Overcooked episodes of 400 steps
 expert_frames: 1000      # per Hopper style, warm-started from the base policy (enough to tell styles apart)
+expert_jobs: 1           # missing experts built 1 at a time, one process and one thread each
 trajectories_per_style: 20   # stage=collect: expert rollouts per style in the dataset
 finetune:                # stage=finetune (an iteration is one collector batch)
   sac: {total_frames: 400, frames_per_batch: 20}

@@ -124,9 +124,7 @@ def build(cfg, run, out_dir: Path) -> Path:
             trajectories += partner_rollouts(cfg.env, team, style, cfg.profile.trajectories_per_style,
                                              cfg.pipeline.seed + SEED_OFFSET + 1000 * k)
     else:
-        base = experts.base_checkpoint(cfg)
-        for k, style in enumerate(cfg.env.styles):
-            policy = experts.ensure(cfg, style, base)
+        for k, (style, policy) in enumerate(experts.ensure_all(cfg).items()):
             trajectories += rollouts(policy, cfg.env, cfg.profile.trajectories_per_style,
                                      cfg.pipeline.seed + SEED_OFFSET + 1000 * k, style)
     log_summary(run, summary(trajectories, list(cfg.env.styles)))

@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import copy
 import functools
+import multiprocessing
 import operator
+from concurrent.futures import ProcessPoolExecutor
 
 import torch
 from omegaconf import OmegaConf, open_dict
@@ -72,6 +74,33 @@ def ensure(cfg, style: str, base=None):
     return cache.ensure(ecfg, "experts", content_key(cfg, style), "policy.pt", build, describe={"expert.style": style})
 
 
+def ensure_all(cfg) -> dict:
+    """Every style's expert, {style: policy path}. When two or more are missing and
+    `profile.expert_jobs` > 1, they are built that many at a time, each in a fresh process at one
+    thread (two SAC jobs at one thread each nearly double a 2-core machine's throughput); each
+    build is seeded by its own config, so the weights are those a one-at-a-time build gives."""
+    styles = list(cfg.env.styles)
+    missing = [s for s in styles if not cache.is_built(cfg, content_key(cfg, s))]
+    jobs = min(int(cfg.profile.expert_jobs), len(missing))
+    if jobs > 1:
+        pretrain.ensure(with_sac(cfg), "checkpoint.pt")  # the base first, once, before the workers need it
+        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+            list(pool.map(_ensure_in_worker, [cfg] * len(missing), missing))
+    base = base_checkpoint(cfg)
+    return {style: ensure(cfg, style, base) for style in styles}
+
+
+def _ensure_in_worker(cfg, style: str) -> None:
+    """One expert, built in a worker process from the job's (pickled, unresolved) config, at one thread."""
+    from styleshot.config import register_configs
+
+    register_configs()  # the config's resolvers, for its interpolations
+    cfg = copy.deepcopy(cfg)
+    with open_dict(cfg):
+        cfg.threads = 1
+    ensure(cfg, style)
+
+
 # The statistic each style's shaping targets, and whether its expert should have the lowest or highest.
 OWN_STATISTIC = {"smooth": ("action_change", operator.lt), "energy": ("energy", operator.lt),
                  "posture": ("abs_angle", operator.lt), "speed": ("x_vel", operator.gt)}
@@ -109,10 +138,9 @@ def run(cfg) -> dict:
         raise StyleshotError(f"stage=experts trains Hopper experts by reward shaping; env={cfg.env.name} uses rule-based agents.")
     if cfg.algo.name != "sac":
         raise StyleshotError(f"stage=experts fine-tunes the SAC base policy: use algo=sac, not algo={cfg.algo.name}.")
-    results, base = {}, base_checkpoint(cfg)
+    results = {}
     with tracking.start_run(cfg, "experts") as run:
-        for style in cfg.env.styles:
-            path = ensure(cfg, style, base)
+        for style, path in ensure_all(cfg).items():
             results[style] = style_statistics(path, cfg.env, cfg.profile.eval_episodes, cfg.seed + 10_000)
         results["base"] = style_statistics(pretrain.ensure(with_sac(cfg)), cfg.env, cfg.profile.eval_episodes,
                                            cfg.seed + 10_000)

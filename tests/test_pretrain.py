@@ -105,3 +105,28 @@ def test_collection_policy_draws_the_actors_own_actions():
     assert torch.equal(got, expected)
     assert got.abs().max() < 1 and got.std() > 0.1  # sampled, inside the bounds
     assert {id(p) for p in policy.parameters()} <= {id(p) for p in actor.parameters()}  # shared weights
+
+
+def test_sac_keeps_its_best_evaluation_and_scores_it_on_fresh_episodes(in_tmp):
+    """`algo.keep_best`: the kept weights are those of the best periodic evaluation (the last
+    weights a candidate too); the saved policy and the warm-start checkpoint hold them."""
+    cfg = compose_cfg(["stage=pretrain", *SMOKE, *store_overrides(in_tmp), "profile.eval_every_frames=100",
+                       "profile.budget.sac.total_frames=600", "seed=73"])
+    assert cfg.algo.keep_best
+    result = dispatch(cfg)
+    client = client_for(in_tmp)
+    (run,) = all_runs(client)
+    history = [(m.step, m.value) for m in client.get_metric_history(run.info.run_id, "eval/return")]
+    periodic = history[:-1]  # the last entry is the kept weights' fresh evaluation
+    assert [s for s, _ in periodic] == [100, 200, 300, 400, 500]
+    candidates = periodic + [(600, run.data.metrics["eval/last_return"])]
+    best_frames, best_return = max(candidates, key=lambda c: c[1])
+    assert run.data.metrics["eval/kept_frames"] == best_frames < 600  # at seed 73 an earlier evaluation wins
+    assert run.data.metrics["eval/kept_selection_return"] == pytest.approx(best_return)
+    ckpt = torch.load(client.download_artifacts(run.info.run_id, "checkpoint.pt", str(in_tmp)), weights_only=False)
+    assert ckpt["best"]["frames"] == best_frames
+    assert all(torch.equal(ckpt["loss"][k], v) for k, v in ckpt["best"]["loss"].items())
+    policy = torch.load(result["policy"], weights_only=True)["actor"]
+    assert all(torch.equal(policy[k], v) for k, v in result["actor"].state_dict().items())
+    # The fresh evaluation is its own number: the kept weights on new episodes, not the selection score.
+    assert history[-1][0] == 600 and run.data.metrics["eval/return"] == pytest.approx(history[-1][1])

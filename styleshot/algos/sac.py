@@ -129,6 +129,9 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
     `style` (a `styleshot.reward.StyleTraining`) fine-tunes on the style reward: the buffer keeps
     `env_reward` and `style_reward` unweighted, and every sampled minibatch is mixed with the current
     weight (Eq. 3), so stale weights never enter the target.
+
+    `algo.keep_best` (not for a style fine-tune): the weights of the best periodic evaluation, the
+    last weights included, are loaded at the end, evaluated on fresh episodes and saved.
     """
     algo = cfg.algo
     # A style fine-tune grades its own rollouts afterwards (eval/*); the loop's evaluations are its

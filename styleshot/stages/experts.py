@@ -3,9 +3,11 @@
 Each expert is the base policy (found or built through its content key) fine-tuned with SAC on the
 env reward plus its style's shaping term (`styleshot.envs.hopper`) for `profile.expert_frames`
 frames, warm-started from the base checkpoint (actor, critics, α; a fresh optimiser and buffer;
-no random warm-up). The job's run logs each expert's return and style statistics, measured on the
-unshaped env with sampled actions (as the dataset is collected), beside the base policy's, and
-whether each expert leads the others on its own statistic (`expert/<style>/leads`).
+no random warm-up; with `algo.keep_best`, the better of its evaluations on the shaped reward).
+Missing experts are built `profile.expert_jobs` at a time in worker processes. The job's run logs
+each expert's return and style statistics, measured on the unshaped env with sampled actions (as
+the dataset is collected), beside the base policy's, and whether each expert leads the others on
+its own statistic (`expert/<style>/leads`).
 """
 
 from __future__ import annotations

@@ -62,7 +62,7 @@ def runs_frame(runs) -> pd.DataFrame:
                            **{f"metrics.{k}": v for k, v in r.data.metrics.items()}} for r in runs])
     frame = frame.reindex(columns=[*frame, *(c for c in COLUMNS if c not in frame)])
     params = [c for c in frame if c.startswith("params.")]
-    frame[params] = frame[params].fillna("–")
+    frame[params] = frame[params].astype(object).fillna("–")  # a column every run lacks is float NaN
     return frame.sort_values("start_time", kind="stable", ignore_index=True)
 
 

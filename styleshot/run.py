@@ -44,6 +44,9 @@ def dispatch(cfg: DictConfig):
 def hydra_main(cfg: DictConfig):
     from hydra.core.hydra_config import HydraConfig
 
+    from styleshot.tracking import on_sigterm
+
+    on_sigterm()  # also in a joblib worker, where the job runs in that process's main thread
     try:
         dispatch(cfg)
     except StyleshotError as exc:
@@ -63,11 +66,12 @@ def print_ui_hint() -> None:
 
 
 def main() -> None:
-    from styleshot.tracking import close_open_sweeps
+    from styleshot.tracking import close_open_sweeps, on_sigterm
 
     os.environ.setdefault("STYLESHOT_LAUNCH_DIR", os.getcwd())
     sys.argv = move_multirun_flag_first(sys.argv)
-    ok = False
+    on_sigterm()
+    ok, killed = False, False
     try:
         hydra_main()
         ok = True
@@ -76,8 +80,12 @@ def main() -> None:
     except SystemExit as exc:
         ok = exc.code in (0, None)
         raise
+    except KeyboardInterrupt:
+        killed = True
+        print("[styleshot] interrupted: the open runs end KILLED", file=sys.stderr)
+        sys.exit(130)
     finally:
-        close_open_sweeps(failed=not ok)
+        close_open_sweeps(failed=not ok, killed=killed)
 
 
 if __name__ == "__main__":

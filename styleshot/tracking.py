@@ -7,6 +7,8 @@
 - Hydra skips `on_multirun_end` when a job fails, so `close_open_sweeps()` also runs from
   `styleshot.run`'s `finally` (and atexit): the parent always ends, FAILED if any child did.
 - Prerequisites are found and built by `styleshot.cache`; they log here as top-level runs.
+- A run interrupted by Ctrl-C or SIGTERM (`kill`, a cluster scheduler; `on_sigterm()` turns it
+  into an exception, so every `finally` runs) ends KILLED, not FAILED or RUNNING.
 """
 
 from __future__ import annotations
@@ -14,7 +16,10 @@ from __future__ import annotations
 import atexit
 import contextlib
 import os
+import signal
 import subprocess
+import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any, Callable, Iterator, Optional
@@ -32,6 +37,28 @@ PARENT_TAG = "mlflow.parentRunId"
 PARENT_FILE = "mlflow_parent_run_id"
 _OPEN_SWEEPS: list[tuple[str, str]] = []  # (tracking uri, parent run id) created in this process
 os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")  # one bar per download is noise
+
+
+# ---------------------------------------------------------------- interruption
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread so runs end KILLED and their `finally` blocks run."""
+
+
+def on_sigterm() -> None:
+    """Raise `Terminated` on SIGTERM in this process (main thread only; elsewhere a no-op)."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _raise_terminated)
+
+
+def _raise_terminated(signum, frame):
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM kills at once
+    raise Terminated(f"signal {signum}")
+
+
+def warn(message: str) -> None:
+    """One line on stderr for a failure that must not stop the job (it is never swallowed silently)."""
+    print(f"[styleshot] warning: {message}", file=sys.stderr)
 
 
 # ---------------------------------------------------------------- store
@@ -52,6 +79,9 @@ def open_client(tcfg):
     from mlflow.tracking import MlflowClient
 
     uri = tcfg.uri
+    if not uri and tcfg.get("name") == "server":
+        raise StyleshotError("tracking=server reads MLFLOW_TRACKING_URI, which is not set: export it "
+                             "(e.g. MLFLOW_TRACKING_URI=http://127.0.0.1:5000) or pass tracking.uri=...")
     if not uri:
         raise StyleshotError("tracking.uri is empty: give an MLflow URI or use tracking=none.")
     if uri.startswith("sqlite:///"):
@@ -262,10 +292,15 @@ def start_run(cfg, stage: str, content_key: str | None = None, resume_run_id: st
             yield run
         run.log_metrics({"wall_time_s": own()}, step=0)
         status = "FINISHED"
+    except KeyboardInterrupt:  # Ctrl-C, or SIGTERM through `on_sigterm`
+        status = "KILLED"
+        raise
     finally:
         if info.get("output_dir") and (Path(info["output_dir"]) / ".hydra").is_dir():
-            with contextlib.suppress(Exception):
+            try:
                 run.log_artifacts(Path(info["output_dir"]) / ".hydra", ".hydra")
+            except Exception as exc:  # noqa: BLE001 - the run's status matters more than its config copy
+                warn(f"could not log the job's .hydra folder to run {run.run_id}: {exc}")
         run.end(status)
 
 
@@ -302,15 +337,16 @@ class SweepCallback(Callback):
         close_open_sweeps()
 
 
-def close_open_sweeps(failed: bool = False) -> None:
-    """End every parent run this process opened: FAILED if a job failed or a child never finished."""
+def close_open_sweeps(failed: bool = False, killed: bool = False) -> None:
+    """End every parent run this process opened: KILLED if the sweep was interrupted, FAILED if a
+    job failed or a child never finished, else FINISHED."""
     if not _OPEN_SWEEPS:
         return
     from mlflow.tracking import MlflowClient
 
     while _OPEN_SWEEPS:
         uri, run_id = _OPEN_SWEEPS.pop()
-        with contextlib.suppress(Exception):
+        try:
             client = MlflowClient(tracking_uri=uri)
             parent = retry(lambda: client.get_run(run_id))
             if parent.info.status != "RUNNING":
@@ -318,7 +354,10 @@ def close_open_sweeps(failed: bool = False) -> None:
             children = retry(lambda: client.search_runs(
                 [parent.info.experiment_id], filter_string=f"tags.`{PARENT_TAG}` = '{run_id}'"))
             ok = not failed and bool(children) and all(c.info.status == "FINISHED" for c in children)
-            retry(lambda: client.set_terminated(run_id, "FINISHED" if ok else "FAILED"))
+            status = "KILLED" if killed else "FINISHED" if ok else "FAILED"
+            retry(lambda: client.set_terminated(run_id, status))
+        except Exception as exc:  # noqa: BLE001 - the other sweeps still get closed
+            warn(f"could not close sweep run {run_id} in {uri}: {exc}")
 
 
 atexit.register(close_open_sweeps)

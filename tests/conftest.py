@@ -32,7 +32,7 @@ def store_overrides(tmp_path: Path) -> list[str]:
 
 def run_cli(args: list[str], cwd: Path, module: str = "styleshot.run", timeout: int = 600) -> subprocess.CompletedProcess:
     """`python -m styleshot.run ARGS` launched from `cwd` (so its default store is cwd/mlruns)."""
-    env = {k: v for k, v in os.environ.items() if not k.startswith("STYLESHOT_")}
+    env = {k: v for k, v in os.environ.items() if not k.startswith("STYLESHOT_") and k != "MLFLOW_TRACKING_URI"}
     env["PYTHONWARNINGS"] = "ignore"
     return subprocess.run([sys.executable, "-m", module, *args], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=timeout)

@@ -15,6 +15,7 @@ ONE_SENTENCE = [
     (["resume=/no/such/checkpoint.pt"], "Checkpoint '/no/such/checkpoint.pt' does not exist"),
     (["tracking.uri=bogus://nowhere"], "tracking.uri 'bogus://nowhere' cannot be opened"),
     (["tracking.uri=http://127.0.0.1:9"], "tracking.uri 'http://127.0.0.1:9' cannot be opened"),
+    (["tracking=server"], "tracking=server reads MLFLOW_TRACKING_URI, which is not set: export it"),
     (["stage=evaluate"], "stage=evaluate needs evaluate.policy=PATH"),
     (["stage=experts", "algo=ppo"], "stage=experts fine-tunes the SAC base policy: use algo=sac, not algo=ppo."),
     (["algo.optim.critic_lr=0"], "algo.optim.critic_lr must be a number above 0, got 0."),

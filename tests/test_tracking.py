@@ -127,3 +127,47 @@ def test_a_stage_key_changes_with_the_code_it_runs_not_with_its_docstrings(tmp_p
     cache.code_fingerprint.cache_clear()
     assert fingerprint("pretrain") == after["pretrain"] and fingerprint("pretrain", "overcooked") != overcooked_before
     cache.code_fingerprint.cache_clear()
+
+
+def _launch_and_terminate(args: list[str], cwd, wait_for) -> tuple[int, str]:
+    """Start `python -m styleshot.run ARGS`, send SIGTERM once `wait_for(client)` holds, return
+    (exit code, stderr)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    env = {k: v for k, v in os.environ.items() if not k.startswith("STYLESHOT_")}
+    proc = subprocess.Popen([sys.executable, "-m", "styleshot.run", *args], cwd=cwd, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None:
+        if (cwd / "mlruns" / "mlflow.db").exists() and wait_for(client_for(cwd)):
+            break
+        time.sleep(0.5)
+    assert proc.poll() is None, "the job ended before it could be terminated"
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=120)
+    return proc.returncode, stderr
+
+
+def _training(client) -> bool:
+    """A job's run exists and has logged a training metric: it is inside the SAC loop."""
+    return any(r.data.tags.get("styleshot.stage") == "pretrain" and "train/fps" in r.data.metrics
+               and "styleshot.sweep" not in r.data.tags for r in all_runs(client))
+
+
+def test_sigterm_ends_the_job_and_its_sweep_killed_not_running(tmp_path):
+    """`kill` (SIGTERM) mid-training, in a sweep: the child and the parent end KILLED; the sweep's
+    second job never starts."""
+    code, stderr = _launch_and_terminate(
+        ["stage=pretrain", "profile=smoke", "profile.budget.sac.total_frames=200000", "-m", "seed=1,2"],
+        tmp_path, _training)
+    assert code == 130, stderr[-2000:]
+    assert "interrupted" in stderr and "Traceback" not in stderr
+    runs = all_runs(client_for(tmp_path))
+    (parent,) = [r for r in runs if r.data.tags.get("styleshot.sweep") == "true"]
+    children = [r for r in runs if r.data.tags.get("mlflow.parentRunId") == parent.info.run_id]
+    assert parent.info.status == "KILLED"
+    assert [c.info.status for c in children] == ["KILLED"]

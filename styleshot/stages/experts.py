@@ -86,8 +86,15 @@ def ensure_all(cfg) -> dict:
     jobs = min(int(cfg.profile.expert_jobs), len(missing))
     if jobs > 1:
         pretrain.ensure(with_sac(cfg), "checkpoint.pt")  # the base first, once, before the workers need it
-        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"), initializer=tracking.on_sigterm)
+        try:
             list(pool.map(_ensure_in_worker, [cfg] * len(missing), missing))
+        except BaseException:  # a failed build, Ctrl-C or SIGTERM: stop the other workers, their runs end KILLED
+            for process in list(pool._processes.values()):
+                process.terminate()
+            raise
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
     base = base_checkpoint(cfg)
     return {style: ensure(cfg, style, base) for style in styles}
 

@@ -82,10 +82,13 @@ def learning_rate_keys(optim_cfg) -> list[str]:
 
 
 def check_learning_rates(cfg) -> None:
-    """Every learning rate of `algo.optim` (`lr`, SAC's `actor_lr`, ...) and `finetune.lr`: a number above 0."""
+    """Every learning rate of `algo.optim` (`lr`, SAC's `actor_lr`, ...), `finetune.lr` and
+    `profile.expert_lr`: a number above 0."""
     rates = {f"algo.optim.{k}": cfg.algo.optim[k] for k in learning_rate_keys(cfg.algo.optim)}
     if cfg.finetune.lr is not None:
         rates["finetune.lr"] = cfg.finetune.lr
+    if cfg.profile.get("expert_lr") is not None:
+        rates["profile.expert_lr"] = cfg.profile.expert_lr
     for name, value in rates.items():
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
             raise StyleshotError(f"{name} must be a number above 0, got {value!r}.")

@@ -27,6 +27,7 @@ from styleshot.algos.registry import load_actor
 from styleshot.envs import make_env, max_episode_steps
 from styleshot.envs.hopper import ANGLE, X_VEL, Z
 from styleshot.stages import pretrain
+from styleshot.validation import learning_rate_keys
 
 
 
@@ -44,13 +45,17 @@ def with_sac(cfg):
 
 
 def expert_cfg(cfg, style: str):
-    """The prerequisite config of one expert: SAC, `pipeline.seed`, the expert budget, no warm-up."""
+    """The prerequisite config of one expert: SAC, `pipeline.seed`, the expert budget and learning
+    rate (`profile.expert_lr`), no warm-up."""
     cfg = with_sac(cfg)
     ecfg = pretrain.prerequisite_cfg(cfg)
     with open_dict(ecfg):
         ecfg.algo.total_frames = cfg.profile.expert_frames
         ecfg.algo.init_random_frames = 0
         ecfg.algo.frames_per_batch = min(cfg.algo.frames_per_batch, cfg.profile.expert_frames)
+        if cfg.profile.expert_lr is not None:  # every rate of the optimiser (actor, critics, α)
+            for key in learning_rate_keys(ecfg.algo.optim):
+                ecfg.algo.optim[key] = cfg.profile.expert_lr
     return ecfg
 
 

@@ -22,6 +22,7 @@ ONE_SENTENCE = [
     (["algo.optim.actor_lr=fast"], "algo.optim.actor_lr must be a number above 0, got 'fast'."),
     (["algo=ppo", "algo.optim.lr=-1e-3"], "algo.optim.lr must be a number above 0, got -0.001."),
     (["finetune.lr=0"], "finetune.lr must be a number above 0, got 0.0."),
+    (["profile.expert_lr=-1e-4"], "profile.expert_lr must be a number above 0, got -0.0001."),
 ]
 
 

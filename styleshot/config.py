@@ -131,6 +131,8 @@ class ProfileConfig:
     expert_frames: int = 20_000  # per style: SAC fine-tuning of the base policy on the shaped reward
     expert_jobs: int = 1  # experts built at once, each in its own process at one thread
     expert_lr: Optional[float] = None  # every learning rate of an expert's SAC; None keeps algo.optim's
+    # An expert's collector batch (its first updates wait for one batch of its own frames); None: algo's
+    expert_frames_per_batch: Optional[int] = None
     trajectories_per_style: int = 50  # stage=collect: expert rollouts per style in the dataset
     # stage=finetune: {sac: {total_frames, frames_per_batch}, ppo: {...}, schedule_scale}
     finetune: Dict[str, Any] = field(default_factory=dict)

@@ -45,14 +45,15 @@ def with_sac(cfg):
 
 
 def expert_cfg(cfg, style: str):
-    """The prerequisite config of one expert: SAC, `pipeline.seed`, the expert budget and learning
-    rate (`profile.expert_lr`), no warm-up."""
+    """The prerequisite config of one expert: SAC, `pipeline.seed`, the expert budget, batch and
+    learning rate (`profile.expert_*`), no random warm-up."""
     cfg = with_sac(cfg)
     ecfg = pretrain.prerequisite_cfg(cfg)
     with open_dict(ecfg):
         ecfg.algo.total_frames = cfg.profile.expert_frames
         ecfg.algo.init_random_frames = 0
-        ecfg.algo.frames_per_batch = min(cfg.algo.frames_per_batch, cfg.profile.expert_frames)
+        batch = cfg.profile.expert_frames_per_batch or cfg.algo.frames_per_batch
+        ecfg.algo.frames_per_batch = min(batch, cfg.profile.expert_frames)
         if cfg.profile.expert_lr is not None:  # every rate of the optimiser (actor, critics, α)
             for key in learning_rate_keys(ecfg.algo.optim):
                 ecfg.algo.optim[key] = cfg.profile.expert_lr
@@ -89,7 +90,7 @@ def ensure_all(cfg) -> dict:
     styles = list(cfg.env.styles)
     missing = [s for s in styles if not cache.is_built(cfg, content_key(cfg, s))]
     jobs = min(int(cfg.profile.expert_jobs), len(missing))
-    if jobs > 1:
+    if jobs > 1 and cfg.tracking.enabled:  # without a store a worker's expert could not be found again
         pretrain.ensure(with_sac(cfg), "checkpoint.pt")  # the base first, once, before the workers need it
         pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"), initializer=tracking.on_sigterm)
         try:

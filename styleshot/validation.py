@@ -34,6 +34,9 @@ def validate(cfg) -> None:
         if cfg.reward.observe_style:
             raise StyleshotError("reward.observe_style=true is for Hopper: an Overcooked policy does not read ẑ.")
     check_learning_rates(cfg)
+    batch = cfg.profile.get("expert_frames_per_batch")
+    if batch is not None and batch < 1:
+        raise StyleshotError(f"profile.expert_frames_per_batch must be a whole number of frames above 0, got {batch}.")
     if cfg.resume and not os.path.isfile(cfg.resume):
         raise StyleshotError(f"Checkpoint '{cfg.resume}' does not exist: expected a checkpoint.pt written by styleshot.")
     if cfg.stage in (Stage.finetune, Stage.evaluate):

@@ -23,6 +23,7 @@ ONE_SENTENCE = [
     (["algo=ppo", "algo.optim.lr=-1e-3"], "algo.optim.lr must be a number above 0, got -0.001."),
     (["finetune.lr=0"], "finetune.lr must be a number above 0, got 0.0."),
     (["profile.expert_lr=-1e-4"], "profile.expert_lr must be a number above 0, got -0.0001."),
+    (["profile.expert_frames_per_batch=0"], "profile.expert_frames_per_batch must be a whole number of frames above 0, got 0."),
 ]
 
 

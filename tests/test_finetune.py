@@ -266,10 +266,12 @@ def history_of(tmp, run, key):
 def test_the_style_reward_rises_over_a_smoke_fine_tune(chain):
     """A learning test: 3,000 frames toward energy at a constant weight, α = 20 so the style reward
     outweighs the env's (measured at seed 42: the last fifth's mean style reward is 1.8× the first's;
-    the same run at weight 0 fell to 0.4× — see experiments/RESULTS.md)."""
+    the same run at weight 0 fell to 0.4× — see experiments/RESULTS.md). It trains at the SAC
+    rates it was measured with (`finetune.lr=null`): the Hopper default 1e-4 protects a hopping
+    base's task and moves a smoke base too little in 3,000 frames."""
     tmp = chain[0]
     in_store(tmp, ["style=energy", "schedule=constant", "schedule.w=1.0", "reward.alpha=20",
-                   "finetune.total_frames=3000", "seed=42"])
+                   "finetune.total_frames=3000", "seed=42", "finetune.lr=null"])
     (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"]
               if r.data.params.get("style.name") == "energy" and r.data.params.get("reward.alpha") == "20.0"]
     style = history_of(tmp, run, "train/style_reward")

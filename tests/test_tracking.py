@@ -138,12 +138,13 @@ def _launch_and_terminate(args: list[str], cwd, wait_for) -> tuple[int, str]:
     import sys
     import time
 
+    client_for(cwd).search_experiments()  # the store exists before the job, so no two processes create it
     env = {k: v for k, v in os.environ.items() if not k.startswith("STYLESHOT_")}
     proc = subprocess.Popen([sys.executable, "-m", "styleshot.run", *args], cwd=cwd, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
     while time.time() < deadline and proc.poll() is None:
-        if (cwd / "mlruns" / "mlflow.db").exists() and wait_for(client_for(cwd)):
+        if wait_for(client_for(cwd)):
             break
         time.sleep(0.5)
     assert proc.poll() is None, "the job ended before it could be terminated"

@@ -104,9 +104,12 @@ def find_finished(client, tcfg, env_name: str, key: str):
     return runs[0] if runs else None
 
 
-def is_built(cfg, key: str) -> bool:
-    """Whether the store holds a finished run with content key `key` (always False without tracking)."""
-    return cfg.tracking.enabled and find_finished(open_client(cfg.tracking), cfg.tracking, cfg.env.name, key) is not None
+def missing_keys(cfg, keys: list[str]) -> list[str]:
+    """The `keys` the store holds no finished run of (all of them without tracking); one client."""
+    if not cfg.tracking.enabled:
+        return list(keys)
+    client = open_client(cfg.tracking)
+    return [key for key in keys if find_finished(client, cfg.tracking, cfg.env.name, key) is None]
 
 
 def lock_dir(tcfg) -> Path:

@@ -229,6 +229,17 @@ def register_configs() -> None:
     cs.store(group="schema/tracking", name="tracking", node=TrackingConfig)
 
 
+def learning_rate_keys(optim_cfg) -> list[str]:
+    """The learning rates of an `algo.optim` node: `lr`, or SAC's `actor_lr`, `critic_lr`, `alpha_lr`."""
+    return [k for k in optim_cfg if k == "lr" or k.endswith("_lr")]
+
+
+def set_learning_rates(optim_cfg, lr: float) -> None:
+    """Set every learning rate of an `algo.optim` node (SAC: actor, critics, α) to `lr`, in place."""
+    for key in learning_rate_keys(optim_cfg):
+        optim_cfg[key] = lr
+
+
 def group_option(group: str, name: str, schema):
     """The `conf/<group>/<name>.yaml` option merged onto its `schema` dataclass, outside a Hydra
     compose (a prerequisite that needs another option of a group than the job chose)."""

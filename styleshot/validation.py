@@ -11,6 +11,7 @@ import os
 
 from styleshot import StyleshotError
 from styleshot.choices import Stage, StyleKind
+from styleshot.config import learning_rate_keys
 
 OVERCOOKED_STAGES = (Stage.pretrain, Stage.collect, Stage.discriminator, Stage.finetune, Stage.evaluate)
 
@@ -34,7 +35,7 @@ def validate(cfg) -> None:
         if cfg.reward.observe_style:
             raise StyleshotError("reward.observe_style=true is for Hopper: an Overcooked policy does not read ẑ.")
     check_learning_rates(cfg)
-    batch = cfg.profile.get("expert_frames_per_batch")
+    batch = cfg.profile.expert_frames_per_batch
     if batch is not None and batch < 1:
         raise StyleshotError(f"profile.expert_frames_per_batch must be a whole number of frames above 0, got {batch}.")
     if cfg.resume and not os.path.isfile(cfg.resume):
@@ -79,18 +80,13 @@ def check_style_reward(cfg) -> None:
         read_demo(cfg.style.demo, cfg.env, cfg.reward.window)
 
 
-def learning_rate_keys(optim_cfg) -> list[str]:
-    """The learning rates of an `algo.optim` node: `lr`, or SAC's `actor_lr`, `critic_lr`, `alpha_lr`."""
-    return [k for k in optim_cfg if k == "lr" or k.endswith("_lr")]
-
-
 def check_learning_rates(cfg) -> None:
     """Every learning rate of `algo.optim` (`lr`, SAC's `actor_lr`, ...), `finetune.lr` and
     `profile.expert_lr`: a number above 0."""
     rates = {f"algo.optim.{k}": cfg.algo.optim[k] for k in learning_rate_keys(cfg.algo.optim)}
     if cfg.finetune.lr is not None:
         rates["finetune.lr"] = cfg.finetune.lr
-    if cfg.profile.get("expert_lr") is not None:
+    if cfg.profile.expert_lr is not None:
         rates["profile.expert_lr"] = cfg.profile.expert_lr
     for name, value in rates.items():
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:

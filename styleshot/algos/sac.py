@@ -176,7 +176,7 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
             best.update({"return": score, "frames": frames,
                          "loss": {k: v.detach().clone() for k, v in loss.state_dict().items()}})
 
-    def restore_best(frames: int) -> None:
+    def restore_best() -> None:
         """The last weights are the final candidate; load the best weights for the fresh final evaluation
         (and the checkpoint a warm start reads), and log which they were."""
         last = evaluate_policy(actor, eval_env, cfg.profile.eval_episodes, max_episode_steps(cfg.env), eval_prefix)
@@ -233,7 +233,7 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
         bar.close()
         collector.shutdown()
     if keep_best:
-        restore_best(frames)
+        restore_best()
     save_checkpoint()
     return finish_training(cfg, actor, eval_env, tracker, frames, metrics, out_dir, obs_dim, act_dim, eval_prefix,
                            evaluate=style is None)

@@ -22,12 +22,12 @@ import torch
 from omegaconf import OmegaConf, open_dict
 
 from styleshot import StyleshotError, cache, tracking
+from styleshot.config import SACConfig, group_option, register_configs, set_learning_rates
 from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.algos.registry import load_actor
 from styleshot.envs import make_env, max_episode_steps
 from styleshot.envs.hopper import ANGLE, X_VEL, Z
 from styleshot.stages import pretrain
-from styleshot.validation import learning_rate_keys
 
 
 
@@ -36,8 +36,6 @@ def with_sac(cfg):
     of the SAC base policy whatever algorithm the job itself trains (a PPO fine-tune reuses them)."""
     if cfg.algo.name == "sac":
         return cfg
-    from styleshot.config import SACConfig, group_option
-
     out = copy.deepcopy(cfg)
     with open_dict(out):
         out.algo = group_option("algo", "sac", SACConfig)
@@ -54,9 +52,8 @@ def expert_cfg(cfg, style: str):
         ecfg.algo.init_random_frames = 0
         batch = cfg.profile.expert_frames_per_batch or cfg.algo.frames_per_batch
         ecfg.algo.frames_per_batch = min(batch, cfg.profile.expert_frames)
-        if cfg.profile.expert_lr is not None:  # every rate of the optimiser (actor, critics, α)
-            for key in learning_rate_keys(ecfg.algo.optim):
-                ecfg.algo.optim[key] = cfg.profile.expert_lr
+        if cfg.profile.expert_lr is not None:
+            set_learning_rates(ecfg.algo.optim, cfg.profile.expert_lr)
     return ecfg
 
 
@@ -88,7 +85,9 @@ def ensure_all(cfg) -> dict:
     thread (two SAC jobs at one thread each nearly double a 2-core machine's throughput); each
     build is seeded by its own config, so the weights are those a one-at-a-time build gives."""
     styles = list(cfg.env.styles)
-    missing = [s for s in styles if not cache.is_built(cfg, content_key(cfg, s))]
+    keys = [content_key(cfg, style) for style in styles]
+    unbuilt = set(cache.missing_keys(cfg, keys))
+    missing = [style for style, key in zip(styles, keys) if key in unbuilt]
     jobs = min(int(cfg.profile.expert_jobs), len(missing))
     if jobs > 1 and cfg.tracking.enabled:  # without a store a worker's expert could not be found again
         pretrain.ensure(with_sac(cfg), "checkpoint.pt")  # the base first, once, before the workers need it
@@ -107,8 +106,6 @@ def ensure_all(cfg) -> dict:
 
 def _ensure_in_worker(cfg, style: str) -> None:
     """One expert, built in a worker process from the job's (pickled, unresolved) config, at one thread."""
-    from styleshot.config import register_configs
-
     register_configs()  # the config's resolvers, for its interpolations
     cfg = copy.deepcopy(cfg)
     with open_dict(cfg):

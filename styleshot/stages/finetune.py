@@ -19,6 +19,7 @@ import numpy as np
 from omegaconf import open_dict
 
 from styleshot import tracking
+from styleshot.config import set_learning_rates
 from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.algos.common import seed_everything
 from styleshot.algos.registry import trainer
@@ -28,7 +29,6 @@ from styleshot.reward import StyleReward, StyleTraining
 from styleshot.schedules import make_schedule
 from styleshot.stages import discriminator, pretrain
 from styleshot.targets import target_vector
-from styleshot.validation import learning_rate_keys
 
 
 def finetune_cfg(cfg):
@@ -45,9 +45,8 @@ def finetune_cfg(cfg):
         ft.algo.frames_per_batch = cfg.finetune.frames_per_batch
         if "init_random_frames" in ft.algo:
             ft.algo.init_random_frames = 0
-        if cfg.finetune.lr is not None:  # every learning rate of the optimiser (SAC: actor, critics, α)
-            for key in learning_rate_keys(ft.algo.optim):
-                ft.algo.optim[key] = cfg.finetune.lr
+        if cfg.finetune.lr is not None:
+            set_learning_rates(ft.algo.optim, cfg.finetune.lr)
     return ft
 
 

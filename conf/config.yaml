@@ -31,6 +31,7 @@ finetune:
   frames_per_batch: ${profile.finetune.${algo.name}.frames_per_batch}
   schedule_scale: ${profile.finetune.schedule_scale}   # smoke shrinks schedule.c_min/c_max to its budget
   learning_starts: ${profile.finetune.learning_starts}  # SAC: frames the base policy collects before the first update
+  critic_warmup_frames: 0  # SAC: then this many frames' updates train the critics only (the new reward's Q first)
   lr: null               # null keeps algo.optim's learning rates; a number sets them all (Table 4 sweeps it)
 evaluate:
   policy: null           # stage=evaluate: the policy.pt / checkpoint.pt to grade

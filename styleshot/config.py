@@ -57,6 +57,8 @@ class SACConfig:
     batch_size: int = 256
     buffer_size: int = 1_000_000
     max_grad_norm: Optional[float] = None
+    learning_starts: int = 0  # frames the current policy collects (after the random ones) before the first update
+    critic_warmup_frames: int = 0  # then this many frames' updates train the critics only (actor and α wait)
     # Keep the weights of the best periodic evaluation (the last weights are a candidate too) and
     # re-evaluate them on fresh episodes; never for a style fine-tune, whose goal is not the return.
     keep_best: bool = False
@@ -133,6 +135,8 @@ class ProfileConfig:
     expert_lr: Optional[float] = None  # every learning rate of an expert's SAC; None keeps algo.optim's
     # An expert's collector batch (its first updates wait for one batch of its own frames); None: algo's
     expert_frames_per_batch: Optional[int] = None
+    expert_learning_starts: int = 0  # frames an expert collects with the base's policy before its first update
+    expert_critic_warmup_frames: int = 0  # then this many frames of critic-only updates (the shaped reward's Q first)
     trajectories_per_style: int = 50  # stage=collect: expert rollouts per style in the dataset
     # stage=finetune: {sac: {total_frames, frames_per_batch}, ppo: {...}, schedule_scale}
     finetune: Dict[str, Any] = field(default_factory=dict)
@@ -169,6 +173,7 @@ class FinetuneConfig:
     schedule_scale: float = 1.0
     lr: Optional[float] = None
     learning_starts: int = 0  # SAC: frames collected with the base policy before the first update
+    critic_warmup_frames: int = 0  # SAC: then this many frames' updates train the critics only
 
 
 @dataclass

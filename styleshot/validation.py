@@ -38,6 +38,15 @@ def validate(cfg) -> None:
     batch = cfg.profile.expert_frames_per_batch
     if batch is not None and batch < 1:
         raise StyleshotError(f"profile.expert_frames_per_batch must be a whole number of frames above 0, got {batch}.")
+    waits = {"profile.expert_learning_starts": cfg.profile.expert_learning_starts,
+             "profile.expert_critic_warmup_frames": cfg.profile.expert_critic_warmup_frames,
+             "finetune.learning_starts": cfg.finetune.learning_starts,
+             "finetune.critic_warmup_frames": cfg.finetune.critic_warmup_frames}
+    if cfg.algo.name == "sac":
+        waits |= {"algo.learning_starts": cfg.algo.learning_starts, "algo.critic_warmup_frames": cfg.algo.critic_warmup_frames}
+    for name, frames in waits.items():
+        if frames < 0:
+            raise StyleshotError(f"{name} must be a whole number of frames, 0 or more, got {frames}.")
     if cfg.resume and not os.path.isfile(cfg.resume):
         raise StyleshotError(f"Checkpoint '{cfg.resume}' does not exist: expected a checkpoint.pt written by styleshot.")
     if cfg.stage in (Stage.finetune, Stage.evaluate):

@@ -130,3 +130,32 @@ def test_sac_keeps_its_best_evaluation_and_scores_it_on_fresh_episodes(in_tmp):
     assert all(torch.equal(policy[k], v) for k, v in result["actor"].state_dict().items())
     # The fresh evaluation is its own number: the kept weights on new episodes, not the selection score.
     assert history[-1][0] == 600 and run.data.metrics["eval/return"] == pytest.approx(history[-1][1])
+
+
+def test_critic_warmup_trains_the_critics_before_the_actor(in_tmp, monkeypatch):
+    """`algo.learning_starts` frames only collect; the updates of the next `algo.critic_warmup_frames`
+    frames move the critics and leave the actor and α as they were; then all three train."""
+    import styleshot.algos.sac as sac
+
+    cfg = compose_cfg(["stage=pretrain", *SMOKE, *store_overrides(in_tmp), "algo.keep_best=false",
+                       "profile.budget.sac.total_frames=500", "algo.learning_starts=300", "algo.critic_warmup_frames=100"])
+    moved = []  # per update: (critic-only, actor moved, critics moved, alpha moved)
+    real_update = sac.sac_update
+
+    def recording_update(loss, *args, **kwargs):
+        before = [p.detach().clone() for p in (*loss.actor_network_params.values(True, True),
+                                                *loss.qvalue_network_params.values(True, True), loss.log_alpha)]
+        out = real_update(loss, *args, **kwargs)
+        after = [*loss.actor_network_params.values(True, True), *loss.qvalue_network_params.values(True, True), loss.log_alpha]
+        n_actor = len(list(loss.actor_network_params.values(True, True)))
+        changed = [not torch.equal(b, a) for b, a in zip(before, after)]
+        moved.append((kwargs["critic_only"],
+                      any(changed[:n_actor]), any(changed[n_actor:-1]), changed[-1]))
+        return out
+
+    monkeypatch.setattr(sac, "sac_update", recording_update)
+    dispatch(cfg)
+    # Batches of 100: none before 300 frames; at 300 and 400 the critics only; at 500 everything.
+    assert [m[0] for m in moved] == [True] * 200 + [False] * 100
+    assert all(critics and not actor and not alpha for _, actor, critics, alpha in moved[:200])
+    assert all(actor and critics and alpha for _, actor, critics, alpha in moved[200:])

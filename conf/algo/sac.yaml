@@ -17,6 +17,8 @@ hidden_sizes: [256, 256]
 batch_size: 256
 buffer_size: 1000000
 max_grad_norm: null
+learning_starts: 0        # frames the current policy collects (after init_random_frames) before the first update
+critic_warmup_frames: 0   # then this many frames' updates train the critics only (the actor and alpha wait)
 keep_best: true           # the base keeps its best periodic evaluation's weights, re-evaluated on fresh episodes
 
 loss:

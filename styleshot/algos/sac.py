@@ -104,10 +104,11 @@ def make_sac(algo_cfg, env, obs_key: str = "observation"):
     return actor, loss, target_updater, optim, buffer
 
 
-def sac_update(loss, optim, target_updater, sample, max_grad_norm=None) -> TensorDict:
-    """One gradient step on actor, critics and temperature (one summed backward; SACLoss detaches)."""
+def sac_update(loss, optim, target_updater, sample, max_grad_norm=None, critic_only: bool = False) -> TensorDict:
+    """One gradient step on actor, critics and temperature (one summed backward; SACLoss detaches);
+    `critic_only`: the critics alone (the actor and α get no gradient, so Adam leaves them)."""
     loss_td = loss(sample)
-    total = loss_td["loss_actor"] + loss_td["loss_qvalue"] + loss_td["loss_alpha"]
+    total = loss_td["loss_qvalue"] if critic_only else loss_td["loss_actor"] + loss_td["loss_qvalue"] + loss_td["loss_alpha"]
     optim.zero_grad(set_to_none=True)
     total.backward()
     if max_grad_norm is not None:
@@ -121,8 +122,10 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
               init_state: dict | None = None, style=None) -> dict:
     """The SAC loop: collect a batch, extend the buffer, `utd_ratio` updates per frame, log, checkpoint.
 
-    Updates start once `init_random_frames` (random actions) and, for a style fine-tune,
-    `finetune.learning_starts` (the warm-started policy's own actions) frames are collected.
+    Updates start once `init_random_frames` (random actions) and `learning_starts` (the current,
+    e.g. warm-started, policy's own actions) frames are collected; the updates of the next
+    `critic_warmup_frames` frames train the critics only, so a warm start's actor first follows a
+    critic that has seen the new reward (the experts and fine-tune stages set both).
 
     `resume_state` continues a checkpoint (weights, optimiser, buffer, counters); `init_state`
     warm-starts from one (actor, critics, targets and α only: a fresh optimiser and buffer).
@@ -186,7 +189,8 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
                              f"{eval_prefix}/kept_frames": best["frames"],
                              f"{eval_prefix}/kept_selection_return": best["return"]}, step=frames)
 
-    learning_starts = max(algo.init_random_frames, cfg.finetune.learning_starts if style is not None else 0)
+    learning_starts = max(algo.init_random_frames, algo.learning_starts)
+    actor_starts = learning_starts + algo.critic_warmup_frames
     remaining = algo.total_frames - frames
     eval_every = cfg.profile.eval_every_frames
     next_eval = (frames // eval_every + 1) * eval_every if eval_every else None
@@ -205,13 +209,14 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
             buffer.extend(batch.select(*keys))
             metrics = episode_metrics(batch) | style_metrics
             if frames >= learning_starts:
+                critic_only = algo.critic_warmup_frames > 0 and frames <= actor_starts
                 losses = []
                 for _ in range(int(batch.numel() * algo.utd_ratio)):
                     sample = buffer.sample()
                     if style is not None:  # Eq. 3: R = R_env + s_w · R_style
                         nxt = sample["next"]
                         nxt["reward"] = mix_rewards(nxt["env_reward"], nxt["style_reward"], weight)
-                    losses.append(sac_update(loss, optim, target_updater, sample, algo.max_grad_norm))
+                    losses.append(sac_update(loss, optim, target_updater, sample, algo.max_grad_norm, critic_only=critic_only))
                 if losses:
                     mean = torch.stack(losses).mean()
                     metrics.update({f"train/{k}": mean[k].item() for k in ("loss_actor", "loss_qvalue", "loss_alpha")})

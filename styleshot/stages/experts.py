@@ -43,8 +43,8 @@ def with_sac(cfg):
 
 
 def expert_cfg(cfg, style: str):
-    """The prerequisite config of one expert: SAC, `pipeline.seed`, the expert budget, batch and
-    learning rate (`profile.expert_*`), no random warm-up."""
+    """The prerequisite config of one expert: SAC, `pipeline.seed`, the expert budget, batch,
+    learning rate, learning start and critic warm-up (`profile.expert_*`), no random warm-up."""
     cfg = with_sac(cfg)
     ecfg = pretrain.prerequisite_cfg(cfg)
     with open_dict(ecfg):
@@ -52,6 +52,8 @@ def expert_cfg(cfg, style: str):
         ecfg.algo.init_random_frames = 0
         batch = cfg.profile.expert_frames_per_batch or cfg.algo.frames_per_batch
         ecfg.algo.frames_per_batch = min(batch, cfg.profile.expert_frames)
+        ecfg.algo.learning_starts = cfg.profile.expert_learning_starts
+        ecfg.algo.critic_warmup_frames = cfg.profile.expert_critic_warmup_frames
         if cfg.profile.expert_lr is not None:
             set_learning_rates(ecfg.algo.optim, cfg.profile.expert_lr)
     return ecfg

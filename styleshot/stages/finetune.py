@@ -43,8 +43,10 @@ def finetune_cfg(cfg):
             ft.env.shaping_factor = 0.0
         ft.algo.total_frames = cfg.finetune.total_frames
         ft.algo.frames_per_batch = cfg.finetune.frames_per_batch
-        if "init_random_frames" in ft.algo:
+        if "init_random_frames" in ft.algo:  # SAC: no random warm-up; the base's own frames, then critics first
             ft.algo.init_random_frames = 0
+            ft.algo.learning_starts = cfg.finetune.learning_starts
+            ft.algo.critic_warmup_frames = cfg.finetune.critic_warmup_frames
         if cfg.finetune.lr is not None:
             set_learning_rates(ft.algo.optim, cfg.finetune.lr)
     return ft

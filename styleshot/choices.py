@@ -10,6 +10,7 @@ class Stage(StrEnum):
     discriminator = "discriminator"
     finetune = "finetune"
     evaluate = "evaluate"
+    learnability = "learnability"  # env=point: does SAC climb the style reward where nothing else is in the way?
 
 
 class StyleKind(StrEnum):

@@ -18,6 +18,7 @@ from styleshot.choices import Exploration, RewardKind, Scoring, Stage, StyleKind
 
 HOPPER_STYLES = ["smooth", "energy", "posture", "speed"]
 OVERCOOKED_STYLES = ["selfish", "cooperative", "enjoyable", "efficient"]
+POINT_STYLES = ["steady", "jittery", "gentle"]
 
 
 @dataclass
@@ -43,6 +44,16 @@ class OvercookedEnvConfig:
     observation: str = "flat"      # flat: the lossless encoding flattened for an MLP; grid: W x H x 26
     shaping_factor: float = 1.0    # weight of the package's shaped rewards in the team reward
     num_envs: int = 1
+
+
+@dataclass
+class PointEnvConfig:
+    """The style reward's learnability test (`styleshot.envs.point`): a point brought to the origin."""
+    name: str = "point"
+    styles: List[str] = field(default_factory=lambda: list(POINT_STYLES))
+    episode_steps: int = 100
+    num_envs: int = 1
+    scripted_episodes: int = 30  # per style: half fit the reward discriminator, half the grader
 
 
 @dataclass
@@ -224,6 +235,7 @@ def register_configs() -> None:
     cs.store(name="config_schema", node=Config)
     cs.store(group="schema/env", name="hopper", node=HopperEnvConfig)
     cs.store(group="schema/env", name="overcooked", node=OvercookedEnvConfig)
+    cs.store(group="schema/env", name="point", node=PointEnvConfig)
     cs.store(group="schema/algo", name="sac", node=SACConfig)
     cs.store(group="schema/algo", name="ppo", node=PPOConfig)
     cs.store(group="schema/style", name="style", node=StyleConfig)

@@ -20,6 +20,11 @@ def validate(cfg) -> None:
     """Raise `StyleshotError` for the first mistake in `cfg`."""
     from styleshot.styles import resolve_target
 
+    if (cfg.env.name == "point") != (cfg.stage == Stage.learnability):
+        raise StyleshotError("env=point runs stage=learnability only, and stage=learnability runs on env=point "
+                             f"(got env={cfg.env.name} stage={cfg.stage}): use experiment=learnability.")
+    if cfg.env.name == "point" and cfg.algo.name != "sac":
+        raise StyleshotError(f"stage=learnability fine-tunes with algo=sac, not algo={cfg.algo.name}.")
     if cfg.env.name == "overcooked":
         from styleshot.envs.overcooked import check_settings
 
@@ -49,7 +54,7 @@ def validate(cfg) -> None:
             raise StyleshotError(f"{name} must be a whole number of frames, 0 or more, got {frames}.")
     if cfg.resume and not os.path.isfile(cfg.resume):
         raise StyleshotError(f"Checkpoint '{cfg.resume}' does not exist: expected a checkpoint.pt written by styleshot.")
-    if cfg.stage in (Stage.finetune, Stage.evaluate):
+    if cfg.stage in (Stage.finetune, Stage.evaluate, Stage.learnability):
         check_style_reward(cfg)
         check_grader(cfg)
     if cfg.stage == Stage.evaluate:

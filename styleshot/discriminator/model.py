@@ -28,7 +28,14 @@ from styleshot.features import (HOPPER_FEATURE_NAMES, Standardizer, hopper_featu
 FEATURES: dict[str, tuple[Callable[[Tensor, Tensor], Tensor], Callable[[], Any]]] = {
     "hopper": (hopper_features, lambda: HOPPER_FEATURE_NAMES),
     "overcooked": (overcooked_features, overcooked_feature_names),
+    "point": (lambda obs, act: _point()[0](obs, act), lambda: _point()[1]),
 }
+
+
+def _point():
+    from styleshot.envs.point import POINT_FEATURE_NAMES, point_features
+
+    return point_features, POINT_FEATURE_NAMES
 MODEL_FILE, META_FILE = "model.skops", "meta.json"
 
 

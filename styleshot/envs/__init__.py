@@ -1,4 +1,5 @@
-"""Environments: Hopper-v5 (MuJoCo, gymnasium) and Overcooked (PettingZoo over the `overcooked` package)."""
+"""Environments: Hopper-v5 (MuJoCo, gymnasium), Overcooked (PettingZoo over the `overcooked` package)
+and the point of the style reward's learnability test."""
 
 from styleshot.envs import hopper
 from styleshot.envs.hopper import make_hopper_env
@@ -22,7 +23,13 @@ def make_env(env_cfg, seed: int, num_envs: int | None = None, shaping: str | Non
         if style_reward is not None:
             env.append_transform(style_reward)
         return env
-    raise StyleshotError(f"Unknown env '{env_cfg.name}': expected hopper or overcooked.")
+    if env_cfg.name == "point":
+        from styleshot.envs.point import make_point_env
+
+        if shaping is not None:
+            raise StyleshotError("env=point has no expert shaping: its styles are scripted.")
+        return make_point_env(env_cfg, seed=seed, style_reward=style_reward)
+    raise StyleshotError(f"Unknown env '{env_cfg.name}': expected hopper, overcooked or point.")
 
 
 def max_episode_steps(env_cfg) -> int:
@@ -31,4 +38,6 @@ def max_episode_steps(env_cfg) -> int:
         from styleshot.envs.overcooked import max_episode_steps as overcooked_steps
 
         return overcooked_steps(env_cfg)
+    if env_cfg.name == "point":
+        return int(env_cfg.episode_steps)
     return hopper.max_episode_steps(env_cfg)

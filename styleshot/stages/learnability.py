@@ -1,0 +1,145 @@
+"""Stage `learnability` (env=point): does SAC climb the style reward where nothing else is in the way?
+
+The steering-reward issue's first question. In the point env (`styleshot.envs.point`) a style is a
+known function of the policy, so a fine-tune that does not move ẑ there cannot be blamed on the
+experts, the dataset or the task:
+
+1. Scripted rollouts of each style, split in half by episode: the reward discriminator
+   (`discriminator.name`, the GB by default) is fitted on one half, the grader (another family,
+   `evaluate.grader` or the fine-tune stage's choice) on the other.
+2. The base: the SAC loop on the task reward alone (`algo.*`, `conf/env_algo/point_sac.yaml`).
+3. The fine-tune: the same loop warm-started from the base, on env_reward + s_w · style_reward
+   toward `style` (`finetune.*`, `reward.*`, `schedule`), exactly as stage=finetune runs it.
+4. The control: the same fine-tune with the style reward off (α = 0), which shows what more
+   training on the task alone does to ẑ (`control/*`).
+5. All three graded by the grader with sampled actions and with the mode (`eval/*`,
+   `eval/control/*`, `eval/base/*`); `train/style_reward` per iteration, first fifth against last.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from omegaconf import OmegaConf
+
+from styleshot import tracking
+from styleshot.algos.checkpoint import load_checkpoint
+from styleshot.algos.common import seed_everything
+from styleshot.algos.registry import trainer
+from styleshot.data import WINDOW_STRIDE
+from styleshot.discriminator import make_discriminator
+from styleshot.discriminator.model import StyleDiscriminator, window_features
+from styleshot.envs import make_env
+from styleshot.envs.point import scripted_episodes
+from styleshot.features import Standardizer, sliding_windows
+from styleshot.grading import grade
+from styleshot.reward import StyleReward, StyleTraining
+from styleshot.schedules import make_schedule
+from styleshot.stages import pretrain
+from styleshot.stages.discriminator import GRADER_FAMILY, prediction_report
+from styleshot.stages.finetune import finetune_cfg
+from styleshot.targets import target_vector
+
+
+def scripted_windows(cfg, half: int):
+    """Window features [N, F] and labels [N] of one half (0 or 1) of each style's scripted episodes."""
+    feats, labels = [], []
+    for label, style in enumerate(cfg.env.styles):
+        episodes = scripted_episodes(style, cfg.env, cfg.env.scripted_episodes, seed=cfg.pipeline.seed + 100 * label)
+        for obs, act in episodes[half::2]:
+            window = cfg.discriminator.window
+            feats.append(window_features("point", sliding_windows(obs, window, WINDOW_STRIDE),
+                                         sliding_windows(act, window, WINDOW_STRIDE)))
+            labels += [label] * len(feats[-1])
+    return torch.cat(feats), np.asarray(labels)
+
+
+def fit_discriminator(cfg, name: str, half: int, seed: int) -> tuple[StyleDiscriminator, dict]:
+    """The `name` estimator fitted on one half of the scripted windows, and its report on the other half."""
+    X, y = scripted_windows(cfg, half)
+    X_other, y_other = scripted_windows(cfg, 1 - half)
+    standardizer = Standardizer().fit(X)
+    params = OmegaConf.to_container(cfg.discriminator.params) if name == cfg.discriminator.name else {}
+    estimator = make_discriminator(name, random_state=seed, **params).fit(standardizer.transform(X).numpy(), y)
+    held = standardizer.transform(X_other).numpy()
+    report = prediction_report(y_other, estimator.predict(held), estimator.predict_proba(held), list(cfg.env.styles))
+    return StyleDiscriminator(estimator, standardizer, "point", list(cfg.env.styles), cfg.discriminator.window, name), report
+
+
+def first_and_last_fifth(values: list[float]) -> tuple[float, float]:
+    """The mean of the first and of the last fifth of a per-iteration series."""
+    n = max(1, len(values) // 5)
+    return float(np.mean(values[:n])), float(np.mean(values[-n:]))
+
+
+def fine_tune(cfg, run, out_dir, base_checkpoint, reward_disc, target, alpha: float) -> dict:
+    """The SAC fine-tune of the base toward `target` with the style reward at `alpha`, as stage=finetune runs it."""
+    transform = StyleReward(reward_disc.embed, target, cfg.reward.window, alpha, cfg.reward.kind, scoring=cfg.reward.scoring)
+    style = StyleTraining(transform, make_schedule(cfg.schedule, cfg.finetune.schedule_scale))
+    ft = finetune_cfg(cfg)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    seed_everything(cfg.seed)
+    env = make_env(ft.env, seed=cfg.seed, style_reward=transform)
+    eval_env = make_env(cfg.env, seed=cfg.seed + 10_000)
+    try:
+        return trainer("sac")(ft, env, eval_env, run, out_dir, None, init_state=load_checkpoint(base_checkpoint, "sac"),
+                              style=style)
+    finally:
+        env.close()
+        eval_env.close()
+
+
+def run(cfg) -> dict:
+    """The `stage=learnability` job: discriminators on scripted styles, the base, the fine-tune and its
+    control (the same fine-tune with the style reward off: what more training on the task alone does),
+    all graded the same way."""
+    seed_everything(cfg.seed)
+    reward_disc, reward_report = fit_discriminator(cfg, cfg.discriminator.name, 0, cfg.pipeline.seed)
+    grader_name = cfg.evaluate.grader or GRADER_FAMILY[cfg.discriminator.name]
+    grader, grader_report = fit_discriminator(cfg, grader_name, 1, cfg.pipeline.seed + 1)
+    target, _ = target_vector(cfg, reward_disc)
+    graders = {"": grader, "reward_disc": reward_disc}
+    out_dir = pretrain.output_dir()
+    (out_dir / "base").mkdir(parents=True, exist_ok=True)
+    with tracking.start_run(cfg, "learnability") as run:
+        run.log_metrics({"reward_disc/heldout_macro_f1": reward_report["macro avg"]["f1-score"],
+                         "grader/heldout_macro_f1": grader_report["macro avg"]["f1-score"]}
+                        | {f"target/{s}": float(v) for s, v in zip(cfg.env.styles, target)}, step=0)
+        base = pretrain.train(cfg, _Prefixed(run, "base/"), out_dir / "base")
+        result = fine_tune(cfg, run, out_dir / "finetune", base["checkpoint"], reward_disc, target, cfg.reward.alpha)
+        control = fine_tune(cfg, _Prefixed(run, "control/"), out_dir / "control", base["checkpoint"], reward_disc,
+                            target, 0.0)
+        seed = cfg.seed + 10_000
+        final = (grade(result["actor"], cfg, graders, target, seed, "eval")
+                 | grade(control["actor"], cfg, graders, target, seed, "eval/control")
+                 | grade(base["actor"], cfg, graders, target, seed, "eval/base"))
+        first, last = first_and_last_fifth([v for _, v in run.metric_history("train/style_reward")])
+        final |= {"train/style_reward_first_fifth": first, "train/style_reward_last_fifth": last,
+                  "eval/style_cos_gain": final["eval/style_cos"] - final["eval/control/style_cos"]}
+        run.log_metrics(final, step=result["frames"])
+    styles = list(cfg.env.styles)
+    print(f"learnability: reward disc {cfg.discriminator.name} (held-out macro-F1 {reward_report['macro avg']['f1-score']:.3f}), "
+          f"grader {grader_name} ({grader_report['macro avg']['f1-score']:.3f}); target {np.round(target, 3).tolist()}, "
+          f"alpha {cfg.reward.alpha}")
+    for label, prefix in (("base", "eval/base"), ("control", "eval/control"), ("fine-tune", "eval")):
+        print(f"  {label:10} return {final[f'{prefix}/return']:7.1f}  ẑ "
+              + " ".join(f"{s} {final[f'{prefix}/style_vector_{s}']:.3f}" for s in styles)
+              + f"  cos {final[f'{prefix}/style_cos']:.3f}   (sampled actions; grader {grader_name})")
+    print(f"  train/style_reward per step: first fifth {first:.4f}, last fifth {last:.4f}; "
+          f"cos gain over the control {final['eval/style_cos_gain']:+.3f}")
+    return {"final": final, "base": base, "finetune": result, "control": control, "target": target,
+            "reward_report": reward_report, "grader_report": grader_report}
+
+
+class _Prefixed:
+    """A tracker that logs the base's training under `base/` in the job's own run (one run per job)."""
+
+    def __init__(self, run, prefix: str):
+        self.run, self.prefix = run, prefix
+        self.run_id = run.run_id
+
+    def log_metrics(self, metrics: dict, step: int) -> None:
+        self.run.log_metrics({self.prefix + k: v for k, v in metrics.items()}, step=step)
+
+    def log_artifact(self, path, artifact_path: str | None = None) -> None:
+        self.run.log_artifact(path, "base" if artifact_path is None else f"base/{artifact_path}")

@@ -21,6 +21,7 @@ pipeline:
 # (kind=distance, Alg. 3), on the last `window` steps; the discriminator is fitted on windows of the same length.
 reward:
   alpha: 0.4
+  env_weight: 1.0        # weight of the env reward in Eq. 3 (the paper's 1); 0: the style reward alone, a diagnostic
   window: 40
   kind: cos2
   scoring: batch         # batch: one discriminator call per collected batch (same windows as step); step: every env step
@@ -32,6 +33,7 @@ finetune:
   schedule_scale: ${profile.finetune.schedule_scale}   # smoke shrinks schedule.c_min/c_max to its budget
   learning_starts: ${profile.finetune.learning_starts}  # SAC: frames the base policy collects before the first update
   critic_warmup_frames: 0  # SAC: then this many frames' updates train the critics only (the new reward's Q first)
+  target_entropy: null   # SAC: null keeps algo.loss.target_entropy; lower lets sampled actions be calmer
   lr: null               # null keeps algo.optim's learning rates; a number sets them all (Table 4 sweeps it)
 evaluate:
   policy: null           # stage=evaluate: the policy.pt / checkpoint.pt to grade

@@ -148,6 +148,8 @@ class ProfileConfig:
     expert_frames_per_batch: Optional[int] = None
     expert_learning_starts: int = 0  # frames an expert collects with the base's policy before its first update
     expert_critic_warmup_frames: int = 0  # then this many frames of critic-only updates (the shaped reward's Q first)
+    # An expert's SAC target entropy; None keeps algo.loss's. Lower lets its sampled actions be calmer.
+    expert_target_entropy: Optional[float] = None
     trajectories_per_style: int = 50  # stage=collect: expert rollouts per style in the dataset
     # stage=finetune: {sac: {total_frames, frames_per_batch}, ppo: {...}, schedule_scale}
     finetune: Dict[str, Any] = field(default_factory=dict)
@@ -171,6 +173,7 @@ class TrackingConfig:
 @dataclass
 class RewardConfig:
     alpha: float = 0.4
+    env_weight: float = 1.0  # the env reward's weight in Eq. 3; 0: the style reward alone (a diagnostic)
     window: int = 40
     kind: RewardKind = RewardKind.cos2
     scoring: Scoring = Scoring.batch
@@ -185,6 +188,7 @@ class FinetuneConfig:
     lr: Optional[float] = None
     learning_starts: int = 0  # SAC: frames collected with the base policy before the first update
     critic_warmup_frames: int = 0  # SAC: then this many frames' updates train the critics only
+    target_entropy: Optional[float] = None  # SAC: the fine-tune's target entropy; None keeps algo.loss's
 
 
 @dataclass

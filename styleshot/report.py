@@ -194,6 +194,22 @@ def finetune_table(frame: pd.DataFrame) -> str:
             + markdown(header, rows) + "\n")
 
 
+def style_reward_table(frame: pd.DataFrame) -> str:
+    """The steering-reward diagnostic per group of fine-tunes: return and cos beside the Original-RL
+    control's, top-1/top-2 accuracy, and `train/style_reward` per step in the first and the last
+    fifth of the iterations (mean ± std over seeds): does the reward SAC trains on climb?"""
+    by, done = varying(frame), finished_finetunes(frame)
+    metrics = ["eval/return", "eval/base/return", "eval/style_cos", "eval/base/style_cos", "eval/top1_accuracy",
+               "eval/top2_accuracy", "train/style_reward_first_fifth", "train/style_reward_last_fifth"]
+    rows = []
+    for _, row in aggregate(done, by, metrics).iterrows():
+        acc = cell(row, "eval/top1_accuracy") if row["eval/top1_accuracy n"] else cell(row, "eval/top2_accuracy")
+        rows.append([*(row[k] for k in by), row["n"], *(cell(row, m) for m in metrics[:4]), acc,
+                     f"{cell(row, metrics[6])} → {cell(row, metrics[7])}"])
+    header = [*by, "n", "return", "base return", "cos", "base cos", "top-1/top-2 acc", "style_r per step, first → last fifth"]
+    return "### Does the style reward climb? (the steering-reward diagnostic)\n\n" + markdown(header, rows) + "\n"
+
+
 def team_tables(frame: pd.DataFrame) -> str:
     """Overcooked fine-tunes as the paper's Table 3 (per constant style weight: delivery reward, its
     std, mean ẑ, top-1 accuracy) and Table 4 (per learning rate: success rate, reward, convergence
@@ -317,6 +333,8 @@ def main(argv: list[str] | None = None) -> int:
     figure = None
     if stages == {"finetune"}:
         text += "\n" + finetune_table(frame)
+        if frame.reindex(columns=["metrics.train/style_reward_last_fifth"]).notna().any().any():
+            text += "\n" + style_reward_table(frame)
         if frame["params.env.name"].eq("overcooked").any():
             text += "\n" + team_tables(frame)
         figure = log_report_figure(client, parents[0], frame, args.out)

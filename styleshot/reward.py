@@ -14,7 +14,7 @@ windows and ẑ; the batch path costs one discriminator call per batch instead o
 policy never sees ẑ in either mode, so scoring after collection changes nothing it does.
 
 The transform never mixes the two rewards: each training loop forms Eq. 3,
-`reward = env_reward + s_w · style_reward` (`mix_rewards`), in one line of its own: SAC on every
+`reward = env_reward + s_w · style_reward` (`mix_rewards`; `reward.env_weight` scales the first term), in one line of its own: SAC on every
 sampled minibatch (the buffer keeps both rewards unweighted, so each sample gets the current s_w),
 PPO on each collected batch before GAE.
 """
@@ -47,9 +47,9 @@ def style_reward(z_hat: Tensor, target: Tensor, kind: str = "cos2", alpha: float
     return 1.0 - (z_hat - target / target.sum()).norm(dim=-1) / math.sqrt(target.shape[-1])
 
 
-def mix_rewards(env_reward: Tensor, style: Tensor, weight: float) -> Tensor:
-    """Eq. 3: R_total = R_env + s_w · R_style."""
-    return env_reward + weight * style
+def mix_rewards(env_reward: Tensor, style: Tensor, weight: float, env_weight: float = 1.0) -> Tensor:
+    """Eq. 3: R_total = R_env + s_w · R_style (`env_weight` · R_env: 0 trains on the style alone)."""
+    return env_weight * env_reward + weight * style
 
 
 class StyleReward(Transform):
@@ -192,14 +192,15 @@ class StyleReward(Transform):
         return observation_spec
 
 
-def batch_style_metrics(batch: TensorDictBase, weight: float, target: Tensor, prefix: str = "train") -> dict:
+def batch_style_metrics(batch: TensorDictBase, weight: float, target: Tensor, prefix: str = "train",
+                        env_weight: float = 1.0) -> dict:
     """Per-step means of one collected batch: env, style and total reward; cos(ẑ, z) over full windows."""
     nxt = batch["next"]
     env_r, style_r, z = nxt["env_reward"].flatten(), nxt["style_reward"].flatten(), nxt["style_vector"]
     z = z.reshape(-1, z.shape[-1])
     full = z.sum(-1) > 0
     out = {f"{prefix}/env_reward": env_r.mean().item(), f"{prefix}/style_reward": style_r.mean().item(),
-           f"{prefix}/style_weight": weight, f"{prefix}/total_reward": mix_rewards(env_r, style_r, weight).mean().item(),
+           f"{prefix}/style_weight": weight, f"{prefix}/total_reward": mix_rewards(env_r, style_r, weight, env_weight).mean().item(),
            f"{prefix}/style_window_fraction": full.float().mean().item()}
     if full.any():
         cos = torch.nn.functional.cosine_similarity(z[full], target.expand_as(z[full]), dim=-1)
@@ -209,10 +210,11 @@ def batch_style_metrics(batch: TensorDictBase, weight: float, target: Tensor, pr
 
 class StyleTraining:
     """What a trainer needs to fine-tune on the style reward: the env transform and the schedule.
-    Batch c (1-based) is scored, then mixed by the loop with s_w(c)."""
+    Batch c (1-based) is scored, then mixed by the loop with s_w(c) (`mix`; `env_weight`, from
+    reward.env_weight, scales the env reward: 0 fine-tunes on the style reward alone)."""
 
-    def __init__(self, transform: StyleReward, schedule):
-        self.transform, self.schedule = transform, schedule
+    def __init__(self, transform: StyleReward, schedule, env_weight: float = 1.0):
+        self.transform, self.schedule, self.env_weight = transform, schedule, float(env_weight)
         self.obs_key = OBSERVATION_STYLE if transform.observe else "observation"  # what actor and critic read
         key = transform.reward_key
         self.reward_key = ("next", *(key if isinstance(key, tuple) else (key,)))  # where PPO writes the mix
@@ -223,4 +225,8 @@ class StyleTraining:
         if self.transform.scoring == Scoring.batch:
             self.transform.score_batch(batch)
         weight = self.schedule(iteration)
-        return weight, batch_style_metrics(batch, weight, self.transform.target)
+        return weight, batch_style_metrics(batch, weight, self.transform.target, env_weight=self.env_weight)
+
+    def mix(self, env_reward: Tensor, style_reward: Tensor, weight: float) -> Tensor:
+        """Eq. 3 with this fine-tune's env weight."""
+        return mix_rewards(env_reward, style_reward, weight, self.env_weight)

@@ -84,6 +84,8 @@ def check_style_reward(cfg) -> None:
 
     if cfg.reward.window < 2:
         raise StyleshotError(f"reward.window must be at least 2 steps, got {cfg.reward.window}.")
+    if cfg.reward.env_weight < 0:
+        raise StyleshotError(f"reward.env_weight must be 0 or more (0: the style reward alone), got {cfg.reward.env_weight}.")
     if cfg.discriminator.window != cfg.reward.window:
         raise StyleshotError(f"discriminator.window ({cfg.discriminator.window}) must equal reward.window "
                              f"({cfg.reward.window}): the discriminator scores windows of the reward's length.")

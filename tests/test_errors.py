@@ -25,6 +25,7 @@ ONE_SENTENCE = [
     (["profile.expert_lr=-1e-4"], "profile.expert_lr must be a number above 0, got -0.0001."),
     (["profile.expert_frames_per_batch=0"], "profile.expert_frames_per_batch must be a whole number of frames above 0, got 0."),
     (["profile.expert_critic_warmup_frames=-5"], "profile.expert_critic_warmup_frames must be a whole number of frames, 0 or more, got -5."),
+    (["reward.env_weight=-1"], "reward.env_weight must be 0 or more (0: the style reward alone), got -1.0."),
     (["algo.learning_starts=-1"], "algo.learning_starts must be a whole number of frames, 0 or more, got -1."),
 ]
 

@@ -188,6 +188,13 @@ def test_a_fine_tune_sweep_reports_the_gain_over_original_rl_beside_the_paper(ch
                                          order_by=["attributes.start_time DESC"], max_results=1)[0]
     figure = client_for(tmp).list_artifacts(parent.info.run_id, "report")
     assert [f.path for f in figure] == ["report/returns.png"] and figure[0].file_size > 5_000  # Figs. 4/5
+    # The steering-reward diagnostic: each run's train/style_reward, first fifth → last fifth, averaged.
+    children = client_for(tmp).search_runs([parent.info.experiment_id],
+                                           filter_string=f"tags.`mlflow.parentRunId` = '{parent.info.run_id}'")
+    first, last = ([r.data.metrics[f"train/style_reward_{k}_fifth"] for r in children] for k in ("first", "last"))
+    (row,) = [l for l in out.stdout.split("### Does the style reward climb?")[1].splitlines() if l.startswith("| 2 |")]
+    climb = row.strip().strip("|").split("|")[-1].strip()
+    assert climb.startswith(f"{sum(first) / 2:.4g} ± ") and f"→ {sum(last) / 2:.4g} ± " in climb
 
 
 def test_stage_evaluate_grades_a_checkpoint_like_the_fine_tune_does(mix_0011):

@@ -87,6 +87,10 @@ def test_the_transform_leaves_the_env_reward_and_eq3_mixes_the_two():
     assert torch.equal(out["style_reward"], torch.ones(2, 1))  # scored, not mixed: the loops mix (Eq. 3)
     mixed = mix_rewards(torch.tensor([1.0, 2.0]), torch.tensor([2.0, 0.0]), 0.75)
     assert mixed.tolist() == [2.5, 2.0]
+    # reward.env_weight scales the env term; 0 leaves the style reward alone (the diagnostic's form).
+    assert mix_rewards(torch.tensor([1.0, 2.0]), torch.tensor([2.0, 0.0]), 0.75, env_weight=0.0).tolist() == [1.5, 0.0]
+    training = StyleTraining(StyleReward(lambda o, a: o[:, 0, :2], [1.0, 0.0], window=2), lambda c: 0.5, env_weight=2.0)
+    assert training.mix(torch.tensor([1.0]), torch.tensor([4.0]), 0.5).tolist() == [4.0]
 
 
 def test_schedules_follow_eq2_and_reject_bad_bounds():

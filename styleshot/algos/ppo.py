@@ -18,7 +18,6 @@ from styleshot.algos.checkpoint import atomic_torch_save, policy_state, saved_po
 from styleshot.algos.common import (episode_metrics, evaluate_policy, finish_training, load_init_state,
                                     make_tanh_gaussian_actor, progress_bar)
 from styleshot.envs import max_episode_steps
-from styleshot.reward import mix_rewards
 
 
 def make_ppo_actor(obs_dim: int, action_spec, hidden_sizes, obs_key: str = "observation") -> ProbabilisticActor:
@@ -185,7 +184,7 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
                 weight, style_metrics = style.start_iteration(batches, batch)
                 metrics.update(style_metrics)
                 reward = batch[style.reward_key]
-                mixed = mix_rewards(batch["next", "env_reward"], batch["next", "style_reward"], weight)
+                mixed = style.mix(batch["next", "env_reward"], batch["next", "style_reward"], weight)
                 if style.agent is None:
                     reward = mixed
                 else:

@@ -21,7 +21,6 @@ from styleshot.algos.checkpoint import actor_obs_key, atomic_torch_save, policy_
 from styleshot.algos.common import (episode_metrics, evaluate_policy, finish_training, load_init_state,
                                     make_tanh_gaussian_actor, progress_bar)
 from styleshot.envs import max_episode_steps
-from styleshot.reward import mix_rewards
 
 # Keys the SAC loss reads; everything else a batch carries stays out of the replay buffer.
 BUFFER_KEYS = ["observation", "action", ("next", "observation"), ("next", "reward"),
@@ -215,7 +214,7 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
                     sample = buffer.sample()
                     if style is not None:  # Eq. 3: R = R_env + s_w · R_style
                         nxt = sample["next"]
-                        nxt["reward"] = mix_rewards(nxt["env_reward"], nxt["style_reward"], weight)
+                        nxt["reward"] = style.mix(nxt["env_reward"], nxt["style_reward"], weight)
                     losses.append(sac_update(loss, optim, target_updater, sample, algo.max_grad_norm, critic_only=critic_only))
                 if losses:
                     mean = torch.stack(losses).mean()

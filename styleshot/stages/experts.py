@@ -44,7 +44,7 @@ def with_sac(cfg):
 
 def expert_cfg(cfg, style: str):
     """The prerequisite config of one expert: SAC, `pipeline.seed`, the expert budget, batch,
-    learning rate, learning start and critic warm-up (`profile.expert_*`), no random warm-up."""
+    learning rate, learning start, critic warm-up and target entropy (`profile.expert_*`), no random warm-up."""
     cfg = with_sac(cfg)
     ecfg = pretrain.prerequisite_cfg(cfg)
     with open_dict(ecfg):
@@ -54,6 +54,8 @@ def expert_cfg(cfg, style: str):
         ecfg.algo.frames_per_batch = min(batch, cfg.profile.expert_frames)
         ecfg.algo.learning_starts = cfg.profile.expert_learning_starts
         ecfg.algo.critic_warmup_frames = cfg.profile.expert_critic_warmup_frames
+        if cfg.profile.expert_target_entropy is not None:
+            ecfg.algo.loss.target_entropy = cfg.profile.expert_target_entropy
         if cfg.profile.expert_lr is not None:
             set_learning_rates(ecfg.algo.optim, cfg.profile.expert_lr)
     return ecfg

@@ -47,6 +47,8 @@ def finetune_cfg(cfg):
             ft.algo.init_random_frames = 0
             ft.algo.learning_starts = cfg.finetune.learning_starts
             ft.algo.critic_warmup_frames = cfg.finetune.critic_warmup_frames
+            if cfg.finetune.target_entropy is not None:
+                ft.algo.loss.target_entropy = cfg.finetune.target_entropy
         if cfg.finetune.lr is not None:
             set_learning_rates(ft.algo.optim, cfg.finetune.lr)
     return ft
@@ -59,6 +61,12 @@ def reward_inputs(env_cfg) -> dict:
         return {}
     return {"agent": 0, "obs_after_step": True, "in_keys": (("player", "info", "record"), ("player", "action")),
             "reward_key": ("player", "reward")}
+
+
+def first_and_last_fifth(values: list[float]) -> tuple[float, float]:
+    """The mean of the first and of the last fifth of a per-iteration series (does the style reward climb?)."""
+    n = max(1, len(values) // 5)
+    return float(np.mean(values[:n])), float(np.mean(values[-n:]))
 
 
 def convergence_round(values: list[float], window: int = 10, within: float = 0.05) -> int | None:
@@ -116,7 +124,7 @@ def run(cfg) -> dict:
         env = make_env(ft.env, seed=cfg.seed, style_reward=transform)
         eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1, style_reward=observer() if observer else None)
         action_spec = eval_env.action_spec_unbatched
-        style = StyleTraining(transform, schedule)
+        style = StyleTraining(transform, schedule, cfg.reward.env_weight)
         try:
             result = trainer(cfg.algo.name)(ft, env, eval_env, run, pretrain.output_dir(), resume_state,
                                             init_state=None if resume_state else base_state, style=style)
@@ -131,6 +139,9 @@ def run(cfg) -> dict:
         converged = convergence_round([v for _, v in run.metric_history("train/total_reward")])
         if converged is not None:
             final["train/convergence_round"] = float(converged)
+        if style_rewards := [v for _, v in run.metric_history("train/style_reward")]:
+            first, last = first_and_last_fifth(style_rewards)
+            final |= {"train/style_reward_first_fifth": first, "train/style_reward_last_fifth": last}
         run.log_metrics(final, step=result["frames"])
         run.log_artifact(result["checkpoint"])
         run.log_artifact(result["policy"])

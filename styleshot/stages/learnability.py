@@ -10,7 +10,7 @@ experts, the dataset or the task:
 2. The base: the SAC loop on the task reward alone (`algo.*`, `conf/env_algo/point_sac.yaml`).
 3. The fine-tune: the same loop warm-started from the base, on env_reward + s_w · style_reward
    toward `style` (`finetune.*`, `reward.*`, `schedule`), exactly as stage=finetune runs it.
-4. The control: the same fine-tune with the style reward off (α = 0), which shows what more
+4. The control: the same fine-tune with the style reward's weight at 0 (and the env's at 1), which shows what more
    training on the task alone does to ẑ (`control/*`).
 5. All three graded by the grader with sampled actions and with the mode (`eval/*`,
    `eval/control/*`, `eval/base/*`); `train/style_reward` per iteration, first fifth against last.
@@ -34,10 +34,10 @@ from styleshot.envs.point import scripted_episodes
 from styleshot.features import Standardizer, sliding_windows
 from styleshot.grading import grade
 from styleshot.reward import StyleReward, StyleTraining
-from styleshot.schedules import make_schedule
+from styleshot.schedules import ConstantSchedule, make_schedule
 from styleshot.stages import pretrain
 from styleshot.stages.discriminator import GRADER_FAMILY, prediction_report
-from styleshot.stages.finetune import finetune_cfg
+from styleshot.stages.finetune import finetune_cfg, first_and_last_fifth
 from styleshot.targets import target_vector
 
 
@@ -66,16 +66,13 @@ def fit_discriminator(cfg, name: str, half: int, seed: int) -> tuple[StyleDiscri
     return StyleDiscriminator(estimator, standardizer, "point", list(cfg.env.styles), cfg.discriminator.window, name), report
 
 
-def first_and_last_fifth(values: list[float]) -> tuple[float, float]:
-    """The mean of the first and of the last fifth of a per-iteration series."""
-    n = max(1, len(values) // 5)
-    return float(np.mean(values[:n])), float(np.mean(values[-n:]))
-
-
-def fine_tune(cfg, run, out_dir, base_checkpoint, reward_disc, target, alpha: float) -> dict:
-    """The SAC fine-tune of the base toward `target` with the style reward at `alpha`, as stage=finetune runs it."""
-    transform = StyleReward(reward_disc.embed, target, cfg.reward.window, alpha, cfg.reward.kind, scoring=cfg.reward.scoring)
-    style = StyleTraining(transform, make_schedule(cfg.schedule, cfg.finetune.schedule_scale))
+def fine_tune(cfg, run, out_dir, base_checkpoint, reward_disc, target, control: bool = False) -> dict:
+    """The SAC fine-tune of the base toward `target`, as stage=finetune runs it; `control`: the same
+    loop and budget with the style reward's weight at 0 and the env reward's at 1 (the task alone)."""
+    transform = StyleReward(reward_disc.embed, target, cfg.reward.window, cfg.reward.alpha, cfg.reward.kind,
+                            scoring=cfg.reward.scoring)
+    schedule = ConstantSchedule(0.0) if control else make_schedule(cfg.schedule, cfg.finetune.schedule_scale)
+    style = StyleTraining(transform, schedule, 1.0 if control else cfg.reward.env_weight)
     ft = finetune_cfg(cfg)
     out_dir.mkdir(parents=True, exist_ok=True)
     seed_everything(cfg.seed)
@@ -106,9 +103,9 @@ def run(cfg) -> dict:
                          "grader/heldout_macro_f1": grader_report["macro avg"]["f1-score"]}
                         | {f"target/{s}": float(v) for s, v in zip(cfg.env.styles, target)}, step=0)
         base = pretrain.train(cfg, _Prefixed(run, "base/"), out_dir / "base")
-        result = fine_tune(cfg, run, out_dir / "finetune", base["checkpoint"], reward_disc, target, cfg.reward.alpha)
+        result = fine_tune(cfg, run, out_dir / "finetune", base["checkpoint"], reward_disc, target)
         control = fine_tune(cfg, _Prefixed(run, "control/"), out_dir / "control", base["checkpoint"], reward_disc,
-                            target, 0.0)
+                            target, control=True)
         seed = cfg.seed + 10_000
         final = (grade(result["actor"], cfg, graders, target, seed, "eval")
                  | grade(control["actor"], cfg, graders, target, seed, "eval/control")
@@ -118,13 +115,15 @@ def run(cfg) -> dict:
                   "eval/style_cos_gain": final["eval/style_cos"] - final["eval/control/style_cos"]}
         run.log_metrics(final, step=result["frames"])
     styles = list(cfg.env.styles)
-    print(f"learnability: reward disc {cfg.discriminator.name} (held-out macro-F1 {reward_report['macro avg']['f1-score']:.3f}), "
+    print(f"learnability (grader {grader_name}; sampled actions, then the mode): reward disc {cfg.discriminator.name} (held-out macro-F1 {reward_report['macro avg']['f1-score']:.3f}), "
           f"grader {grader_name} ({grader_report['macro avg']['f1-score']:.3f}); target {np.round(target, 3).tolist()}, "
-          f"alpha {cfg.reward.alpha}")
-    for label, prefix in (("base", "eval/base"), ("control", "eval/control"), ("fine-tune", "eval")):
-        print(f"  {label:10} return {final[f'{prefix}/return']:7.1f}  ẑ "
+          f"alpha {cfg.reward.alpha}, kind {cfg.reward.kind}, env weight {cfg.reward.env_weight}")
+    for label, prefix in (("base", "eval/base"), ("control", "eval/control"), ("fine-tune", "eval"),
+                          ("base (mode)", "eval/base/deterministic"), ("control (mode)", "eval/control/deterministic"),
+                          ("fine-tune (mode)", "eval/deterministic")):
+        print(f"  {label:16} return {final[f'{prefix}/return']:7.1f}  ẑ "
               + " ".join(f"{s} {final[f'{prefix}/style_vector_{s}']:.3f}" for s in styles)
-              + f"  cos {final[f'{prefix}/style_cos']:.3f}   (sampled actions; grader {grader_name})")
+              + f"  cos {final[f'{prefix}/style_cos']:.3f}")
     print(f"  train/style_reward per step: first fifth {first:.4f}, last fifth {last:.4f}; "
           f"cos gain over the control {final['eval/style_cos_gain']:+.3f}")
     return {"final": final, "base": base, "finetune": result, "control": control, "target": target,

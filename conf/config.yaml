@@ -32,7 +32,7 @@ finetune:
   frames_per_batch: ${profile.finetune.${algo.name}.frames_per_batch}
   schedule_scale: ${profile.finetune.schedule_scale}   # smoke shrinks schedule.c_min/c_max to its budget
   learning_starts: ${profile.finetune.learning_starts}  # SAC: frames the base policy collects before the first update
-  critic_warmup_frames: 0  # SAC: then this many frames' updates train the critics only (the new reward's Q first)
+  critic_warmup_frames: ${profile.finetune.critic_warmup_frames}  # SAC: then the critics alone learn the new reward's Q
   target_entropy: null   # SAC: null keeps algo.loss.target_entropy; lower lets sampled actions be calmer
   lr: null               # null keeps algo.optim's learning rates; a number sets them all (Table 4 sweeps it)
 evaluate:

@@ -13,7 +13,8 @@ terminate_when_unhealthy: ${profile.terminate_when_unhealthy}
 gym_kwargs: {}
 # Reward shaping that trains one expert per style (paper App. B / C.2); see styleshot/envs/hopper.py.
 shaping:
-  smooth: {weight: 1.0}          # - w ||a_t - a_{t-1}||^2
+# Chosen on the quick base (experiments/RESULTS.md, "Experts", V2): stronger weights collapse the task.
+  smooth: {weight: 3.0}          # - w ||a_t - a_{t-1}||^2 (at 1, the energy expert's action change was lower)
   energy: {weight: 1.0}          # - w ||a_t||^2 (Hopper's own ctrl cost is 1e-3)
-  posture: {angle_weight: 2.0, angle_scale: 0.2, height_weight: 1.0, target_height: 1.25}
-  speed: {weight: 2.0}           # + w x_velocity, tripling Hopper's forward reward
+  posture: {angle_weight: 1.0, angle_scale: 0.2, height_weight: 1.0, target_height: 1.45}   # a torso above the others'
+  speed: {weight: 1.0}           # + w x_velocity, doubling Hopper's forward reward

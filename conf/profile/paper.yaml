@@ -10,6 +10,9 @@ budget:
   overcooked_ppo: {total_frames: 5000000, frames_per_batch: 12000}
 expert_frames: 200000       # per Hopper style, warm-started from the base policy
 expert_jobs: 2           # missing experts built 2 at a time, one process and one thread each
+expert_lr: 1.0e-4        # as quick (not measured at this budget)
+expert_learning_starts: 5000       # as the fine-tune's (not measured at this budget)
+expert_critic_warmup_frames: 10000
 trajectories_per_style: 200   # stage=collect: expert rollouts per style in the dataset
 finetune:                # stage=finetune (an iteration is one collector batch)
   sac: {total_frames: 220000, frames_per_batch: 500}
@@ -17,6 +20,7 @@ finetune:                # stage=finetune (an iteration is one collector batch)
   overcooked_ppo: {total_frames: 1000000, frames_per_batch: 2000}   # 500 iterations
   schedule_scale: 1.0    # 440 SAC / 500 PPO iterations
   learning_starts: 5000  # SAC: the first 10 batches only collect (SB3 zoo's learning_starts scale)
+  critic_warmup_frames: 10000  # SAC: critic-only updates first (not measured at this budget)
 eval_episodes: 10
 eval_every_frames: 50000
 checkpoint_every_batches: 20

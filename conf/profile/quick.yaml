@@ -11,6 +11,9 @@ budget:
   overcooked_ppo: {total_frames: 600000, frames_per_batch: 4000}
 expert_frames: 10000       # per Hopper style, warm-started from the base policy
 expert_jobs: 2           # missing experts built 2 at a time, one process and one thread each
+expert_lr: 1.0e-4        # every rate of an expert's SAC (at the algo's rates the task collapsed)
+expert_learning_starts: 1000       # the base's own frames before an expert's first update
+expert_critic_warmup_frames: 2000  # then its critics learn the shaped reward before its actor moves
 trajectories_per_style: 50   # stage=collect: expert rollouts per style in the dataset
 finetune:                # stage=finetune (an iteration is one collector batch)
   sac: {total_frames: 22000, frames_per_batch: 50}
@@ -18,6 +21,7 @@ finetune:                # stage=finetune (an iteration is one collector batch)
   overcooked_ppo: {total_frames: 180000, frames_per_batch: 400}   # 450 iterations
   schedule_scale: 1.0    # 440 SAC / 450 PPO iterations: the weight reaches w_max at 400
   learning_starts: 1000  # SAC: no update on a near-empty buffer (its first 20 batches only collect)
+  critic_warmup_frames: 2000   # SAC: then the critics learn the style reward before the actor moves
 eval_episodes: 10
 eval_every_frames: 5000
 checkpoint_every_batches: 100   # every 10k frames of a SAC base (the buffer travels with it)

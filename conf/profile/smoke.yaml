@@ -17,6 +17,7 @@ finetune:                # stage=finetune (an iteration is one collector batch)
   overcooked_ppo: {total_frames: 4000, frames_per_batch: 200}   # 20 iterations
   schedule_scale: 0.04   # c_min 40 -> 2, c_max 400 -> 16 of the 20 iterations
   learning_starts: 100   # SAC: the first 5 batches only collect
+  critic_warmup_frames: 0      # SAC: the smoke learning test was measured without a critic warm-up
 eval_episodes: 2
 eval_every_frames: 0
 checkpoint_every_batches: 2

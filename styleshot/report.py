@@ -17,7 +17,7 @@ import pandas as pd
 from styleshot import StyleshotError
 from styleshot.stats import t_half_width
 
-SEED_PARAMS = ("seed", "pipeline.seed")
+SEED_PARAMS = ("seed", "pipeline.seed", "discriminator.fit_seed")  # the fit seed is the job seed: not a group
 DEFAULT_METRICS = ("eval/return", "eval/return_std", "train/episode_return", "eval/style_cos", "eval/style_mse",
                    "test/accuracy", "test/macro_f1", "test/weighted_f1", "test/log_loss", "val/macro_f1", "fit_seconds")
 COLUMNS = [*(f"params.{k}" for k in ("seed", "style.name", "env.name", "env.styles", "schedule.w", "finetune.lr")),

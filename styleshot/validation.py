@@ -52,6 +52,8 @@ def validate(cfg) -> None:
     for name, frames in waits.items():
         if frames < 0:
             raise StyleshotError(f"{name} must be a whole number of frames, 0 or more, got {frames}.")
+    if cfg.reward.env_weight < 0:
+        raise StyleshotError(f"reward.env_weight must be 0 or more (0: the style reward alone), got {cfg.reward.env_weight}.")
     if cfg.resume and not os.path.isfile(cfg.resume):
         raise StyleshotError(f"Checkpoint '{cfg.resume}' does not exist: expected a checkpoint.pt written by styleshot.")
     if cfg.stage in (Stage.finetune, Stage.evaluate, Stage.learnability):
@@ -84,8 +86,6 @@ def check_style_reward(cfg) -> None:
 
     if cfg.reward.window < 2:
         raise StyleshotError(f"reward.window must be at least 2 steps, got {cfg.reward.window}.")
-    if cfg.reward.env_weight < 0:
-        raise StyleshotError(f"reward.env_weight must be 0 or more (0: the style reward alone), got {cfg.reward.env_weight}.")
     if cfg.discriminator.window != cfg.reward.window:
         raise StyleshotError(f"discriminator.window ({cfg.discriminator.window}) must equal reward.window "
                              f"({cfg.reward.window}): the discriminator scores windows of the reward's length.")

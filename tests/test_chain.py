@@ -136,20 +136,25 @@ def test_another_discriminator_reuses_the_dataset_and_a_foreign_file_is_refused(
 
 
 def test_a_discriminator_sweep_reports_table1_beside_the_paper(chain):
+    import statistics
+
     tmp, _, _ = chain
-    sweep = run_cli(["stage=discriminator", *SMOKE, "-m", "discriminator=granular_ball,random_forest", "seed=56"], cwd=tmp)
+    sweep = run_cli(["stage=discriminator", *SMOKE, "-m", "discriminator=granular_ball,random_forest", "seed=56,73"], cwd=tmp)
     assert sweep.returncode == 0, sweep.stderr[-2000:]
     out = run_cli([], cwd=tmp, module="styleshot.report")
     assert out.returncode == 0, out.stderr
     text = out.stdout
-    assert "### Table 1, discriminator.name=granular_ball" in text and "### Table 1, discriminator.name=random_forest" in text
+    # One section per estimator over both seeds (the fit seed is the job seed, not a group).
+    assert "### Table 1, discriminator.name=granular_ball (test windows, seeds 56,73, 2 runs" in text
+    assert "### Table 1, discriminator.name=random_forest (test windows, seeds 56,73, 2 runs" in text
     client = client_for(tmp)
-    (gb,) = [r for r in runs_by_stage(client)["discriminator"] if r.data.params.get("discriminator.name") == "granular_ball"
-             and r.data.params.get("seed") == "56"]
+    gbs = [r for r in runs_by_stage(client)["discriminator"] if r.data.params.get("discriminator.name") == "granular_ball"
+           and r.data.params.get("seed") in ("56", "73")]
+    precision = [r.data.metrics["test/precision_smooth"] for r in gbs]
     row = next(l for l in text.split("### Table 1, discriminator.name=granular_ball")[1].splitlines()
                if l.startswith("| 0 (smooth)"))
     cells = [c.strip() for c in row.strip("|").split("|")]
-    assert cells[1] == f"{gb.data.metrics['test/precision_smooth']:.4g} ± 0"
-    assert cells[4] == str(int(gb.data.metrics["test/support_smooth"]))
+    assert len(gbs) == 2 and cells[1] == f"{statistics.mean(precision):.4g} ± {statistics.stdev(precision):.2g}"
+    assert cells[4] == str(int(gbs[0].data.metrics["test/support_smooth"]))
     assert cells[5:] == ["0.98", "0.97", "0.98", "10000"]  # the paper's row for label 0
     assert len(runs_by_stage(client)["experts"]) == 4  # the sweep reused the chain

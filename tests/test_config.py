@@ -24,7 +24,8 @@ def test_every_option_composes_and_resolves(group, option):
         assert node[group]["_target_"] == f"styleshot.schedules.{option.capitalize()}Schedule"
     else:
         assert node[group]["name"] == option
-    assert cfg.algo.total_frames == cfg.profile.budget[cfg.algo.name]["total_frames"]
+    budget = f"{cfg.env.name}_{cfg.algo.name}"  # an env's own budget (env_algo/point_sac.yaml), else the algo's
+    assert cfg.algo.total_frames == cfg.profile.budget[budget if budget in cfg.profile.budget else cfg.algo.name]["total_frames"]
 
 
 def test_every_group_has_a_schema():

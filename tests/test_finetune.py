@@ -192,8 +192,10 @@ def test_a_fine_tune_sweep_reports_the_gain_over_original_rl_beside_the_paper(ch
     children = client_for(tmp).search_runs([parent.info.experiment_id],
                                            filter_string=f"tags.`mlflow.parentRunId` = '{parent.info.run_id}'")
     first, last = ([r.data.metrics[f"train/style_reward_{k}_fifth"] for r in children] for k in ("first", "last"))
-    (row,) = [l for l in out.stdout.split("### Does the style reward climb?")[1].splitlines() if l.startswith("| 2 |")]
-    climb = row.strip().strip("|").split("|")[-1].strip()
+    rows = [[c.strip() for c in l.strip().strip("|").split("|")]
+            for l in out.stdout.split("### Does the style reward climb?")[1].splitlines() if l.startswith("|")]
+    (row,) = [cells for cells in rows if cells[0] == "2"]  # n = 2 (only the seed varies)
+    climb = row[-1]
     assert climb.startswith(f"{sum(first) / 2:.4g} ± ") and f"→ {sum(last) / 2:.4g} ± " in climb
 
 

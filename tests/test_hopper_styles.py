@@ -15,7 +15,9 @@ from styleshot.envs.hopper import style_shaping
 PARAMS = compose_cfg(SMOKE).env.shaping
 
 
-def obs(z=1.25, angle=0.0, x_vel=0.0):
+def obs(z=None, angle=0.0, x_vel=0.0):
+    """A Hopper observation; the torso at posture's target height unless `z` is given."""
+    z = PARAMS.posture.target_height if z is None else z
     o = torch.zeros(1, 11)
     o[0, 0], o[0, 1], o[0, 5] = z, angle, x_vel
     return o

@@ -116,7 +116,8 @@ def test_a_stage_key_changes_with_the_code_it_runs_not_with_its_docstrings(tmp_p
     assert {stage: fingerprint(stage) for stage in before} == before
     # A change to the SAC update (imported by pretrain through the algorithm registry) changes every key
     # downstream of the base policy.
-    sac.write_text(source.replace("total = loss_td[\"loss_actor\"]", "total = 2 * loss_td[\"loss_actor\"]"))
+    assert source.count("total.backward()") == 1  # the edit below must hit the update
+    sac.write_text(source.replace("total.backward()", "(2 * total).backward()"))
     cache.code_fingerprint.cache_clear()
     after = {stage: fingerprint(stage) for stage in before}
     assert all(after[stage] != before[stage] for stage in before), after

@@ -8,6 +8,7 @@ budget:
   sac: {total_frames: 1000000, frames_per_batch: 1000, init_random_frames: 5000}
   ppo: {total_frames: 1000000, frames_per_batch: 2048}
   overcooked_ppo: {total_frames: 5000000, frames_per_batch: 12000}
+  point_sac: {total_frames: 4000, frames_per_batch: 50, init_random_frames: 1000}   # the learnability test's base (every profile)
 expert_frames: 200000       # per Hopper style, warm-started from the base policy
 expert_jobs: 2           # missing experts built 2 at a time, one process and one thread each
 expert_lr: 1.0e-4        # as quick (not measured at this budget)
@@ -18,6 +19,7 @@ finetune:                # stage=finetune (an iteration is one collector batch)
   sac: {total_frames: 220000, frames_per_batch: 500}
   ppo: {total_frames: 1024000, frames_per_batch: 2048}
   overcooked_ppo: {total_frames: 1000000, frames_per_batch: 2000}   # 500 iterations
+  point_sac: {total_frames: 6000, frames_per_batch: 50}   # the learnability test's fine-tune (every profile)
   schedule_scale: 1.0    # 440 SAC / 500 PPO iterations
   learning_starts: 5000  # SAC: the first 10 batches only collect (SB3 zoo's learning_starts scale)
   critic_warmup_frames: 10000  # SAC: critic-only updates first (not measured at this budget)

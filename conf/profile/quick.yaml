@@ -9,6 +9,7 @@ budget:
   sac: {total_frames: 100000, frames_per_batch: 100, init_random_frames: 5000}   # 100 updates a batch: the policy collects fresh
   ppo: {total_frames: 200000, frames_per_batch: 2048}
   overcooked_ppo: {total_frames: 600000, frames_per_batch: 4000}
+  point_sac: {total_frames: 4000, frames_per_batch: 50, init_random_frames: 1000}   # the learnability test's base (every profile)
 expert_frames: 10000       # per Hopper style, warm-started from the base policy
 expert_jobs: 2           # missing experts built 2 at a time, one process and one thread each
 expert_lr: 1.0e-4        # every rate of an expert's SAC (at the algo's rates the task collapsed)
@@ -19,6 +20,7 @@ finetune:                # stage=finetune (an iteration is one collector batch)
   sac: {total_frames: 22000, frames_per_batch: 50}
   ppo: {total_frames: 230400, frames_per_batch: 512}
   overcooked_ppo: {total_frames: 180000, frames_per_batch: 400}   # 450 iterations
+  point_sac: {total_frames: 6000, frames_per_batch: 50}   # the learnability test's fine-tune (every profile)
   schedule_scale: 1.0    # 440 SAC / 450 PPO iterations: the weight reaches w_max at 400
   learning_starts: 1000  # SAC: no update on a near-empty buffer (its first 20 batches only collect)
   critic_warmup_frames: 2000   # SAC: then the critics learn the style reward before the actor moves

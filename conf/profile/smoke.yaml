@@ -8,6 +8,7 @@ budget:
   sac: {total_frames: 400, frames_per_batch: 100, init_random_frames: 200}
   ppo: {total_frames: 1024, frames_per_batch: 256}
   overcooked_ppo: {total_frames: 8000, frames_per_batch: 800}   # 20 Overcooked episodes of 400 steps
+  point_sac: {total_frames: 4000, frames_per_batch: 50, init_random_frames: 1000}   # the learnability test's base (every profile)
 expert_frames: 1000      # per Hopper style, warm-started from the base policy (enough to tell styles apart)
 expert_jobs: 1           # missing experts built 1 at a time, one process and one thread each
 trajectories_per_style: 20   # stage=collect: expert rollouts per style in the dataset
@@ -15,6 +16,7 @@ finetune:                # stage=finetune (an iteration is one collector batch)
   sac: {total_frames: 400, frames_per_batch: 20}
   ppo: {total_frames: 1024, frames_per_batch: 64}
   overcooked_ppo: {total_frames: 4000, frames_per_batch: 200}   # 20 iterations
+  point_sac: {total_frames: 6000, frames_per_batch: 50}   # the learnability test's fine-tune (every profile)
   schedule_scale: 0.04   # c_min 40 -> 2, c_max 400 -> 16 of the 20 iterations
   learning_starts: 100   # SAC: the first 5 batches only collect
   critic_warmup_frames: 0      # SAC: the smoke learning test was measured without a critic warm-up

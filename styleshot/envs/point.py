@@ -65,8 +65,8 @@ def make_point_env(env_cfg, seed: int, style_reward=None) -> TransformedEnv:
     return TransformedEnv(PointEnv(seed), Compose(*transforms, RewardSum()))
 
 
-def scripted_action(style: str, x: Tensor, prev: Tensor, t: int, noise: Tensor) -> Tensor:
-    """The scripted agent of `style` at position x (previous action `prev`, step t), with Gaussian `noise`."""
+def scripted_action(style: str, x: Tensor, t: int, noise: Tensor) -> Tensor:
+    """The scripted agent of `style` at position x and step t, with Gaussian `noise`."""
     if style == "steady":
         a = (-2.0 * x).clamp(-0.6, 0.6) + 0.05 * noise
     elif style == "jittery":
@@ -90,7 +90,7 @@ def scripted_episodes(style: str, env_cfg, episodes: int, seed: int) -> list[tup
         obs, act = [], []
         for t in range(int(env_cfg.episode_steps)):
             o = td["observation"]
-            a = scripted_action(style, o[0], o[1], t, torch.randn((), generator=gen)).reshape(1)
+            a = scripted_action(style, o[0], t, torch.randn((), generator=gen)).reshape(1)
             obs.append(o)
             act.append(a)
             td = env.step(td.set("action", a))["next"]

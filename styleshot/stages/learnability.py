@@ -7,11 +7,12 @@ experts, the dataset or the task:
 1. Scripted rollouts of each style, split in half by episode: the reward discriminator
    (`discriminator.name`, the GB by default) is fitted on one half, the grader (another family,
    `evaluate.grader` or the fine-tune stage's choice) on the other.
-2. The base: the SAC loop on the task reward alone (`algo.*`, `conf/env_algo/point_sac.yaml`).
+2. The base: the SAC loop on the task reward alone (`conf/env_algo/point_sac.yaml`, budgets in
+   `profile.*.point_sac`).
 3. The fine-tune: the same loop warm-started from the base, on env_reward + s_w · style_reward
    toward `style` (`finetune.*`, `reward.*`, `schedule`), exactly as stage=finetune runs it.
-4. The control: the same fine-tune with the style reward's weight at 0 (and the env's at 1), which shows what more
-   training on the task alone does to ẑ (`control/*`).
+4. The control: the same fine-tune with the style reward's weight at 0 (and the env's at 1),
+   which shows what more training on the task alone does to ẑ (`control/*`).
 5. All three graded by the grader with sampled actions and with the mode (`eval/*`,
    `eval/control/*`, `eval/base/*`); `train/style_reward` per iteration, first fifth against last.
 """
@@ -115,9 +116,10 @@ def run(cfg) -> dict:
                   "eval/style_cos_gain": final["eval/style_cos"] - final["eval/control/style_cos"]}
         run.log_metrics(final, step=result["frames"])
     styles = list(cfg.env.styles)
-    print(f"learnability (grader {grader_name}; sampled actions, then the mode): reward disc {cfg.discriminator.name} (held-out macro-F1 {reward_report['macro avg']['f1-score']:.3f}), "
-          f"grader {grader_name} ({grader_report['macro avg']['f1-score']:.3f}); target {np.round(target, 3).tolist()}, "
-          f"alpha {cfg.reward.alpha}, kind {cfg.reward.kind}, env weight {cfg.reward.env_weight}")
+    f1 = lambda report: report["macro avg"]["f1-score"]  # noqa: E731
+    print(f"learnability: reward disc {cfg.discriminator.name} (held-out macro-F1 {f1(reward_report):.3f}), grader "
+          f"{grader_name} ({f1(grader_report):.3f}); target {np.round(target, 3).tolist()}, alpha {cfg.reward.alpha}, "
+          f"kind {cfg.reward.kind}, env weight {cfg.reward.env_weight}; the grader's ẑ, sampled actions then the mode")
     for label, prefix in (("base", "eval/base"), ("control", "eval/control"), ("fine-tune", "eval"),
                           ("base (mode)", "eval/base/deterministic"), ("control (mode)", "eval/control/deterministic"),
                           ("fine-tune (mode)", "eval/deterministic")):

@@ -261,6 +261,17 @@ def set_learning_rates(optim_cfg, lr: float) -> None:
         optim_cfg[key] = lr
 
 
+def set_sac_warm_start(algo_cfg, learning_starts: int, critic_warmup_frames: int, target_entropy=None) -> None:
+    """A SAC warm start (an expert or a fine-tune of the base), in place: no random frames, then
+    `learning_starts` frames of its own, `critic_warmup_frames` of critic-only updates, and
+    `target_entropy` when given (None keeps `algo.loss`'s)."""
+    algo_cfg.init_random_frames = 0
+    algo_cfg.learning_starts = learning_starts
+    algo_cfg.critic_warmup_frames = critic_warmup_frames
+    if target_entropy is not None:
+        algo_cfg.loss.target_entropy = target_entropy
+
+
 def group_option(group: str, name: str, schema):
     """The `conf/<group>/<name>.yaml` option merged onto its `schema` dataclass, outside a Hydra
     compose (a prerequisite that needs another option of a group than the job chose)."""

@@ -22,7 +22,7 @@ import torch
 from omegaconf import OmegaConf, open_dict
 
 from styleshot import StyleshotError, cache, tracking
-from styleshot.config import SACConfig, group_option, register_configs, set_learning_rates
+from styleshot.config import SACConfig, group_option, register_configs, set_learning_rates, set_sac_warm_start
 from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.algos.registry import load_actor
 from styleshot.envs import make_env, max_episode_steps
@@ -49,13 +49,10 @@ def expert_cfg(cfg, style: str):
     ecfg = pretrain.prerequisite_cfg(cfg)
     with open_dict(ecfg):
         ecfg.algo.total_frames = cfg.profile.expert_frames
-        ecfg.algo.init_random_frames = 0
         batch = cfg.profile.expert_frames_per_batch or cfg.algo.frames_per_batch
         ecfg.algo.frames_per_batch = min(batch, cfg.profile.expert_frames)
-        ecfg.algo.learning_starts = cfg.profile.expert_learning_starts
-        ecfg.algo.critic_warmup_frames = cfg.profile.expert_critic_warmup_frames
-        if cfg.profile.expert_target_entropy is not None:
-            ecfg.algo.loss.target_entropy = cfg.profile.expert_target_entropy
+        set_sac_warm_start(ecfg.algo, cfg.profile.expert_learning_starts, cfg.profile.expert_critic_warmup_frames,
+                           cfg.profile.expert_target_entropy)
         if cfg.profile.expert_lr is not None:
             set_learning_rates(ecfg.algo.optim, cfg.profile.expert_lr)
     return ecfg

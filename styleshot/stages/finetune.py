@@ -19,7 +19,7 @@ import numpy as np
 from omegaconf import open_dict
 
 from styleshot import tracking
-from styleshot.config import set_learning_rates
+from styleshot.config import set_learning_rates, set_sac_warm_start
 from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.algos.common import seed_everything
 from styleshot.algos.registry import trainer
@@ -43,12 +43,9 @@ def finetune_cfg(cfg):
             ft.env.shaping_factor = 0.0
         ft.algo.total_frames = cfg.finetune.total_frames
         ft.algo.frames_per_batch = cfg.finetune.frames_per_batch
-        if "init_random_frames" in ft.algo:  # SAC: no random warm-up; the base's own frames, then critics first
-            ft.algo.init_random_frames = 0
-            ft.algo.learning_starts = cfg.finetune.learning_starts
-            ft.algo.critic_warmup_frames = cfg.finetune.critic_warmup_frames
-            if cfg.finetune.target_entropy is not None:
-                ft.algo.loss.target_entropy = cfg.finetune.target_entropy
+        if cfg.algo.name == "sac":  # no random warm-up; the base's own frames, then the critics first
+            set_sac_warm_start(ft.algo, cfg.finetune.learning_starts, cfg.finetune.critic_warmup_frames,
+                               cfg.finetune.target_entropy)
         if cfg.finetune.lr is not None:
             set_learning_rates(ft.algo.optim, cfg.finetune.lr)
     return ft

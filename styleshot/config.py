@@ -178,6 +178,9 @@ class RewardConfig:
     kind: RewardKind = RewardKind.cos2
     scoring: Scoring = Scoring.batch
     observe_style: bool = False
+    observe_features: bool = False  # also append the window's standardised features (implies observe_style)
+    normalize: bool = False  # the style term times the env reward's running mean |r| per step
+    score_window: Optional[int] = None  # steps the reward scores (a GB fitted on them); None: window
 
 
 @dataclass

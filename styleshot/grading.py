@@ -16,7 +16,7 @@ from styleshot.algos.registry import load_actor
 from styleshot.choices import Exploration
 from styleshot.data import WINDOW_STRIDE
 from styleshot.envs import make_env, max_episode_steps
-from styleshot.features import sliding_windows
+from styleshot.features import OBS_DIM, sliding_windows
 from styleshot.reward import StyleReward
 
 
@@ -110,10 +110,26 @@ def load_policy(policy_path, cfg, action_spec):
     return load_actor(policy_path, action_spec, cfg.algo.name)
 
 
-def style_observer(cfg, reward_disc, target, enabled: bool):
+def style_observer(cfg, reward_disc, target, enabled: bool, features: bool = False):
     """If `enabled` (reward.observe_style): a maker of the per-step `StyleReward` whose running ẑ the
-    actor reads (one per env, as it keeps windows); None otherwise."""
+    actor reads (one per env, as it keeps windows), followed by the window's standardised features
+    if `features` (reward.observe_features); None otherwise."""
     if not enabled:
         return None
+    window_stats = None
+    if features:
+        from styleshot.discriminator.model import window_features
+
+        window_stats = lambda obs, act: reward_disc.standardizer.transform(window_features(cfg.env.name, obs, act))  # noqa: E731
+    width = reward_disc.standardizer.width if features else 0
     return lambda: StyleReward(reward_disc.embed, target, cfg.reward.window, cfg.reward.alpha, cfg.reward.kind,
-                               scoring="step", observe=True)
+                               scoring="step", observe=True, features=window_stats, feature_dim=width)
+
+
+def observes_features(actor, cfg) -> bool:
+    """Whether an `observation_style` actor also reads the window features (its input is wider than
+    the observation and ẑ)."""
+    from torch import nn
+
+    width = next(m for m in actor.modules() if isinstance(m, nn.Linear)).in_features
+    return width > OBS_DIM + len(cfg.env.styles)  # observe_style is Hopper's

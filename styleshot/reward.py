@@ -58,7 +58,9 @@ class StyleReward(Transform):
     `embed(obs [N, L, *], act [N, L, *]) -> ẑ [N, d]` is the fitted discriminator's fast path.
     `observe=True` (reward.observe_style, step scoring only) also writes `observation_style`, the
     observation followed by the running ẑ of the window that ends at the last action (zeros until it
-    fills), for an actor and critic that see the style so far.
+    fills), for an actor and critic that see the style so far. `features(obs, act) -> [N, feature_dim]`
+    (reward.observe_features: the window's standardised features) appends those after ẑ, so that the
+    critic can predict the next windows' score from the statistics it is made of.
 
     `in_keys` name the (observation, action) pair the features read. A multi-agent env scores one
     agent: `agent=i` picks entry i of the agent dimension (the one after the batch dimensions).
@@ -70,13 +72,17 @@ class StyleReward(Transform):
                  alpha: float = 0.4, kind: str = "cos2",
                  in_keys: tuple = ("observation", "action"), scoring: str = "step",
                  observe: bool = False, agent: int | None = None, obs_after_step: bool = False,
-                 reward_key="reward"):
+                 reward_key="reward", features: Callable[[Tensor, Tensor], Tensor] | None = None,
+                 feature_dim: int = 0):
         super().__init__(in_keys=[], out_keys=[])
         kind, scoring = RewardKind(kind), Scoring(scoring)  # the config's schema names the valid values
         if window < 2:
             raise ValueError(f"window must be at least 2 steps, got {window}.")
         if observe and (scoring != Scoring.step or agent is not None or obs_after_step):
             raise ValueError("observe=True needs step scoring in a single-agent env that scores its own observation.")
+        if features is not None and not observe:
+            raise ValueError("features are observed only with observe=True.")
+        self.features, self.feature_dim = features, int(feature_dim) if features is not None else 0
         self.agent, self.obs_after_step, self.reward_key = agent, obs_after_step, reward_key
         target = torch.as_tensor(target, dtype=torch.float32).flatten()
         self.observe = observe
@@ -114,7 +120,8 @@ class StyleReward(Transform):
         tensordict_reset.set("style_reward", torch.zeros(*shape, 1))
         tensordict_reset.set("style_vector", torch.zeros(*shape, self.target.shape[0]))
         if self.observe:
-            tensordict_reset.set(OBSERVATION_STYLE, torch.cat([tensordict_reset[self.obs_key], tensordict_reset["style_vector"]], -1))
+            observed = torch.zeros(*shape, self.target.shape[0] + self.feature_dim)
+            tensordict_reset.set(OBSERVATION_STYLE, torch.cat([tensordict_reset[self.obs_key], observed], -1))
         return tensordict_reset
 
     @torch.no_grad()
@@ -152,7 +159,13 @@ class StyleReward(Transform):
         next_tensordict.set("style_reward", style)
         next_tensordict.set("style_vector", z.reshape(*batch, -1))
         if self.observe:
-            next_tensordict.set(OBSERVATION_STYLE, torch.cat([next_tensordict[self.obs_key], next_tensordict["style_vector"]], -1))
+            observed = [next_tensordict["style_vector"]]
+            if self.features is not None:
+                f = obs.new_zeros(obs.shape[0], self.feature_dim)
+                if full.any():
+                    f[full] = self.features(self._obs[full], self._act[full]).to(f)
+                observed.append(f.reshape(*batch, -1))
+            next_tensordict.set(OBSERVATION_STYLE, torch.cat([next_tensordict[self.obs_key], *observed], -1))
         return next_tensordict
 
     @torch.no_grad()
@@ -187,20 +200,21 @@ class StyleReward(Transform):
         observation_spec["style_vector"] = Bounded(0.0, 1.0, shape=(*shape, self.target.shape[0]),
                                                    dtype=torch.float32, device=device)
         if self.observe:
-            width = observation_spec[self.obs_key].shape[-1] + self.target.shape[0]
+            width = observation_spec[self.obs_key].shape[-1] + self.target.shape[0] + self.feature_dim
             observation_spec[OBSERVATION_STYLE] = Unbounded(shape=(*shape, width), dtype=torch.float32, device=device)
         return observation_spec
 
 
 def batch_style_metrics(batch: TensorDictBase, weight: float, target: Tensor, prefix: str = "train",
-                        env_weight: float = 1.0) -> dict:
-    """Per-step means of one collected batch: env, style and total reward; cos(ẑ, z) over full windows."""
+                        env_weight: float = 1.0, style_scale: float = 1.0) -> dict:
+    """Per-step means of one collected batch: env, style and total reward (the style reward times
+    `style_scale` in it); cos(ẑ, z) over full windows."""
     nxt = batch["next"]
     env_r, style_r, z = nxt["env_reward"].flatten(), nxt["style_reward"].flatten(), nxt["style_vector"]
     z = z.reshape(-1, z.shape[-1])
     full = z.sum(-1) > 0
     out = {f"{prefix}/env_reward": env_r.mean().item(), f"{prefix}/style_reward": style_r.mean().item(),
-           f"{prefix}/style_weight": weight, f"{prefix}/total_reward": mix_rewards(env_r, style_r, weight, env_weight).mean().item(),
+           f"{prefix}/style_weight": weight, f"{prefix}/total_reward": mix_rewards(env_r, style_scale * style_r, weight, env_weight).mean().item(),
            f"{prefix}/style_window_fraction": full.float().mean().item()}
     if full.any():
         cos = torch.nn.functional.cosine_similarity(z[full], target.expand_as(z[full]), dim=-1)
@@ -211,10 +225,13 @@ def batch_style_metrics(batch: TensorDictBase, weight: float, target: Tensor, pr
 class StyleTraining:
     """What a trainer needs to fine-tune on the style reward: the env transform and the schedule.
     Batch c (1-based) is scored, then mixed by the loop with s_w(c) (`mix`; `env_weight`, from
-    reward.env_weight, scales the env reward: 0 fine-tunes on the style reward alone)."""
+    reward.env_weight, scales the env reward: 0 fine-tunes on the style reward alone; `normalize`,
+    from reward.normalize, scales the style reward by the env reward's running mean magnitude)."""
 
-    def __init__(self, transform: StyleReward, schedule, env_weight: float = 1.0):
+    def __init__(self, transform: StyleReward, schedule, env_weight: float = 1.0, normalize: bool = False):
         self.transform, self.schedule, self.env_weight = transform, schedule, float(env_weight)
+        self.normalize = normalize  # reward.normalize: the style term in units of the env reward's running scale
+        self._env_abs_sum, self._env_frames = 0.0, 0
         self.obs_key = OBSERVATION_STYLE if transform.observe else "observation"  # what actor and critic read
         key = transform.reward_key
         self.reward_key = ("next", *(key if isinstance(key, tuple) else (key,)))  # where PPO writes the mix
@@ -225,8 +242,21 @@ class StyleTraining:
         if self.transform.scoring == Scoring.batch:
             self.transform.score_batch(batch)
         weight = self.schedule(iteration)
-        return weight, batch_style_metrics(batch, weight, self.transform.target, env_weight=self.env_weight)
+        env_reward = batch["next", "env_reward"]
+        self._env_abs_sum += env_reward.abs().sum().item()
+        self._env_frames += env_reward.numel()
+        metrics = batch_style_metrics(batch, weight, self.transform.target, env_weight=self.env_weight,
+                                      style_scale=self.style_scale)
+        return weight, metrics | {"train/style_scale": self.style_scale}
+
+    @property
+    def style_scale(self) -> float:
+        """What multiplies the style reward in Eq. 3: 1, or (reward.normalize) the mean |env reward| per
+        step over every frame collected so far, so that α is the style term's largest share of the task's."""
+        if not self.normalize or self._env_frames == 0:
+            return 1.0
+        return max(self._env_abs_sum / self._env_frames, 1e-8)
 
     def mix(self, env_reward: Tensor, style_reward: Tensor, weight: float) -> Tensor:
-        """Eq. 3 with this fine-tune's env weight."""
-        return mix_rewards(env_reward, style_reward, weight, self.env_weight)
+        """Eq. 3 with this fine-tune's env weight (and, normalised, the style term at the env reward's scale)."""
+        return mix_rewards(env_reward, self.style_scale * style_reward, weight, self.env_weight)

@@ -37,8 +37,9 @@ def validate(cfg) -> None:
                                  f"{', '.join(OVERCOOKED_STAGES[:-1])} and {OVERCOOKED_STAGES[-1]}.")
         if cfg.algo.name != "ppo":
             raise StyleshotError(f"env=overcooked trains with algo=ppo (a team of discrete-action agents), not algo={cfg.algo.name}.")
-        if cfg.reward.observe_style:
-            raise StyleshotError("reward.observe_style=true is for Hopper: an Overcooked policy does not read ẑ.")
+        if cfg.reward.observe_style or cfg.reward.observe_features:
+            raise StyleshotError("reward.observe_style and reward.observe_features are for Hopper: an Overcooked "
+                                 "policy does not read ẑ.")
     check_learning_rates(cfg)
     batch = cfg.profile.expert_frames_per_batch
     if batch is not None and batch < 1:
@@ -89,6 +90,13 @@ def check_style_reward(cfg) -> None:
     if cfg.discriminator.window != cfg.reward.window:
         raise StyleshotError(f"discriminator.window ({cfg.discriminator.window}) must equal reward.window "
                              f"({cfg.reward.window}): the discriminator scores windows of the reward's length.")
+    short = cfg.reward.score_window
+    if short is not None and not 3 <= short <= cfg.reward.window:
+        raise StyleshotError(f"reward.score_window must be null or a whole number of steps from 3 to reward.window "
+                             f"({cfg.reward.window}), got {short}.")
+    if short is not None and short != cfg.reward.window and (cfg.reward.observe_style or cfg.reward.observe_features):
+        raise StyleshotError("reward.score_window and reward.observe_style or observe_features cannot be combined: "
+                             "what the actor observes is of reward.window-step windows.")
     make_schedule(cfg.schedule, cfg.finetune.schedule_scale)
     if cfg.style.kind == StyleKind.demo:
         from styleshot.demo import read_demo

@@ -9,6 +9,7 @@ import torch
 from conftest import SMOKE, client_for, compose_cfg, recording_rewards, run_cli, runs_by_stage, store_overrides
 from styleshot import StyleshotError
 from styleshot.algos.checkpoint import load_checkpoint
+from styleshot.features import HOPPER_FEATURE_DIM
 from styleshot.run import dispatch
 from styleshot.stages import discriminator, experts
 
@@ -139,8 +140,34 @@ def test_bad_demos_get_one_sentence_before_anything_runs(tmp_path, make_demo, me
         dispatch(cfg)
 
 
+def test_a_shorter_scoring_window_and_a_normalised_style_term(chain):
+    """reward.score_window=10 scores 10-step windows with a GB fitted on them (its first batch is scored
+    where 40-step windows are not yet full) while the grade keeps 40; reward.normalize scales the style
+    term by the env reward's running |r|, and the loss consumes that mix."""
+    from torchrl.objectives import SACLoss
+
+    tmp = chain[0]
+    with recording_rewards(SACLoss) as consumed:
+        cfg, result = in_store(tmp, ["style=smooth", "reward.score_window=10", "reward.normalize=true", "seed=5"])
+    client = client_for(tmp)
+    (run,) = [r for r in runs_by_stage(client)["finetune"] if r.data.params.get("seed") == "5"]
+    history = lambda key: [m.value for m in sorted(client.get_metric_history(run.info.run_id, key), key=lambda m: m.step)]  # noqa: E731
+    assert history("train/style_window_fraction")[0] > 0.5  # steps 10..20 of the first 20-frame batch
+    windows = {r.data.params.get("discriminator.window") for r in runs_by_stage(client)["discriminator"]}
+    assert {"10", "40"} <= windows
+    scale = history("train/style_scale")
+    assert scale[0] > 0 and all(v != 1.0 for v in scale)
+    td = consumed[-1]
+    env_r, style_r, reward = (td[k].flatten() for k in (("next", "env_reward"), ("next", "style_reward"), ("next", "reward")))
+    assert torch.allclose(reward, env_r + 1.0 * scale[-1] * style_r, atol=1e-4)  # the schedule's last weight is 1
+    assert 0 < result["final"]["eval/style_cos"] <= 1 and 0 < result["final"]["eval/reward_disc/style_cos"] <= 1
+
+
 @pytest.mark.parametrize("overrides, message", [
     (["reward.window=1"], "reward.window must be at least 2 steps, got 1"),
+    (["reward.score_window=2"], "reward.score_window must be null or a whole number of steps from 3 to reward.window"),
+    (["reward.score_window=41"], r"from 3 to reward.window \(40\), got 41"),
+    (["reward.score_window=10", "reward.observe_style=true"], "cannot be combined"),
     (["schedule.c_min=50", "schedule.c_max=50"], r"schedule.c_max \(50\) must be greater than schedule.c_min \(50\)"),
     (["schedule=constant", "schedule.w=null"], "schedule=constant needs schedule.w"),
     (["discriminator.window=20"], r"discriminator.window \(20\) must equal reward.window \(40\)"),
@@ -214,19 +241,23 @@ def test_a_fine_tune_logs_its_reward_curves_and_style_vector_plots(mix_0011):
     assert all(size > 5_000 for size in plots.values())  # drawn figures, not empty files
 
 
-def test_observe_style_feeds_the_running_z_hat_to_actor_and_critic_and_evaluates(chain):
+@pytest.mark.parametrize("observed, extra", [("observe_style", 4), ("observe_features", 4 + HOPPER_FEATURE_DIM)])
+def test_observe_style_feeds_the_running_z_hat_to_actor_and_critic_and_evaluates(chain, observed, extra):
     from styleshot.algos.checkpoint import actor_obs_key
     from styleshot.algos.registry import load_actor
     from styleshot.envs import make_env
 
     tmp = chain[0]
-    cfg, result = in_store(tmp, ["style=mix_0011", "reward.observe_style=true", "finetune.total_frames=100", "seed=7"])
+    cfg, result = in_store(tmp, ["style=mix_0011", f"reward.{observed}=true", "finetune.total_frames=100", "seed=7"])
     policy = load_checkpoint(result["policy"])
-    assert policy["obs_key"] == "observation_style" and policy["obs_dim"] == 11 + 4
+    assert policy["obs_key"] == "observation_style" and policy["obs_dim"] == 11 + extra
     first = policy["actor"]["module.0.module.0.0.weight"]
-    assert first.shape[-1] == 15 and first[:, 11:].abs().sum() > 0  # the ẑ inputs started at 0 and learned
+    assert first.shape[-1] == 11 + extra and first[:, 11:].abs().sum() > 0  # the extra inputs started at 0 and learned
     buffer = load_checkpoint(result["checkpoint"])["buffer"]
-    z = buffer["observation_style"][:, 11:]
+    z = buffer["observation_style"][:, 11:15]
+    if observed == "observe_features":  # the window's standardised features follow ẑ, zeros until it fills
+        features = buffer["observation_style"][:, 15:]
+        assert torch.equal(features.abs().sum(-1) > 0, z.sum(-1) > 0)
     assert torch.equal(buffer["observation_style"][:, :11], buffer["observation"])
     assert (z.sum(-1) == 0).any() and torch.allclose(z[z.sum(-1) > 0].sum(-1), torch.ones(1))  # zeros, then ẑ
     env = make_env(cfg.env, seed=0, num_envs=1)

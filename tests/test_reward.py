@@ -7,6 +7,7 @@ import math
 import pytest
 import torch
 from tensordict import TensorDict
+from torchrl.data import Unbounded
 
 from conftest import compose_cfg
 from styleshot import StyleshotError
@@ -15,6 +16,12 @@ from styleshot.reward import StyleReward, StyleTraining, mix_rewards, style_rewa
 from styleshot.schedules import ConstantSchedule, LinearSchedule, make_schedule
 
 L = 4
+
+
+def make_spec():
+    from torchrl.data import Composite
+
+    return Composite(observation=Unbounded(shape=(2, 2)), shape=(2,))
 
 
 def embed_by_last_obs(obs, act):
@@ -113,6 +120,24 @@ def test_style_training_weights_each_batch_by_the_schedule():
     assert logged["train/total_reward"] == pytest.approx(1 + 0.3 * 0.4) and logged["train/style_cos"] == pytest.approx(1.0)
 
 
+def test_normalize_puts_the_style_term_at_the_env_rewards_running_scale():
+    t = StyleReward(embed_by_last_obs, target=[0.0, 1.0], window=2)
+    training = StyleTraining(t, ConstantSchedule(0.5), normalize=True)
+    assert training.style_scale == 1.0  # nothing collected yet
+    batch = lambda env_r: TensorDict({"next": {"env_reward": torch.tensor(env_r).unsqueeze(-1),  # noqa: E731
+                                               "style_reward": torch.full((2, 1), 0.4),
+                                               "style_vector": torch.tensor([[0.0, 1.0]] * 2)}}, batch_size=[2])
+    _, logged = training.start_iteration(1, batch([3.0, -1.0]))
+    assert training.style_scale == pytest.approx(2.0) and logged["train/style_scale"] == pytest.approx(2.0)
+    assert logged["train/total_reward"] == pytest.approx(1.0 + 0.5 * 2.0 * 0.4)
+    training.start_iteration(2, batch([6.0, 6.0]))  # the mean |r| over all 4 frames so far
+    assert training.style_scale == pytest.approx(4.0)
+    assert training.mix(torch.tensor([1.0]), torch.tensor([0.25]), 0.5).tolist() == [1.5]
+    plain = StyleTraining(t, ConstantSchedule(0.5))
+    plain.start_iteration(1, batch([3.0, -1.0]))
+    assert plain.style_scale == 1.0 and plain.mix(torch.tensor([1.0]), torch.tensor([0.25]), 0.5).tolist() == [1.125]
+
+
 def test_bad_reward_settings_get_one_sentence():
     with pytest.raises(ValueError, match="window must be at least 2 steps, got 1"):
         StyleReward(embed_by_last_obs, [1.0, 0.0], window=1)
@@ -179,6 +204,24 @@ def test_observe_style_appends_the_running_z_hat_to_the_next_observation():
         assert torch.equal(nxt["observation_style"], torch.cat([torch.full((2, 2), float(k)), z], -1)), k
     with pytest.raises(ValueError, match="observe=True needs step scoring"):
         StyleReward(embed_by_last_obs, [1.0, 0.0], observe=True, scoring="batch")
+
+
+def test_observe_features_appends_the_windows_features_after_z_hat():
+    window_mean = lambda obs, act: obs.mean(dim=1)  # noqa: E731 a known "feature": the window's mean observation
+    t = StyleReward(embed_by_last_obs, target=[1.0, 1.0], window=L, observe=True, features=window_mean, feature_dim=2)
+    assert t.transform_observation_spec(make_spec())["observation_style"].shape[-1] == 2 + 2 + 2
+    reset = t._reset(None, TensorDict({"observation": torch.ones(2, 2)}, batch_size=[2]))
+    assert torch.equal(reset["observation_style"], torch.tensor([[1.0, 1, 0, 0, 0, 0]] * 2))
+    for k in range(L):
+        td = TensorDict({"observation": torch.tensor([[0.0, float(k)], [1.0, float(k)]]), "action": torch.zeros(2, 1)}, batch_size=[2])
+        nxt = t._step(td, TensorDict({"reward": torch.ones(2, 1), "observation": torch.zeros(2, 2)}, batch_size=[2]))
+        observed = nxt["observation_style"][:, 2:]
+        if k < L - 1:
+            assert torch.equal(observed, torch.zeros(2, 4)), k  # nothing until the window fills
+    mean_k = (L - 1) / 2
+    assert torch.equal(observed, torch.tensor([[1.0, 0, 0.0, mean_k], [0, 1, 1.0, mean_k]]))
+    with pytest.raises(ValueError, match="features are observed only with observe=True"):
+        StyleReward(embed_by_last_obs, [1.0, 0.0], features=window_mean, feature_dim=2)
 
 
 def test_widened_networks_act_as_the_base_did_until_they_learn_the_z_hat_inputs():

@@ -51,6 +51,19 @@ def finetune_cfg(cfg):
     return ft
 
 
+def scoring_discriminator(cfg, reward_disc):
+    """The discriminator the reward scores with, and its window: `reward_disc` on `reward.window` steps,
+    or (reward.score_window) one of the same family fitted on windows of `score_window` steps. The
+    target and the grade stay on `reward.window`-step windows."""
+    score_window = cfg.reward.score_window
+    if score_window is None or score_window == cfg.reward.window:
+        return reward_disc, cfg.reward.window
+    short = copy.deepcopy(cfg)
+    with open_dict(short):
+        short.discriminator.window = score_window
+    return discriminator.ensure(short), score_window
+
+
 def reward_inputs(env_cfg) -> dict:
     """What `StyleReward` scores in this env: Hopper's (observation, action); in Overcooked player 0's
     `info["record"]` written by each step, its action and its entry of the team reward."""
@@ -104,7 +117,8 @@ def run(cfg) -> dict:
     """The `stage=finetune` job (the default): fine-tune the base policy toward the style target."""
     schedule = make_schedule(cfg.schedule, cfg.finetune.schedule_scale)
     reward_disc = discriminator.ensure(cfg)
-    target, target_info = target_vector(cfg, reward_disc)
+    target, target_info = target_vector(cfg, reward_disc)  # a demo's target: ẑ of reward.window-step windows
+    scoring_disc, score_window = scoring_discriminator(cfg, reward_disc)
     eval_disc = discriminator.ensure_grader(cfg)
     base_ckpt = pretrain.ensure(cfg, "checkpoint.pt")
     base_state = load_checkpoint(base_ckpt, cfg.algo.name)
@@ -112,16 +126,17 @@ def run(cfg) -> dict:
     ft = finetune_cfg(cfg)
     with tracking.start_run(cfg, "finetune", resume_run_id=resume_state.get("run_id") if resume_state else None) as run:
         run.log_metrics({f"target/{s}": float(v) for s, v in zip(cfg.env.styles, target)} | target_info, step=0)
-        observer = style_observer(cfg, reward_disc, target, cfg.reward.observe_style)
-        # An actor that observes ẑ needs it at every step, so observe_style scores per step.
-        transform = observer() if observer else StyleReward(reward_disc.embed, target, cfg.reward.window,
+        observer = style_observer(cfg, reward_disc, target, cfg.reward.observe_style or cfg.reward.observe_features,
+                                  cfg.reward.observe_features)
+        # An actor that observes ẑ (and the window's features) needs them at every step, so it scores per step.
+        transform = observer() if observer else StyleReward(scoring_disc.embed, target, score_window,
                                                             cfg.reward.alpha, cfg.reward.kind, scoring=cfg.reward.scoring,
                                                             **reward_inputs(cfg.env))
         seed_everything(cfg.seed)  # whatever ran before in this process (prerequisites, a sweep) must not matter
         env = make_env(ft.env, seed=cfg.seed, style_reward=transform)
         eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1, style_reward=observer() if observer else None)
         action_spec = eval_env.action_spec_unbatched
-        style = StyleTraining(transform, schedule, cfg.reward.env_weight)
+        style = StyleTraining(transform, schedule, cfg.reward.env_weight, cfg.reward.normalize)
         try:
             result = trainer(cfg.algo.name)(ft, env, eval_env, run, pretrain.output_dir(), resume_state,
                                             init_state=None if resume_state else base_state, style=style)

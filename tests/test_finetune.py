@@ -11,7 +11,7 @@ from styleshot import StyleshotError
 from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.features import HOPPER_FEATURE_DIM
 from styleshot.run import dispatch
-from styleshot.stages import discriminator, experts
+from styleshot.stages import discriminator, experts, pretrain
 
 STYLES = ["smooth", "energy", "posture", "speed"]
 
@@ -161,6 +161,20 @@ def test_a_shorter_scoring_window_and_a_normalised_style_term(chain):
     env_r, style_r, reward = (td[k].flatten() for k in (("next", "env_reward"), ("next", "style_reward"), ("next", "reward")))
     assert torch.allclose(reward, env_r + 1.0 * scale[-1] * style_r, atol=1e-4)  # the schedule's last weight is 1
     assert 0 < result["final"]["eval/style_cos"] <= 1 and 0 < result["final"]["eval/reward_disc/style_cos"] <= 1
+
+
+def test_the_fine_tune_keeps_its_own_target_entropy_not_the_bases(chain):
+    """finetune.target_entropy reaches the SAC loss: the warm start loads the base's networks and α,
+    not the base's target entropy (a buffer of the loss, which it once overwrote)."""
+    tmp = chain[0]
+    _, result = in_store(tmp, ["style=smooth", "finetune.target_entropy=-7", "finetune.total_frames=200", "seed=9"])
+    loss = load_checkpoint(result["checkpoint"])["loss"]
+    assert loss["_target_entropy"].item() == -7.0
+    cfg = compose_cfg(["stage=finetune", *SMOKE, *store_overrides(tmp)])
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp)
+        base = load_checkpoint(pretrain.ensure(cfg, "checkpoint.pt"))["loss"]
+    assert base["_target_entropy"].item() == -3.0  # -|A|, the base's own
 
 
 @pytest.mark.parametrize("overrides, message", [

@@ -59,11 +59,18 @@ def widen_inputs(base: dict, target: dict, at: int, extra: int) -> dict:
     return out
 
 
+TARGET_ENTROPY = "_target_entropy"  # SACLoss's buffer of the target entropy
+
+
 def load_init_state(loss, init_state: dict, env, obs_key) -> None:
     """Warm-start `loss`'s networks from a base checkpoint; with observe_style (`obs_key` wider than
     `observation`) the extra ẑ inputs start at zero weight, so the policy first acts as the base did.
-    A team (`obs_key` = (group, "observation")) trained with shared weights starts every agent as them."""
-    state = init_state["loss"]
+    A team (`obs_key` = (group, "observation")) trained with shared weights starts every agent as them.
+    A SAC loss keeps its own target entropy (a buffer of the loss; `finetune.target_entropy` sets it),
+    not the base's."""
+    state = dict(init_state["loss"])
+    if TARGET_ENTROPY in state:
+        state[TARGET_ENTROPY] = loss.target_entropy  # reading it registers the loss's own as the buffer
     if isinstance(obs_key, tuple):
         own = loss.state_dict()
         n_agents = env.observation_spec[obs_key].shape[0]

@@ -182,6 +182,7 @@ def test_the_fine_tune_keeps_its_own_target_entropy_not_the_bases(chain):
     (["reward.score_window=2"], "reward.score_window must be null or a whole number of steps from 3 to reward.window"),
     (["reward.score_window=41"], r"from 3 to reward.window \(40\), got 41"),
     (["reward.score_window=10", "reward.observe_style=true"], "cannot be combined"),
+    (["env=overcooked", "algo=ppo", "reward.observe_features=true"], "are for Hopper: an Overcooked policy does not read"),
     (["schedule.c_min=50", "schedule.c_max=50"], r"schedule.c_max \(50\) must be greater than schedule.c_min \(50\)"),
     (["schedule=constant", "schedule.w=null"], "schedule=constant needs schedule.w"),
     (["discriminator.window=20"], r"discriminator.window \(20\) must equal reward.window \(40\)"),

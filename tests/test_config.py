@@ -28,6 +28,27 @@ def test_every_option_composes_and_resolves(group, option):
     assert cfg.algo.total_frames == cfg.profile.budget[budget if budget in cfg.profile.budget else cfg.algo.name]["total_frames"]
 
 
+LEVERS = sorted(p.stem for p in (CONF / "lever").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("lever", LEVERS)
+def test_every_lever_is_the_papers_form_with_its_own_settings(lever):
+    """`paper` is the paper's reward and SAC's own target entropy; every other lever changes only its
+    settings (a control: the style weight at 0); a command-line value still wins over a lever's."""
+    cfg = compose_cfg([f"+lever={lever}"])
+    paper = {"alpha": 0.4, "env_weight": 1.0, "normalize": False, "score_window": None,
+             "observe_style": False, "observe_features": False, "target_entropy": None}
+    settings = {k: cfg.reward[k] for k in paper if k != "target_entropy"} | {"target_entropy": cfg.finetune.target_entropy}
+    changed = {k for k, v in settings.items() if v != paper[k]}
+    expected = {"paper": set(), "control": {"alpha"}, "low_entropy": {"target_entropy"},
+                "low_entropy_control": {"target_entropy", "alpha"}, "low_entropy_short_window": {"target_entropy", "score_window"},
+                "style_alone": {"env_weight"}, "normalize": {"normalize"}, "short_window": {"score_window"},
+                "observe_style": {"observe_style"}, "observe_features": {"observe_features"}}
+    assert changed == expected[lever]
+    assert (cfg.reward.alpha == 0.0) == lever.endswith("control")
+    assert compose_cfg([f"+lever={lever}", "reward.alpha=2"]).reward.alpha == 2.0
+
+
 def test_every_group_has_a_schema():
     from hydra.core.config_store import ConfigStore
 

@@ -320,17 +320,24 @@ def history_of(tmp, run, key):
 
 def test_the_style_reward_rises_over_a_smoke_fine_tune(chain):
     """A learning test: 3,000 frames toward energy at a constant weight, α = 20 so the style reward
-    outweighs the env's (measured at seed 42: the last fifth's mean style reward is 1.8× the first's;
-    the same run at weight 0 fell to 0.4× — see experiments/RESULTS.md). It trains at the SAC
-    rates it was measured with (`finetune.lr=null`): the Hopper default 1e-4 protects a hopping
-    base's task and moves a smoke base too little in 3,000 frames."""
+    outweighs the env's, against its control, the same fine-tune at weight 0: in the last fifth the
+    style reward must be well above the control's, and the policy's ẑ (reward discriminator) above
+    the base's. The control, not the first fifth, is the baseline: the first fifth already learns, and
+    how much depends on the CPU's float kernels (on the Intel VM the run rose 1.8×, on an AMD EPYC
+    1.05× with the policy already at energy). It trains at the SAC rates it was measured with
+    (`finetune.lr=null`): the Hopper default 1e-4 protects a hopping base's task and moves a smoke
+    base too little in 3,000 frames."""
     tmp = chain[0]
-    in_store(tmp, ["style=energy", "schedule=constant", "schedule.w=1.0", "reward.alpha=20",
-                   "finetune.total_frames=3000", "seed=42", "finetune.lr=null"])
-    (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"]
-              if r.data.params.get("style.name") == "energy" and r.data.params.get("reward.alpha") == "20.0"]
-    style = history_of(tmp, run, "train/style_reward")
-    fifth = len(style) // 5
-    assert style[-fifth:].mean() > 1.3 * style[:fifth].mean()
-    m = run.data.metrics
-    assert m["eval/reward_disc/style_cos"] > m["eval/base/reward_disc/style_cos"] + 0.05  # the policy, not the noise
+    last_fifth = {}
+    for weight in (1.0, 0.0):
+        in_store(tmp, ["style=energy", "schedule=constant", f"schedule.w={weight}", "reward.alpha=20",
+                       "finetune.total_frames=3000", "seed=42", "finetune.lr=null"])
+        (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"]
+                  if r.data.params.get("style.name") == "energy" and r.data.params.get("reward.alpha") == "20.0"
+                  and r.data.params.get("schedule.w") == str(weight)]
+        style = history_of(tmp, run, "train/style_reward")
+        last_fifth[weight] = style[-(len(style) // 5):].mean()
+        if weight == 1.0:
+            m = run.data.metrics
+            assert m["eval/reward_disc/style_cos"] > m["eval/base/reward_disc/style_cos"] + 0.05  # the policy, not the noise
+    assert last_fifth[1.0] > 1.3 * last_fifth[0.0]

@@ -150,7 +150,7 @@ def test_a_shorter_scoring_window_and_a_normalised_style_term(chain):
     with recording_rewards(SACLoss) as consumed:
         cfg, result = in_store(tmp, ["style=smooth", "reward.score_window=10", "reward.normalize=true", "seed=5"])
     client = client_for(tmp)
-    (run,) = [r for r in runs_by_stage(client)["finetune"] if r.data.params.get("seed") == "5"]
+    (run,) = [r for r in runs_by_stage(client)["finetune"] if r.data.params.get("reward.score_window") == "10"]
     history = lambda key: [m.value for m in sorted(client.get_metric_history(run.info.run_id, key), key=lambda m: m.step)]  # noqa: E731
     assert history("train/style_window_fraction")[0] > 0.5  # steps 10..20 of the first 20-frame batch
     windows = {r.data.params.get("discriminator.window") for r in runs_by_stage(client)["discriminator"]}

@@ -64,6 +64,7 @@ class SACConfig:
     init_random_frames: int = MISSING
     utd_ratio: float = 1.0
     gamma: float = 0.99
+    n_steps: int = 1  # the critic's TD target: 1 is TD(0); n sums the next n rewards (algos.sac.n_step_transitions)
     hidden_sizes: List[int] = field(default_factory=lambda: [256, 256])
     batch_size: int = 256
     buffer_size: int = 1_000_000
@@ -192,6 +193,7 @@ class FinetuneConfig:
     learning_starts: int = 0  # SAC: frames collected with the base policy before the first update
     critic_warmup_frames: int = 0  # SAC: then this many frames' updates train the critics only
     target_entropy: Optional[float] = None  # SAC: the fine-tune's target entropy; None keeps algo.loss's
+    n_steps: Optional[int] = None  # SAC: the fine-tune's n-step TD target; None keeps algo.n_steps
 
 
 @dataclass
@@ -264,10 +266,13 @@ def set_learning_rates(optim_cfg, lr: float) -> None:
         optim_cfg[key] = lr
 
 
-def set_sac_warm_start(algo_cfg, learning_starts: int, critic_warmup_frames: int, target_entropy=None) -> None:
+def set_sac_warm_start(algo_cfg, learning_starts: int, critic_warmup_frames: int, target_entropy=None,
+                       n_steps=None) -> None:
     """A SAC warm start (an expert or a fine-tune of the base), in place: no random frames, then
     `learning_starts` frames of its own, `critic_warmup_frames` of critic-only updates, and
-    `target_entropy` when given (None keeps `algo.loss`'s)."""
+    `target_entropy` and `n_steps` when given (None keeps `algo`'s)."""
+    if n_steps is not None:
+        algo_cfg.n_steps = n_steps
     algo_cfg.init_random_frames = 0
     algo_cfg.learning_starts = learning_starts
     algo_cfg.critic_warmup_frames = critic_warmup_frames

@@ -53,6 +53,15 @@ def validate(cfg) -> None:
     for name, frames in waits.items():
         if frames < 0:
             raise StyleshotError(f"{name} must be a whole number of frames, 0 or more, got {frames}.")
+    steps = {"finetune.n_steps": cfg.finetune.n_steps}
+    if cfg.algo.name == "sac":
+        steps["algo.n_steps"] = cfg.algo.n_steps
+    elif cfg.finetune.n_steps is not None:
+        raise StyleshotError(f"finetune.n_steps is SAC's n-step TD target; algo={cfg.algo.name} has its own "
+                             "value estimator (algo.value_estimator).")
+    for name, n in steps.items():
+        if n is not None and n < 1:
+            raise StyleshotError(f"{name} must be a whole number of steps, 1 or more (1: TD(0)), got {n}.")
     if cfg.reward.env_weight < 0:
         raise StyleshotError(f"reward.env_weight must be 0 or more (0: the style reward alone), got {cfg.reward.env_weight}.")
     if cfg.resume and not os.path.isfile(cfg.resume):

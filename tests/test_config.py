@@ -37,13 +37,15 @@ def test_every_lever_is_the_papers_form_with_its_own_settings(lever):
     settings (a control: the style weight at 0); a command-line value still wins over a lever's."""
     cfg = compose_cfg([f"+lever={lever}"])
     paper = {"alpha": 0.4, "env_weight": 1.0, "normalize": False, "score_window": None,
-             "observe_style": False, "observe_features": False, "target_entropy": None}
-    settings = {k: cfg.reward[k] for k in paper if k != "target_entropy"} | {"target_entropy": cfg.finetune.target_entropy}
+             "observe_style": False, "observe_features": False, "target_entropy": None, "n_steps": None}
+    settings = {k: cfg.reward[k] for k in paper if k not in cfg.finetune} | {k: cfg.finetune[k] for k in ("target_entropy", "n_steps")}
     changed = {k for k, v in settings.items() if v != paper[k]}
     expected = {"paper": set(), "control": {"alpha"}, "low_entropy": {"target_entropy"},
                 "low_entropy_control": {"target_entropy", "alpha"}, "low_entropy_short_window": {"target_entropy", "score_window"},
                 "style_alone": {"env_weight"}, "normalize": {"normalize"}, "short_window": {"score_window"},
-                "observe_style": {"observe_style"}, "observe_features": {"observe_features"}}
+                "observe_style": {"observe_style"}, "observe_features": {"observe_features"}, "n_step": {"n_steps"},
+                "low_entropy_n_step": {"target_entropy", "n_steps"},
+                "low_entropy_n_step_control": {"target_entropy", "n_steps", "alpha"}}
     assert changed == expected[lever]
     assert (cfg.reward.alpha == 0.0) == lever.endswith("control")
     assert compose_cfg([f"+lever={lever}", "reward.alpha=2"]).reward.alpha == 2.0
@@ -132,3 +134,11 @@ def test_sac_trains_each_network_at_its_own_learning_rate():
     assert abs(loss.log_alpha.exp().item() - 0.2) < 1e-6 and not loss.log_alpha.requires_grad
     ft = finetune_cfg(compose_cfg(["profile=smoke", "finetune.lr=5e-5"]))
     assert (ft.algo.optim.actor_lr, ft.algo.optim.critic_lr, ft.algo.optim.alpha_lr) == (5e-5, 5e-5, 5e-5)
+
+
+def test_the_fine_tune_sets_its_own_n_step_target_and_the_base_keeps_td0():
+    from styleshot.stages.finetune import finetune_cfg
+
+    cfg = compose_cfg(["stage=finetune", "+lever=low_entropy_n_step"])
+    assert cfg.algo.n_steps == 1 and finetune_cfg(cfg).algo.n_steps == 10
+    assert finetune_cfg(compose_cfg(["stage=finetune"])).algo.n_steps == 1

@@ -26,6 +26,9 @@ ONE_SENTENCE = [
     (["profile.expert_frames_per_batch=0"], "profile.expert_frames_per_batch must be a whole number of frames above 0, got 0."),
     (["profile.expert_critic_warmup_frames=-5"], "profile.expert_critic_warmup_frames must be a whole number of frames, 0 or more, got -5."),
     (["reward.env_weight=-1"], "reward.env_weight must be 0 or more (0: the style reward alone), got -1.0."),
+    (["algo.n_steps=0"], "algo.n_steps must be a whole number of steps, 1 or more (1: TD(0)), got 0."),
+    (["finetune.n_steps=-3"], "finetune.n_steps must be a whole number of steps, 1 or more (1: TD(0)), got -3."),
+    (["algo=ppo", "finetune.n_steps=5"], "finetune.n_steps is SAC's n-step TD target; algo=ppo has its own value estimator"),
     (["algo.learning_starts=-1"], "algo.learning_starts must be a whole number of frames, 0 or more, got -1."),
 ]
 

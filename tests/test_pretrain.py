@@ -159,3 +159,63 @@ def test_critic_warmup_trains_the_critics_before_the_actor(in_tmp, monkeypatch):
     assert [m[0] for m in moved] == [True] * 200 + [False] * 100
     assert all(critics and not actor and not alpha for _, actor, critics, alpha in moved[:200])
     assert all(actor and critics and alpha for _, actor, critics, alpha in moved[200:])
+
+
+def test_n_step_transitions_sum_rewards_up_to_the_episode_and_batch_ends():
+    """Step t's reward is the discounted sum of the next min(n, to its episode's end, to the batch's end)
+    rewards, each reward key on its own; its `next` entries are step t + k - 1's; steps_to_next_obs = k."""
+    from tensordict import TensorDict
+
+    from styleshot.algos.sac import n_step_transitions
+
+    T, gamma = 7, 0.5
+    done = torch.tensor([0, 0, 1, 0, 0, 0, 0], dtype=torch.bool).view(T, 1)  # an episode ends at step 2
+    batch = TensorDict({"observation": torch.arange(T, dtype=torch.float32).view(T, 1),
+                        "next": {"observation": torch.arange(1, T + 1, dtype=torch.float32).view(T, 1),
+                                 "reward": torch.arange(1, T + 1, dtype=torch.float32).view(T, 1),
+                                 "style_reward": torch.full((T, 1), 10.0),
+                                 "done": done, "terminated": done.clone()}}, batch_size=[T])
+    out = n_step_transitions(batch, 3, gamma, ["reward", "style_reward"])
+    assert out["steps_to_next_obs"].view(-1).tolist() == [3, 2, 1, 3, 3, 2, 1]
+    assert out["next", "reward"].view(-1).tolist() == [1 + 0.5 * 2 + 0.25 * 3, 2 + 0.5 * 3, 3,
+                                                       4 + 0.5 * 5 + 0.25 * 6, 5 + 0.5 * 6 + 0.25 * 7, 6 + 0.5 * 7, 7]
+    assert out["next", "style_reward"].view(-1).tolist() == [17.5, 15, 10, 17.5, 17.5, 15, 10]
+    assert out["next", "observation"].view(-1).tolist() == [3, 3, 3, 6, 7, 7, 7]  # step t + k - 1's next
+    assert out["next", "terminated"].view(-1).tolist() == [True, True, True, False, False, False, False]
+    assert torch.equal(out["observation"], batch["observation"])
+    assert n_step_transitions(batch, 1, gamma, ["reward"]) is batch
+
+
+def test_the_sac_target_bootstraps_with_gamma_to_the_steps_taken():
+    """SACLoss's TD(0) estimator reads steps_to_next_obs: the target of a k-step transition is
+    r + gamma^k (1 - terminated) V(s_{t+k})."""
+    from tensordict import TensorDict
+
+    cfg = compose_cfg(SMOKE)
+    from styleshot.algos.sac import make_sac_loss, make_sac_actor, make_qvalue
+    from styleshot.envs import make_env
+
+    env = make_env(cfg.env, seed=0)
+    spec = env.action_spec_unbatched
+    loss, _ = make_sac_loss(cfg.algo, make_sac_actor(11, spec, [8]), make_qvalue(11, 3, [8]), spec)
+    td = TensorDict({"steps_to_next_obs": torch.tensor([[1], [4]]),
+                     "next": {"reward": torch.tensor([[1.0], [1.0]]), "done": torch.zeros(2, 1, dtype=torch.bool),
+                              "terminated": torch.zeros(2, 1, dtype=torch.bool),
+                              "state_value": torch.tensor([[2.0], [2.0]])}}, batch_size=[2])
+    target = loss.value_estimator.value_estimate(td).view(-1)
+    gamma = cfg.algo.gamma
+    assert target.tolist() == pytest.approx([1 + gamma * 2, 1 + gamma ** 4 * 2])
+
+
+def test_an_n_step_base_stores_n_step_transitions(in_tmp, monkeypatch):
+    """algo.n_steps=5: the buffer holds steps_to_next_obs of 1..5, the smoke base trains on them."""
+    import styleshot.algos.sac as sac
+
+    cfg = compose_cfg(["stage=pretrain", *SMOKE, *store_overrides(in_tmp), "algo.n_steps=5", "algo.keep_best=false"])
+    seen = []
+    real = sac.n_step_transitions
+    monkeypatch.setattr(sac, "n_step_transitions", lambda *a: seen.append(real(*a)) or seen[-1])
+    result = dispatch(cfg)
+    steps = torch.cat([s["steps_to_next_obs"].view(-1) for s in seen])
+    assert steps.max() == 5 and steps.min() >= 1 and (steps == 5).float().mean() > 0.5
+    assert result["frames"] == cfg.algo.total_frames

@@ -13,6 +13,7 @@ frames_per_batch: ${profile.budget.sac.frames_per_batch}
 init_random_frames: ${profile.budget.sac.init_random_frames}
 utd_ratio: 1.0          # gradient updates per collected frame
 gamma: 0.99
+n_steps: 1              # the critic's TD target: 1 is TD(0), n sums the next n rewards (gamma^k bootstrap)
 hidden_sizes: [256, 256]
 batch_size: 256
 buffer_size: 1000000

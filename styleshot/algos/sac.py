@@ -32,6 +32,38 @@ def buffer_keys(obs_key: str = "observation") -> list:
     return BUFFER_KEYS if obs_key == "observation" else BUFFER_KEYS + [obs_key, ("next", obs_key)]
 
 
+def n_step_transitions(batch: TensorDict, n_steps: int, gamma: float, reward_keys) -> TensorDict:
+    """`batch` (consecutive steps along its last dim) as n-step transitions, for an n-step TD target.
+
+    Step t's rewards become the discounted sums over its next k = min(n, steps to its episode's end,
+    steps to the batch's end) steps, its `next` entries (observation, done, terminated) those of step
+    t + k - 1, and `steps_to_next_obs` = k, which TorchRL's TD(0) estimator reads to bootstrap with
+    gamma^k. A batch boundary only shortens the sum, so no step waits for the next batch. Each reward
+    key is summed on its own (the fine-tune mixes env and style rewards per minibatch)."""
+    if n_steps == 1:
+        return batch
+    T = batch.shape[-1]
+    done = batch["next", "done"].squeeze(-1)
+    rewards = {key: batch["next", key] for key in reward_keys}
+    sums = {key: r.clone() for key, r in rewards.items()}
+    steps = torch.ones_like(done, dtype=torch.long)
+    running = ~done  # step t's sum goes on past step t + i - 1
+    for i in range(1, min(n_steps, T)):
+        valid = torch.zeros_like(done)
+        valid[..., :T - i] = running[..., :T - i]
+        for key, r in rewards.items():
+            sums[key][..., :T - i, :] += (gamma ** i) * r[..., i:, :] * valid[..., :T - i, None]
+        steps += valid
+        running = torch.zeros_like(done)
+        running[..., :T - i] = valid[..., :T - i] & ~done[..., i:]
+    out = batch.clone(False)
+    last = torch.arange(T).expand_as(steps) + steps - 1
+    out.set("next", batch["next"].exclude(*reward_keys).gather(-1, last).update(
+        {key: sums[key] for key in reward_keys}), inplace=False)
+    out.set("steps_to_next_obs", steps.unsqueeze(-1))
+    return out
+
+
 def make_sac_actor(obs_dim: int, action_spec, hidden_sizes, obs_key: str = "observation") -> ProbabilisticActor:
     """Gaussian policy squashed by tanh into the action bounds."""
     return make_tanh_gaussian_actor(obs_dim, action_spec, hidden_sizes, activation=nn.ReLU, obs_key=obs_key)
@@ -121,6 +153,9 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
               init_state: dict | None = None, style=None) -> dict:
     """The SAC loop: collect a batch, extend the buffer, `utd_ratio` updates per frame, log, checkpoint.
 
+    `algo.n_steps` > 1 stores n-step transitions (`n_step_transitions`): the critic's target sums the
+    next n rewards, so a reward that arrives late (a window's style) reaches the action sooner.
+
     Updates start once `init_random_frames` (random actions) and `learning_starts` (the current,
     e.g. warm-started, policy's own actions) frames are collected; the updates of the next
     `critic_warmup_frames` frames train the critics only, so a warm start's actor first follows a
@@ -142,8 +177,12 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
     obs_key = style.obs_key if style is not None else "observation"
     actor, loss, target_updater, optim, buffer = make_sac(algo, env, obs_key)
     keys = buffer_keys(obs_key)
+    reward_keys = ["reward"]
     if style is not None:
         keys = keys + [("next", "env_reward"), ("next", "style_reward")]
+        reward_keys += ["env_reward", "style_reward"]
+    if algo.n_steps > 1:
+        keys = keys + ["steps_to_next_obs"]
     frames, batches, weight = 0, 0, 0.0
     keep_best = bool(algo.keep_best) and style is None
     best: dict = {}  # with keep_best: the best evaluation's return, frames and loss state
@@ -203,9 +242,9 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
         for batch in collector:
             batches += 1
             weight, style_metrics = style.start_iteration(batches, batch) if style is not None else (0.0, {})
+            buffer.extend(n_step_transitions(batch, algo.n_steps, algo.gamma, reward_keys).select(*keys).reshape(-1))
             batch = batch.reshape(-1)
             frames += batch.numel()
-            buffer.extend(batch.select(*keys))
             metrics = episode_metrics(batch) | style_metrics
             if frames >= learning_starts:
                 critic_only = algo.critic_warmup_frames > 0 and frames <= actor_starts

@@ -45,7 +45,7 @@ def finetune_cfg(cfg):
         ft.algo.frames_per_batch = cfg.finetune.frames_per_batch
         if cfg.algo.name == "sac":  # no random warm-up; the base's own frames, then the critics first
             set_sac_warm_start(ft.algo, cfg.finetune.learning_starts, cfg.finetune.critic_warmup_frames,
-                               cfg.finetune.target_entropy)
+                               cfg.finetune.target_entropy, cfg.finetune.n_steps)
         if cfg.finetune.lr is not None:
             set_learning_rates(ft.algo.optim, cfg.finetune.lr)
     return ft

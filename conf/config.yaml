@@ -31,11 +31,12 @@ reward:
   score_window: null     # steps the reward scores, with a reward GB fitted on windows that long; null: window (the grader keeps window)
 # The style fine-tune's budget (per algo, from the profile); an iteration is one collector batch.
 finetune:
-  total_frames: ${profile.finetune.${algo.name}.total_frames}
-  frames_per_batch: ${profile.finetune.${algo.name}.frames_per_batch}
+  algo: ${algo.name}     # the fine-tune's algorithm: the base's, or ppo on the SAC Hopper base (an on-policy fine-tune)
+  total_frames: ${profile.finetune.${finetune.algo}.total_frames}
+  frames_per_batch: ${profile.finetune.${finetune.algo}.frames_per_batch}
   schedule_scale: ${profile.finetune.schedule_scale}   # smoke shrinks schedule.c_min/c_max to its budget
   learning_starts: ${profile.finetune.learning_starts}  # SAC: frames the base policy collects before the first update
-  critic_warmup_frames: ${profile.finetune.critic_warmup_frames}  # SAC: then the critics alone learn the new reward's Q
+  critic_warmup_frames: ${profile.finetune.critic_warmup_frames}  # SAC: then the critics alone learn the new reward's Q (PPO on a SAC base: its fresh critic)
   target_entropy: null   # SAC: null keeps algo.loss.target_entropy; lower lets sampled actions be calmer
   lr: null               # null keeps algo.optim's learning rates; a number sets them all (Table 4 sweeps it)
 evaluate:

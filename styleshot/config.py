@@ -90,8 +90,10 @@ class PPOConfig:
     minibatch_size: int = 64
     gamma: float = 0.99
     hidden_sizes: List[int] = field(default_factory=lambda: [64, 64])
+    activation: str = "tanh"  # the actor's and critic's: tanh, or relu (a SAC actor's, for a PPO fine-tune of a SAC base)
     max_grad_norm: Optional[float] = 0.5
     anneal_lr: bool = False
+    critic_warmup_frames: int = 0  # the batches of the first this many frames train the critic alone
     # Multi-agent envs (Overcooked): one network for all agents or one each; a critic that sees every
     # agent's observation (MAPPO) or its own (IPPO); frames over which shaped rewards fade to 0.
     share_params: bool = True
@@ -194,6 +196,10 @@ class FinetuneConfig:
     critic_warmup_frames: int = 0  # SAC: then this many frames' updates train the critics only
     target_entropy: Optional[float] = None  # SAC: the fine-tune's target entropy; None keeps algo.loss's
     n_steps: Optional[int] = None  # SAC: the fine-tune's n-step TD target; None keeps algo.n_steps
+    # The fine-tune's algorithm (conf: the base's, ${algo.name}). `ppo` on a SAC base (Hopper): PPO from
+    # the base's actor (its layers), a fresh critic fitted alone for critic_warmup_frames, at
+    # profile.finetune.ppo's budget.
+    algo: str = MISSING
 
 
 @dataclass

@@ -99,7 +99,8 @@ def grade_view(actor, cfg, graders: dict, target, seed: int, prefix: str, explor
 
 
 def load_policy(policy_path, cfg, action_spec):
-    """A saved policy to grade (the base as Original RL; an Overcooked team: both chefs as saved)."""
+    """A saved policy to grade (the base as Original RL; an Overcooked team: both chefs as saved), SAC
+    or PPO as the file says (a PPO fine-tune of the SAC base is graded in the SAC base's config)."""
     if cfg.env.name == "overcooked":
         from styleshot.algos.ppo import load_team_actor
 
@@ -107,7 +108,7 @@ def load_policy(policy_path, cfg, action_spec):
         actor = load_team_actor(policy_path, env)
         env.close()
         return actor
-    return load_actor(policy_path, action_spec, cfg.algo.name)
+    return load_actor(policy_path, action_spec)
 
 
 def style_observer(cfg, reward_disc, target, enabled: bool, features: bool = False):

@@ -53,12 +53,13 @@ def validate(cfg) -> None:
     for name, frames in waits.items():
         if frames < 0:
             raise StyleshotError(f"{name} must be a whole number of frames, 0 or more, got {frames}.")
+    check_finetune_algo(cfg)
     steps = {"finetune.n_steps": cfg.finetune.n_steps}
     if cfg.algo.name == "sac":
         steps["algo.n_steps"] = cfg.algo.n_steps
-    elif cfg.finetune.n_steps is not None:
-        raise StyleshotError(f"finetune.n_steps is SAC's n-step TD target; algo={cfg.algo.name} has its own "
-                             "value estimator (algo.value_estimator).")
+    if cfg.finetune.algo != "sac" and cfg.finetune.n_steps is not None:
+        raise StyleshotError(f"finetune.n_steps is SAC's n-step TD target; a finetune.algo={cfg.finetune.algo} "
+                             "fine-tune has its own value estimator (GAE).")
     for name, n in steps.items():
         if n is not None and n < 1:
             raise StyleshotError(f"{name} must be a whole number of steps, 1 or more (1: TD(0)), got {n}.")
@@ -74,6 +75,19 @@ def validate(cfg) -> None:
             raise StyleshotError("stage=evaluate needs evaluate.policy=PATH, a policy.pt or checkpoint.pt written by styleshot.")
         if not os.path.isfile(cfg.evaluate.policy):
             raise StyleshotError(f"Checkpoint '{cfg.evaluate.policy}' does not exist: expected a .pt file written by styleshot.")
+
+
+def check_finetune_algo(cfg) -> None:
+    """finetune.algo: the base's algorithm, or PPO on the SAC Hopper base."""
+    algo = cfg.finetune.algo
+    if algo == cfg.algo.name:
+        return
+    if algo != "ppo" or cfg.algo.name != "sac" or cfg.env.name != "hopper":
+        raise StyleshotError(f"finetune.algo must be the base's algorithm (algo={cfg.algo.name}) or, on env=hopper "
+                             f"with algo=sac, ppo; got finetune.algo={algo}.")
+    if cfg.reward.observe_style or cfg.reward.observe_features:
+        raise StyleshotError("finetune.algo=ppo cannot be combined with reward.observe_style or observe_features: "
+                             "the PPO fine-tune starts from the base actor's own inputs.")
 
 
 def check_grader(cfg) -> None:

@@ -28,7 +28,11 @@ ONE_SENTENCE = [
     (["reward.env_weight=-1"], "reward.env_weight must be 0 or more (0: the style reward alone), got -1.0."),
     (["algo.n_steps=0"], "algo.n_steps must be a whole number of steps, 1 or more (1: TD(0)), got 0."),
     (["finetune.n_steps=-3"], "finetune.n_steps must be a whole number of steps, 1 or more (1: TD(0)), got -3."),
-    (["algo=ppo", "finetune.n_steps=5"], "finetune.n_steps is SAC's n-step TD target; algo=ppo has its own value estimator"),
+    (["algo=ppo", "finetune.n_steps=5"], "finetune.n_steps is SAC's n-step TD target; a finetune.algo=ppo fine-tune has its own value estimator"),
+    (["finetune.algo=ppo", "finetune.n_steps=5"], "finetune.n_steps is SAC's n-step TD target; a finetune.algo=ppo"),
+    (["finetune.algo=dqn"], "finetune.algo must be the base's algorithm (algo=sac) or, on env=hopper with algo=sac, ppo; got finetune.algo=dqn."),
+    (["algo=ppo", "finetune.algo=sac"], "finetune.algo must be the base's algorithm (algo=ppo)"),
+    (["finetune.algo=ppo", "reward.observe_style=true"], "finetune.algo=ppo cannot be combined with reward.observe_style"),
     (["algo.learning_starts=-1"], "algo.learning_starts must be a whole number of frames, 0 or more, got -1."),
 ]
 

@@ -341,3 +341,41 @@ def test_the_style_reward_rises_over_a_smoke_fine_tune(chain):
             m = run.data.metrics
             assert m["eval/reward_disc/style_cos"] > m["eval/base/reward_disc/style_cos"] + 0.05  # the policy, not the noise
     assert last_fifth[1.0] > 1.3 * last_fifth[0.0]
+
+
+def test_a_ppo_fine_tune_of_the_sac_base_starts_from_its_actor_and_fits_its_critic_first(chain, monkeypatch):
+    """finetune.algo=ppo: PPO (GAE) from the SAC base's actor, ReLU layers and all, a fresh critic that
+    the first critic_warmup_frames' batches train alone; graded like any fine-tune, and its policy.pt
+    reloads as the same actor."""
+    import styleshot.algos.ppo as ppo
+    from styleshot.algos.registry import load_actor
+
+    tmp = chain[0]
+    loaded, actor_steps = [], []
+    real_load, real_losses = ppo.load_actor_weights, ppo.ppo_losses
+
+    def recording_load(loss, init_state):
+        real_load(loss, init_state)
+        loaded.append({k: v.clone() for k, v in loss.state_dict().items() if k.startswith("actor_network_params.")})
+
+    monkeypatch.setattr(ppo, "load_actor_weights", recording_load)
+    monkeypatch.setattr(ppo, "ppo_losses", lambda td: actor_steps.append(1) or real_losses(td))
+    cfg, result = in_store(tmp, ["style=smooth", "finetune.algo=ppo", "finetune.critic_warmup_frames=128", "seed=11"])
+    base = load_checkpoint(pretrain.ensure(cfg, "checkpoint.pt"))["loss"]
+    assert loaded and all(torch.equal(v, base[k]) for k, v in loaded[0].items())
+    batches = cfg.profile.finetune.ppo.total_frames // cfg.profile.finetune.ppo.frames_per_batch  # 16 of 64
+    assert len(actor_steps) == (batches - 2) * 10  # frames 64 and 128: the critic alone; 10 epochs of one minibatch
+    final = result["final"]
+    assert 0 < final["eval/style_cos"] <= 1 and "eval/base/style_cos" in final
+    # The base's algorithm stays SAC (the prerequisites are the SAC chain's); algo=ppo would mean a PPO base.
+    (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"]
+              if r.data.params.get("finetune.algo") == "ppo" and r.data.params.get("algo.name") == "sac"]
+    assert run.data.params["finetune.total_frames"] == str(cfg.profile.finetune.ppo.total_frames)
+    actor = load_actor(result["policy"], result["actor"].spec["action"])
+    obs = torch.randn(5, 11)
+    from tensordict import TensorDict
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = TensorDict({"observation": obs}, [5])
+        assert torch.equal(actor(td.clone())["action"], result["actor"](td.clone())["action"])

@@ -11,8 +11,10 @@ epochs: 10
 minibatch_size: 64
 gamma: 0.99
 hidden_sizes: [64, 64]
+activation: tanh        # relu: a SAC actor's layers (finetune.algo=ppo on the SAC base sets it)
 max_grad_norm: 0.5
 anneal_lr: true
+critic_warmup_frames: 0   # the batches of the first this many frames train the critic alone
 
 loss:
   _target_: torchrl.objectives.ClipPPOLoss

@@ -20,6 +20,8 @@ def policy_state(actor, algo_cfg, obs_dim: int, act_dim: int) -> dict:
     """What later stages load: the actor's weights, the shapes to rebuild it and the key it reads."""
     state = {"kind": "policy", "algo": algo_cfg.name, "actor": actor.state_dict(), "obs_dim": obs_dim,
              "act_dim": act_dim, "hidden_sizes": list(algo_cfg.hidden_sizes), "obs_key": actor_obs_key(actor)}
+    if algo_cfg.name == "ppo":
+        state["activation"] = algo_cfg.activation
     if isinstance(state["obs_key"], tuple):  # a multi-agent team's policy: (group, "observation")
         state["share_params"] = bool(algo_cfg.share_params)
     return state

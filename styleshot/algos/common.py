@@ -83,6 +83,18 @@ def load_init_state(loss, init_state: dict, env, obs_key) -> None:
     loss.load_state_dict(state)
 
 
+def load_actor_weights(loss, init_state: dict) -> None:
+    """Warm-start only `loss`'s actor from another algorithm's checkpoint (a PPO fine-tune of a SAC
+    base: the same tanh-Gaussian actor, so the same `actor_network_params.*` entries)."""
+    own = loss.state_dict()
+    actor = {k: v for k, v in init_state["loss"].items() if k.startswith("actor_network_params.")}
+    wrong = [k for k in own if k.startswith("actor_network_params.") and (k not in actor or actor[k].shape != own[k].shape)]
+    if wrong:
+        raise StyleshotError(f"The {init_state['algo']} base's actor does not fit this {type(loss).__name__}'s actor "
+                             f"(first mismatch: '{wrong[0]}'): expected the base's hidden sizes and activation.")
+    loss.load_state_dict(own | actor)
+
+
 def per_agent_weights(shared: dict, n_agents: int) -> dict:
     """A shared-parameter team actor's state dict as a per-agent one: every agent starts as the shared
     net (a `MultiAgentMLP`'s weights gain a leading agent dimension when it does not share them)."""

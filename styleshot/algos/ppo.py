@@ -15,19 +15,24 @@ from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 
 from styleshot import StyleshotError
 from styleshot.algos.checkpoint import atomic_torch_save, policy_state, saved_policy
-from styleshot.algos.common import (episode_metrics, evaluate_policy, finish_training, load_init_state,
+from styleshot.algos.common import (episode_metrics, evaluate_policy, finish_training, load_actor_weights, load_init_state,
                                     make_tanh_gaussian_actor, progress_bar)
 from styleshot.envs import max_episode_steps
 
 
-def make_ppo_actor(obs_dim: int, action_spec, hidden_sizes, obs_key: str = "observation") -> ProbabilisticActor:
-    """Tanh-squashed Gaussian policy that records its log-probability for the PPO ratio."""
-    return make_tanh_gaussian_actor(obs_dim, action_spec, hidden_sizes, activation=nn.Tanh, return_log_prob=True,
-                                    obs_key=obs_key)
+ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
 
 
-def make_value(obs_dim: int, hidden_sizes, obs_key: str = "observation") -> ValueOperator:
-    net = MLP(in_features=obs_dim, out_features=1, num_cells=list(hidden_sizes), activation_class=nn.Tanh)
+def make_ppo_actor(obs_dim: int, action_spec, hidden_sizes, obs_key: str = "observation",
+                   activation: str = "tanh") -> ProbabilisticActor:
+    """Tanh-squashed Gaussian policy that records its log-probability for the PPO ratio (`relu`: the
+    SAC actor's layers, for a PPO fine-tune of a SAC base)."""
+    return make_tanh_gaussian_actor(obs_dim, action_spec, hidden_sizes, activation=ACTIVATIONS[activation],
+                                    return_log_prob=True, obs_key=obs_key)
+
+
+def make_value(obs_dim: int, hidden_sizes, obs_key: str = "observation", activation: str = "tanh") -> ValueOperator:
+    net = MLP(in_features=obs_dim, out_features=1, num_cells=list(hidden_sizes), activation_class=ACTIVATIONS[activation])
     return ValueOperator(net, in_keys=[obs_key])
 
 
@@ -35,8 +40,8 @@ def make_ppo(algo_cfg, env, obs_key: str = "observation"):
     """Actor, critic, `ClipPPOLoss`, `GAE` and optimiser for `env`; the networks read `obs_key`."""
     obs_dim = env.observation_spec[obs_key].shape[-1]
     action_spec = env.action_spec_unbatched if hasattr(env, "action_spec_unbatched") else env.action_spec
-    actor = make_ppo_actor(obs_dim, action_spec, algo_cfg.hidden_sizes, obs_key)
-    critic = make_value(obs_dim, algo_cfg.hidden_sizes, obs_key)
+    actor = make_ppo_actor(obs_dim, action_spec, algo_cfg.hidden_sizes, obs_key, algo_cfg.activation)
+    critic = make_value(obs_dim, algo_cfg.hidden_sizes, obs_key, algo_cfg.activation)
     loss = instantiate(algo_cfg.loss)(actor_network=actor, critic_network=critic)
     advantage = instantiate(algo_cfg.value_estimator)(value_network=critic)
     optim = instantiate(algo_cfg.optim)(loss.parameters())
@@ -123,7 +128,9 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
     `style` (a `styleshot.reward.StyleTraining`) fine-tunes on the style reward: each collected batch
     is mixed with its weight (Eq. 3) before GAE reads it.
 
-    `resume_state` continues a checkpoint; `init_state` warm-starts actor and critic from one.
+    `resume_state` continues a checkpoint; `init_state` warm-starts actor and critic from one (from a
+    SAC base's checkpoint the actor alone: the critic starts fresh, and the batches of the first
+    `algo.critic_warmup_frames` frames train it alone, so the actor first follows a fitted value).
     """
     algo = cfg.algo
     # A style fine-tune grades its own rollouts afterwards (eval/*); the loop's evaluations are its
@@ -140,7 +147,9 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
         obs_key = (team, "observation")
         set_shaping_factor(eval_env, 0.0)  # eval/return is the team's delivery reward alone
     frames, batches = 0, 0
-    if init_state is not None:
+    if init_state is not None and init_state["algo"] != "ppo":
+        load_actor_weights(loss, init_state)
+    elif init_state is not None:
         load_init_state(loss, init_state, env, obs_key)
     if team is not None and style is not None:  # a style fine-tune trains the scored player alone
         train_only_agent(loss.actor_network_params, style.transform.agent, len(env.group_map[team]))
@@ -199,11 +208,12 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
                 advantage(batch)
             data = batch.reshape(-1)
             logs = []
+            critic_only = frames <= algo.critic_warmup_frames
             for _ in range(algo.epochs):
                 for idx in torch.randperm(data.numel()).split(algo.minibatch_size):
                     loss_td = loss(data[idx])
                     optim.zero_grad(set_to_none=True)
-                    ppo_losses(loss_td).backward()
+                    (loss_td["loss_critic"] if critic_only else ppo_losses(loss_td)).backward()
                     if algo.max_grad_norm is not None:
                         torch.nn.utils.clip_grad_norm_(loss.parameters(), algo.max_grad_norm)
                     optim.step()

@@ -19,7 +19,8 @@ def load_actor(policy_path, action_spec, algo: str | None = None):
     """The actor saved in a policy.pt or checkpoint.pt (SAC or PPO), for `action_spec`; `algo`, when
     given, must be the one that wrote it."""
     state = saved_policy(policy_path, algo)
+    extra = {"activation": state.get("activation", "tanh")} if state["algo"] == "ppo" else {}
     actor = ACTORS[state["algo"]](state["obs_dim"], action_spec, state["hidden_sizes"],
-                                  obs_key=state.get("obs_key", "observation"))
+                                  obs_key=state.get("obs_key", "observation"), **extra)
     actor.load_state_dict(state["actor"])
     return actor

@@ -19,7 +19,7 @@ import numpy as np
 from omegaconf import open_dict
 
 from styleshot import tracking
-from styleshot.config import set_learning_rates, set_sac_warm_start
+from styleshot.config import PPOConfig, group_option, set_learning_rates, set_sac_warm_start
 from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.algos.common import seed_everything
 from styleshot.algos.registry import trainer
@@ -32,7 +32,8 @@ from styleshot.targets import target_vector
 
 
 def finetune_cfg(cfg):
-    """`cfg` with the algo budget of `finetune` (no random warm-up) and its optional learning rate; a
+    """`cfg` with the algo budget of `finetune` (no random warm-up) and its optional learning rate (and
+    `finetune.algo=ppo` on a SAC base: PPO's settings with the base actor's layers); a
     team's fine-tune trains player 0's own weights (`share_params=false`), the partner's stay the base's,
     on the delivery reward alone (the paper's R_env; the shaped rewards only taught the base team)."""
     ft = copy.deepcopy(cfg)
@@ -41,9 +42,14 @@ def finetune_cfg(cfg):
             ft.algo.share_params = False
             ft.algo.shaping_anneal_frames = None
             ft.env.shaping_factor = 0.0
+        if cfg.finetune.algo != cfg.algo.name:  # PPO on the SAC base: the base actor's layers, a fresh critic
+            ft.algo = group_option("algo", cfg.finetune.algo, PPOConfig)
+            ft.algo.hidden_sizes = list(cfg.algo.hidden_sizes)
+            ft.algo.activation = "relu"
+            ft.algo.critic_warmup_frames = cfg.finetune.critic_warmup_frames
         ft.algo.total_frames = cfg.finetune.total_frames
         ft.algo.frames_per_batch = cfg.finetune.frames_per_batch
-        if cfg.algo.name == "sac":  # no random warm-up; the base's own frames, then the critics first
+        if ft.algo.name == "sac":  # no random warm-up; the base's own frames, then the critics first
             set_sac_warm_start(ft.algo, cfg.finetune.learning_starts, cfg.finetune.critic_warmup_frames,
                                cfg.finetune.target_entropy, cfg.finetune.n_steps)
         if cfg.finetune.lr is not None:
@@ -122,8 +128,8 @@ def run(cfg) -> dict:
     eval_disc = discriminator.ensure_grader(cfg)
     base_ckpt = pretrain.ensure(cfg, "checkpoint.pt")
     base_state = load_checkpoint(base_ckpt, cfg.algo.name)
-    resume_state = load_checkpoint(cfg.resume, cfg.algo.name) if cfg.resume else None
     ft = finetune_cfg(cfg)
+    resume_state = load_checkpoint(cfg.resume, ft.algo.name) if cfg.resume else None
     with tracking.start_run(cfg, "finetune", resume_run_id=resume_state.get("run_id") if resume_state else None) as run:
         run.log_metrics({f"target/{s}": float(v) for s, v in zip(cfg.env.styles, target)} | target_info, step=0)
         observer = style_observer(cfg, reward_disc, target, cfg.reward.observe_style or cfg.reward.observe_features,
@@ -138,7 +144,7 @@ def run(cfg) -> dict:
         action_spec = eval_env.action_spec_unbatched
         style = StyleTraining(transform, schedule, cfg.reward.env_weight, cfg.reward.normalize)
         try:
-            result = trainer(cfg.algo.name)(ft, env, eval_env, run, pretrain.output_dir(), resume_state,
+            result = trainer(ft.algo.name)(ft, env, eval_env, run, pretrain.output_dir(), resume_state,
                                             init_state=None if resume_state else base_state, style=style)
         finally:
             env.close()

@@ -162,6 +162,11 @@ class ProfileConfig:
     max_episode_steps: Optional[int] = None
     terminate_when_unhealthy: bool = True
     progress: bool = True
+    # A graded run's (fine-tune, expert, evaluate) rollout as media/rollout.gif with its ẑ drawn on it
+    # (Hopper): at most video_steps steps, every video_every-th rendered.
+    video: bool = True
+    video_steps: int = 300
+    video_every: int = 2
 
 
 @dataclass

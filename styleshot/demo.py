@@ -17,6 +17,8 @@ view (the demo resized to 200 steps) is logged beside it as `demo/alg2/*`, never
         [--exploration random|deterministic] [--seed 0] [env=hopper profile=quick]
     python -m styleshot.demo record --policy TEAM/policy.pt --out demo.h5 --style cooperative env=overcooked
         (Overcooked: the rule-based partner style plays player 0 beside the team's player 1)
+    python -m styleshot.demo show demo.h5 --out demo.gif [--strip strip.png]
+        (Hopper: the demo replayed offscreen as an animated GIF; --strip adds a row of 6 frames)
 """
 
 from __future__ import annotations
@@ -129,6 +131,23 @@ def record(policy_path, out, env_cfg, seed: int = 0, style: str | None = None, a
     return write_dataset(out, [traj], env_cfg.name, [label], config_key=f"demo:{Path(policy_path).name}")
 
 
+def show(path, out, env_cfg, every: int = 2, strip=None) -> Path:
+    """Replay a Hopper demo file (its observations set MuJoCo's state) into an animated GIF at `out`,
+    and a strip of 6 frames as a PNG at `strip` when given."""
+    from styleshot.media import frame_strip, hopper_gif
+
+    if env_cfg.name != "hopper":
+        raise StyleshotError(f"show replays Hopper demos; env={env_cfg.name} has no renderer here.")
+    if every < 1:
+        raise StyleshotError(f"--every must be a whole number of steps, 1 or more, got {every}.")
+    if Path(str(out)).suffix.lower() != ".gif":
+        raise StyleshotError(f"--out must name a .gif file, got '{out}'.")
+    obs, act = read_demo(path, env_cfg, window=1)
+    if strip:
+        frame_strip(obs, strip)
+    return hopper_gif(obs, act, out, list(env_cfg.styles), every=every)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m styleshot.demo", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -140,12 +159,21 @@ def main(argv: list[str] | None = None) -> int:
     rec.add_argument("--exploration", default="random", choices=["random", "deterministic"],
                      help="sample the actions (default, as the dataset was collected) or take the mode")
     rec.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. env=hopper profile=smoke")
+    sho = sub.add_parser("show", help="replay a Hopper demo file as an animated GIF")
+    sho.add_argument("demo", help="the demo file (.h5 or .npz)")
+    sho.add_argument("--out", required=True, help="the GIF to write")
+    sho.add_argument("--every", type=int, default=2, help="render every n-th step (default 2)")
+    sho.add_argument("--strip", help="also write a PNG strip of 6 frames here")
+    sho.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. env=hopper")
     args = parser.parse_args(argv)
     from styleshot.config import compose
 
     try:
         cfg = compose(list(args.overrides))
-        path = record(args.policy, args.out, cfg.env, args.seed, args.style, exploration=args.exploration)
+        if args.command == "show":
+            path = show(args.demo, args.out, cfg.env, args.every, args.strip)
+        else:
+            path = record(args.policy, args.out, cfg.env, args.seed, args.style, exploration=args.exploration)
     except StyleshotError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -55,6 +55,37 @@ def rollout_windows(actor, env_cfg, episodes: int, seed: int, window: int, explo
     return returns, torch.cat(obs), torch.cat(act)
 
 
+@torch.no_grad()
+def one_episode(actor, env_cfg, seed: int, exploration: str = "random", style_reward=None):
+    """One episode of `actor`: its (observations [T, D], actions [T, A]) as the discriminator reads them."""
+    seed_everything(seed)
+    env = make_env(env_cfg, seed=seed, num_envs=1, style_reward=style_reward)
+    mode = ExplorationType.DETERMINISTIC if exploration == Exploration.deterministic else ExplorationType.RANDOM
+    with set_exploration_type(mode):
+        td = env.rollout(max_episode_steps(env_cfg), actor, break_when_any_done=True)
+    env.close()
+    obs, act, _ = episode_pairs(td, env_cfg)
+    return obs, act
+
+
+def log_rollout_video(run, actor, cfg, grader, seed: int, observer=None, name: str = "rollout.gif") -> None:
+    """With `profile.video` (Hopper): one sampled episode of `actor` as `media/<name>`, the grader's ẑ of
+    the window ending at each step drawn over it (no bars without a grader: an expert, built before
+    any discriminator)."""
+    if not cfg.profile.video or cfg.env.name != "hopper":
+        return
+    import tempfile
+    from pathlib import Path
+
+    from styleshot.media import hopper_gif
+
+    obs, act = one_episode(actor, cfg.env, seed, cfg.evaluate.exploration, observer() if observer else None)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = hopper_gif(obs[:, :OBS_DIM].numpy(), act.numpy(), Path(tmp) / name, list(cfg.env.styles),
+                          grader.embed if grader is not None else None, cfg.reward.window, cfg.profile.video_every, cfg.profile.video_steps)
+        run.log_artifact(path, "media")
+
+
 def style_metrics(z: torch.Tensor, target: np.ndarray, styles: list[str], prefix: str) -> dict:
     """cos and MSE of the mean ẑ to z_target, per-window cos, top-1/top-2 accuracy, ẑ per style."""
     target_t = torch.as_tensor(target, dtype=torch.float32)

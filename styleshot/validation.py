@@ -54,6 +54,9 @@ def validate(cfg) -> None:
         if frames < 0:
             raise StyleshotError(f"{name} must be a whole number of frames, 0 or more, got {frames}.")
     check_finetune_algo(cfg)
+    for name in ("video_steps", "video_every"):
+        if cfg.profile[name] < 1:
+            raise StyleshotError(f"profile.{name} must be a whole number of steps, 1 or more, got {cfg.profile[name]}.")
     steps = {"finetune.n_steps": cfg.finetune.n_steps}
     if cfg.algo.name == "sac":
         steps["algo.n_steps"] = cfg.algo.n_steps

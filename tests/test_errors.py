@@ -33,6 +33,7 @@ ONE_SENTENCE = [
     (["finetune.algo=dqn"], "finetune.algo must be the base's algorithm (algo=sac) or, on env=hopper with algo=sac, ppo; got finetune.algo=dqn."),
     (["algo=ppo", "finetune.algo=sac"], "finetune.algo must be the base's algorithm (algo=ppo)"),
     (["finetune.algo=ppo", "reward.observe_style=true"], "finetune.algo=ppo cannot be combined with reward.observe_style"),
+    (["profile.video_every=0"], "profile.video_every must be a whole number of steps, 1 or more, got 0."),
     (["algo.learning_starts=-1"], "algo.learning_starts must be a whole number of frames, 0 or more, got -1."),
 ]
 

@@ -379,3 +379,63 @@ def test_a_ppo_fine_tune_of_the_sac_base_starts_from_its_actor_and_fits_its_crit
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         td = TensorDict({"observation": obs}, [5])
         assert torch.equal(actor(td.clone())["action"], result["actor"](td.clone())["action"])
+
+
+def gif_frames(path) -> list[np.ndarray]:
+    from PIL import Image, ImageSequence
+
+    with Image.open(path) as im:
+        return [np.asarray(frame.convert("RGB")) for frame in ImageSequence.Iterator(im)]
+
+
+def test_graded_runs_hold_a_rollout_gif_with_the_graders_style_bars(mix_0011, chain):
+    """The fine-tune's and every expert's run log media/rollout.gif: a decodable animation of distinct
+    frames; the fine-tune's has ẑ bars once the 40-step window fills (smoke: 60 steps, every 6th)."""
+    tmp, cfg, _, run, _ = mix_0011
+    client = client_for(tmp)
+    frames = gif_frames(client.download_artifacts(run.info.run_id, "media/rollout.gif", str(tmp)))
+    assert len(frames) >= 7 and len({f.tobytes() for f in frames}) > 1
+    rows = [y for k in range(4) for y in range(4 + 11 * k, 13 + 11 * k)]  # the four bars, their labels aside
+    bars = lambda f: f[rows, 4:49].reshape(-1, 3).astype(int)  # noqa: E731
+    coloured = lambda f: (np.abs(bars(f) - 235).sum(-1) > 60).any()  # noqa: E731 - anything but the empty grey
+    assert not any(coloured(f) for f in frames[:7])  # steps 0..36: the first window has not filled
+    assert all(coloured(f) for f in frames[7:])  # steps 42..54: ẑ drawn
+    for expert in runs_by_stage(client)["experts"]:
+        expert_frames = gif_frames(client.download_artifacts(expert.info.run_id, "media/rollout.gif", str(tmp)))
+        assert len({f.tobytes() for f in expert_frames}) > 1
+
+
+def test_profile_video_false_logs_no_media(chain):
+    tmp = chain[0]
+    policy = experts.ensure(compose_cfg(["stage=finetune", *SMOKE, *store_overrides(tmp)]), "speed")
+    in_store(tmp, ["stage=evaluate", f"evaluate.policy={policy}", "style=speed", "profile.video=false", "seed=21"])
+    in_store(tmp, ["stage=evaluate", f"evaluate.policy={policy}", "style=speed", "seed=22"])
+    client = client_for(tmp)
+    media = {r.data.params["seed"]: [a.path for a in client.list_artifacts(r.info.run_id, "media")]
+             for r in runs_by_stage(client)["evaluate"] if r.data.params["seed"] in ("21", "22")}
+    assert media == {"21": [], "22": ["media/rollout.gif"]}
+
+
+def test_demo_show_replays_a_demo_file_as_a_gif_and_a_strip(tmp_path):
+    import gymnasium as gym
+
+    from styleshot.demo import main
+
+    env = gym.make("Hopper-v5")
+    obs, _ = env.reset(seed=0)
+    observations, actions = [], []
+    for _ in range(30):
+        action = np.zeros(3, dtype=np.float32)
+        observations.append(obs)
+        actions.append(action)
+        obs, *_ = env.step(action)
+    np.savez(tmp_path / "demo.npz", observations=np.array(observations), actions=np.array(actions))
+    assert main(["show", str(tmp_path / "demo.npz"), "--out", str(tmp_path / "demo.gif"), "--every", "3",
+                 "--strip", str(tmp_path / "strip.png")]) == 0
+    frames = gif_frames(tmp_path / "demo.gif")
+    assert len(frames) == 10 and len({f.tobytes() for f in frames}) > 1  # a hopper falling from its start
+    from PIL import Image
+
+    assert Image.open(tmp_path / "strip.png").size == (6 * 240, 180)
+    assert main(["show", str(tmp_path / "demo.npz"), "--out", str(tmp_path / "demo.mp4")]) == 2
+    assert not (tmp_path / "demo.mp4").exists()

@@ -10,7 +10,7 @@ from __future__ import annotations
 from styleshot import tracking
 from styleshot.algos.checkpoint import actor_obs_key
 from styleshot.envs import make_env
-from styleshot.grading import grade, load_policy, observes_features, style_observer
+from styleshot.grading import grade, load_policy, log_rollout_video, observes_features, style_observer
 from styleshot.reward import OBSERVATION_STYLE
 from styleshot.stages import discriminator
 from styleshot.targets import target_vector
@@ -30,6 +30,7 @@ def run(cfg) -> dict:
         observes = actor_obs_key(actor) == OBSERVATION_STYLE
         observer = style_observer(cfg, reward_disc, target, observes, observes and observes_features(actor, cfg))
         metrics = grade(actor, cfg, graders, target, seed, "eval", observer)
+        log_rollout_video(run, actor, cfg, graders[""], seed, observer)
         run.log_metrics(metrics | info | {f"target/{s}": float(v) for s, v in zip(cfg.env.styles, target)}, step=0)
     print("evaluate: " + ", ".join(f"{k} {v:.3f}" for k, v in metrics.items() if k.count("/") == 1))
     return metrics

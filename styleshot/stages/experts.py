@@ -27,6 +27,7 @@ from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.algos.registry import load_actor
 from styleshot.envs import make_env, max_episode_steps
 from styleshot.envs.hopper import ANGLE, X_VEL, Z
+from styleshot.grading import log_rollout_video
 from styleshot.stages import pretrain
 
 
@@ -76,7 +77,12 @@ def ensure(cfg, style: str, base=None):
     """The expert policy of `style`: reused by content key, trained from the base policy if missing."""
     base = base or base_checkpoint(cfg)
     ecfg = expert_cfg(cfg, style)
-    build = lambda run, out_dir: pretrain.train(ecfg, run, out_dir, init_state=base(), shaping=style)["policy"]  # noqa: E731
+
+    def build(run, out_dir):
+        result = pretrain.train(ecfg, run, out_dir, init_state=base(), shaping=style)
+        log_rollout_video(run, result["actor"], ecfg, None, ecfg.seed + 10_000)  # unshaped, as it is graded
+        return result["policy"]
+
     return cache.ensure(ecfg, "experts", content_key(cfg, style), "policy.pt", build, describe={"expert.style": style})
 
 

@@ -24,7 +24,7 @@ from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.algos.common import seed_everything
 from styleshot.algos.registry import trainer
 from styleshot.envs import make_env
-from styleshot.grading import grade, load_policy, style_observer
+from styleshot.grading import grade, load_policy, log_rollout_video, style_observer
 from styleshot.reward import StyleReward, StyleTraining
 from styleshot.schedules import make_schedule
 from styleshot.stages import discriminator, pretrain
@@ -154,6 +154,7 @@ def run(cfg) -> dict:
         final = grade(result["actor"], cfg, graders, target, seed, "eval", observer)
         base_actor = load_policy(base_ckpt, cfg, action_spec)
         final |= grade(base_actor, cfg, graders, target, seed, "eval/base")
+        log_rollout_video(run, result["actor"], cfg, eval_disc, seed, observer)
         converged = convergence_round([v for _, v in run.metric_history("train/total_reward")])
         if converged is not None:
             final["train/convergence_round"] = float(converged)

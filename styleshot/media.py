@@ -1,0 +1,115 @@
+"""Rollouts you can look at: Hopper replayed offscreen into an animated GIF, ẑ drawn over each frame.
+
+A Hopper observation is (qpos[1:], qvel), so a trajectory replays exactly into MuJoCo's state, the
+x position integrated from the forward velocity: a demonstration file and a graded rollout render the
+same way, with no env in the loop. Rendering is offscreen on the CPU (`MUJOCO_GL=egl`, set here
+unless the user chose a backend; osmesa where EGL is absent). A GIF (Pillow, already installed
+with matplotlib) plays in the MLflow UI and in any browser without a codec.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from styleshot import StyleshotError
+
+BAR_COLOURS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75)]
+
+
+def hopper_frames(observations: np.ndarray, every: int = 2, width: int = 240, height: int = 180) -> list[np.ndarray]:
+    """RGB frames of a Hopper trajectory's observations [T, 11], one per `every` steps."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    os.environ.setdefault("LP_NUM_THREADS", "1")  # Mesa's software rasteriser: one thread, beside a one-thread job
+    import gymnasium as gym
+
+    observations = np.asarray(observations, dtype=np.float64)
+    if observations.ndim != 2 or observations.shape[1] != 11:
+        raise StyleshotError(f"A Hopper trajectory to render needs observations [T, 11], got {list(observations.shape)}.")
+    env = gym.make("Hopper-v5", render_mode="rgb_array", width=width, height=height)
+    try:
+        env.reset(seed=0)
+        hopper = env.unwrapped
+        x, frames = 0.0, []
+        for t, obs in enumerate(observations):
+            hopper.set_state(np.concatenate([[x], obs[:5]]), obs[5:])
+            x += obs[5] * hopper.dt
+            if t % every == 0:
+                frames.append(env.render().copy())
+    except Exception as exc:  # noqa: BLE001 - no GL backend is one user-facing problem
+        raise StyleshotError(f"Hopper cannot render offscreen ({type(exc).__name__}: {exc}): set MUJOCO_GL=egl "
+                             "or osmesa, or profile.video=false.") from None
+    finally:
+        env.close()
+    return frames
+
+
+def draw_style_bars(frame: np.ndarray, z: np.ndarray | None, styles: list[str]) -> np.ndarray:
+    """`frame` with a small bar per style (ẑ of the window that ends at this step) in its top-left corner."""
+    from PIL import Image, ImageDraw
+
+    image = Image.fromarray(frame)
+    draw = ImageDraw.Draw(image)
+    bar_width = 44
+    for k, style in enumerate(styles):
+        y = 4 + 11 * k
+        draw.rectangle([4, y, 4 + bar_width, y + 8], fill=(235, 235, 235))
+        if z is not None:
+            draw.rectangle([4, y, 4 + int(round(bar_width * float(z[k]))), y + 8], fill=BAR_COLOURS[k % len(BAR_COLOURS)])
+        draw.text((8 + bar_width, y - 2), style, fill=(20, 20, 20))
+    return np.asarray(image)
+
+
+def step_styles(embed, observations, actions, window: int) -> list[np.ndarray | None]:
+    """Per step t, ẑ of the `window`-step window ending at t (None until the first window fills)."""
+    import torch
+
+    from styleshot.features import sliding_windows
+
+    obs, act = torch.as_tensor(observations, dtype=torch.float32), torch.as_tensor(actions, dtype=torch.float32)
+    if len(obs) < window:
+        return [None] * len(obs)
+    with torch.no_grad():
+        z = embed(sliding_windows(obs, window, 1), sliding_windows(act, window, 1)).numpy()
+    return [None] * (window - 1) + list(z)
+
+
+def write_gif(frames: list[np.ndarray], path: str | os.PathLike, fps: int = 25) -> Path:
+    """An animated GIF of `frames` at `fps`, written atomically."""
+    from PIL import Image
+
+    from styleshot.atomic import atomic_path
+
+    if not frames:
+        raise StyleshotError(f"No frames to write to {path}.")
+    images = [Image.fromarray(f) for f in frames]
+    with atomic_path(path) as tmp:
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+    return Path(path)
+
+
+def hopper_gif(observations, actions, path, styles: list[str], embed=None, window: int = 40, every: int = 2,
+               max_steps: int | None = None) -> Path:
+    """A Hopper trajectory as a GIF at `path`: the replayed frames, with ẑ bars if `embed` is given."""
+    observations, actions = np.asarray(observations)[:max_steps], np.asarray(actions)[:max_steps]
+    frames = hopper_frames(observations, every)
+    z = step_styles(embed, observations, actions, window) if embed is not None else [None] * len(observations)
+    frames = [draw_style_bars(f, z[t * every], styles) for t, f in enumerate(frames)]
+    # MuJoCo steps are dt = 0.008 s: every 2nd step at 25 fps is about real time / 2.5, slow enough to read.
+    return write_gif(frames, path)
+
+
+def frame_strip(observations, path, count: int = 6, width: int = 240, height: int = 180) -> Path:
+    """`count` evenly spaced frames of a Hopper trajectory side by side, as a PNG (a figure of a style)."""
+    from PIL import Image
+
+    from styleshot.atomic import atomic_path
+
+    observations = np.asarray(observations)
+    every = max(1, len(observations) // count)
+    frames = hopper_frames(observations, every, width, height)[:count]
+    with atomic_path(path) as tmp:
+        Image.fromarray(np.concatenate(frames, axis=1)).save(tmp, format="PNG")
+    return Path(path)

@@ -69,20 +69,26 @@ def one_episode(actor, env_cfg, seed: int, exploration: str = "random", style_re
 
 
 def log_rollout_video(run, actor, cfg, grader, seed: int, observer=None, name: str = "rollout.gif") -> None:
-    """With `profile.video` (Hopper): one sampled episode of `actor` as `media/<name>`, the grader's ẑ of
-    the window ending at each step drawn over it (no bars without a grader: an expert, built before
-    any discriminator)."""
-    if not cfg.profile.video or cfg.env.name != "hopper":
+    """With `profile.video`: one sampled episode of `actor` as `media/<name>` (Hopper replayed offscreen;
+    an Overcooked game as a grid drawing), the grader's ẑ of the window ending at each step drawn over
+    it (no bars without a grader: an expert, built before any discriminator)."""
+    if not cfg.profile.video:
         return
     import tempfile
     from pathlib import Path
 
-    from styleshot.media import hopper_gif
+    from styleshot.media import hopper_gif, overcooked_gif
 
     obs, act = one_episode(actor, cfg.env, seed, cfg.evaluate.exploration, observer() if observer else None)
+    embed = grader.embed if grader is not None else None
+    every, steps, styles = cfg.profile.video_every, cfg.profile.video_steps, list(cfg.env.styles)
     with tempfile.TemporaryDirectory() as tmp:
-        path = hopper_gif(obs[:, :OBS_DIM].numpy(), act.numpy(), Path(tmp) / name, list(cfg.env.styles),
-                          grader.embed if grader is not None else None, cfg.reward.window, cfg.profile.video_every, cfg.profile.video_steps)
+        if cfg.env.name == "overcooked":
+            path = overcooked_gif(obs.numpy(), act.numpy(), Path(tmp) / name, cfg.env.layout, styles, embed,
+                                  cfg.reward.window, every, steps)
+        else:
+            path = hopper_gif(obs[:, :OBS_DIM].numpy(), act.numpy(), Path(tmp) / name, styles, embed,
+                              cfg.reward.window, every, steps)
         run.log_artifact(path, "media")
 
 

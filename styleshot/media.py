@@ -101,6 +101,69 @@ def hopper_gif(observations, actions, path, styles: list[str], embed=None, windo
     return write_gif(frames, path)
 
 
+TERRAIN_COLOURS = {"X": (168, 140, 110), "P": (90, 90, 90), "O": (240, 200, 60), "T": (220, 70, 60),
+                   "D": (235, 235, 245), "S": (60, 170, 90), " ": (245, 240, 225)}
+HELD_LETTERS = {1: "o", 2: "t", 3: "d", 4: "S"}  # onion, tomato, dish, soup (styleshot.envs.overcooked.HELD)
+CHEF_COLOURS = [(40, 90, 200), (200, 60, 140)]  # player 0 (the styled chef), player 1
+
+
+def overcooked_frames(records, layout: str, every: int = 2, cell: int = 36) -> list[np.ndarray]:
+    """Plain grid drawings of an Overcooked game from player 0's records [T, len(RECORD_FIELDS)]: the
+    layout's terrain (counters, pots P, onions O, dishes D, serving S), both chefs (player 0 blue) with
+    a mark on the side they face and the letter of what they hold. Pot contents are not in a record,
+    so they are not drawn."""
+    from overcooked import OvercookedGridworld
+    from overcooked.mdp.actions import Direction
+    from PIL import Image, ImageDraw
+
+    from styleshot.envs.overcooked import FIELD
+
+    terrain = OvercookedGridworld.from_layout_name(layout).terrain_mtx
+    rows, cols = len(terrain), len(terrain[0])
+    background = Image.new("RGB", (cols * cell, rows * cell), (255, 255, 255))
+    draw = ImageDraw.Draw(background)
+    for y, row in enumerate(terrain):
+        for x, kind in enumerate(row):
+            draw.rectangle([x * cell, y * cell, (x + 1) * cell - 1, (y + 1) * cell - 1],
+                           fill=TERRAIN_COLOURS.get(kind, (200, 200, 200)), outline=(120, 120, 120))
+            if kind not in (" ", "X"):
+                draw.text((x * cell + cell // 2 - 3, y * cell + cell // 2 - 6), kind, fill=(0, 0, 0))
+    records = np.asarray(records)
+    frames = []
+    for t in range(0, len(records), every):
+        r = records[t]
+        image = background.copy()
+        draw = ImageDraw.Draw(image)
+        chefs = [(r[FIELD["x"]], r[FIELD["y"]], r[FIELD["orientation"]], r[FIELD["held"]]),
+                 (r[FIELD["partner_x"]], r[FIELD["partner_y"]], None, r[FIELD["partner_held"]])]
+        for k, (x, y, facing, held) in enumerate(chefs):
+            cx, cy, radius = (x + 0.5) * cell, (y + 0.5) * cell, cell * 0.35
+            draw.ellipse([cx - radius, cy - radius, cx + radius, cy + radius], fill=CHEF_COLOURS[k])
+            if facing is not None:
+                dx, dy = Direction.ALL_DIRECTIONS[int(facing)]
+                draw.ellipse([cx + dx * radius - 4, cy + dy * radius - 4, cx + dx * radius + 4, cy + dy * radius + 4],
+                             fill=(255, 255, 255))
+            if int(held) in HELD_LETTERS:
+                draw.text((cx - 3, cy - 6), HELD_LETTERS[int(held)], fill=(255, 255, 255))
+        frames.append(np.asarray(image))
+    return frames
+
+
+def overcooked_gif(records, actions, path, layout: str, styles: list[str], embed=None, window: int = 40,
+                   every: int = 2, max_steps: int | None = None) -> Path:
+    """An Overcooked game (player 0's records) as a GIF at `path`, with ẑ bars if `embed` is given."""
+    records, actions = np.asarray(records)[:max_steps], np.asarray(actions)[:max_steps]
+    frames = overcooked_frames(records, layout, every)
+    z = step_styles(embed, records, actions, window) if embed is not None else [None] * len(records)
+    frames = [draw_style_bars(pad_top(f, 11 * len(styles) + 6), z[t * every], styles) for t, f in enumerate(frames)]
+    return write_gif(frames, path, fps=8)
+
+
+def pad_top(frame: np.ndarray, rows: int) -> np.ndarray:
+    """`frame` with `rows` white rows above it (room for the ẑ bars over a small grid)."""
+    return np.concatenate([np.full((rows, *frame.shape[1:]), 255, dtype=frame.dtype), frame], axis=0)
+
+
 def frame_strip(observations, path, count: int = 6, width: int = 240, height: int = 180) -> Path:
     """`count` evenly spaced frames of a Hopper trajectory side by side, as a PNG (a figure of a style)."""
     from PIL import Image

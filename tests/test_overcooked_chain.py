@@ -262,3 +262,17 @@ def test_stage_evaluate_grades_a_team_checkpoint_like_the_fine_tune(team_finetun
     _, metrics = in_chain(tmp, ["stage=evaluate", f"evaluate.policy={result['policy']}", *FINETUNE])
     for key in ("eval/return", "eval/success_rate", "eval/style_cos", "eval/top1_accuracy"):
         assert metrics[key] == pytest.approx(run.data.metrics[key], abs=1e-6), key  # the same graded games
+
+
+def test_the_fine_tunes_run_holds_a_grid_drawing_of_a_game(team_finetune):
+    """media/rollout.gif: the game drawn from player 0's records, frames that change as the chefs move."""
+    import numpy as np
+    from PIL import Image, ImageSequence
+
+    tmp, _, run, _, _ = team_finetune
+    path = client_for(tmp).download_artifacts(run.info.run_id, "media/rollout.gif", str(tmp))
+    with Image.open(path) as im:
+        frames = [np.asarray(f.convert("RGB")) for f in ImageSequence.Iterator(im)]
+    assert len(frames) == 10 and len({f.tobytes() for f in frames}) > 1  # smoke: 60 steps, every 6th
+    blue = [((f[..., 2] > 150) & (f[..., 0] < 80)).sum() for f in frames]  # player 0's disc
+    assert min(blue) > 100

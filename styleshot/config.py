@@ -163,7 +163,7 @@ class ProfileConfig:
     terminate_when_unhealthy: bool = True
     progress: bool = True
     # A graded run's (fine-tune, expert, evaluate) rollout as media/rollout.gif with its ẑ drawn on it
-    # (Hopper): at most video_steps steps, every video_every-th rendered.
+    # (Hopper replayed offscreen, an Overcooked grid drawing): at most video_steps steps, every video_every-th.
     video: bool = True
     video_steps: int = 300
     video_every: int = 2

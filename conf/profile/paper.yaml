@@ -29,6 +29,6 @@ checkpoint_every_batches: 20
 max_episode_steps: null
 terminate_when_unhealthy: true
 progress: true
-video: true            # media/rollout.gif of each graded Hopper run (profile.video=false: none)
+video: true            # media/rollout.gif of each graded run (profile.video=false: none)
 video_steps: 400
 video_every: 2

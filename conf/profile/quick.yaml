@@ -30,6 +30,6 @@ checkpoint_every_batches: 100   # every 10k frames of a SAC base (the buffer tra
 max_episode_steps: null
 terminate_when_unhealthy: true
 progress: true
-video: true            # media/rollout.gif of each graded Hopper run (profile.video=false: none)
+video: true            # media/rollout.gif of each graded run (profile.video=false: none)
 video_steps: 300
 video_every: 2

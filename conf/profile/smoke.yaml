@@ -26,6 +26,6 @@ checkpoint_every_batches: 2
 max_episode_steps: 60
 terminate_when_unhealthy: false
 progress: false
-video: true            # media/rollout.gif of each graded Hopper run (profile.video=false: none)
+video: true            # media/rollout.gif of each graded run (profile.video=false: none)
 video_steps: 60
 video_every: 6

@@ -63,3 +63,25 @@ def test_a_worker_process_computes_the_experts_content_keys_of_the_job():
     assert [experts.content_key(copy, s) for s in cfg.env.styles] == [experts.content_key(cfg, s) for s in cfg.env.styles]
     resolved = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
     assert experts.content_key(resolved, "smooth") != experts.content_key(cfg, "smooth")  # the pitfall
+
+
+def test_expert_workers_start_inside_a_joblib_sweep_job():
+    """A joblib sweep job (a loky worker) has 'loky' as its default start method, which a spawned expert
+    worker cannot set up: without `spawnable` every worker died at birth (BrokenProcessPool), which
+    ended the whole sweep the first time a sweep built the experts."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from joblib import Parallel, delayed
+
+    def square_in_a_spawned_pool(x):  # a local function: cloudpickle sends it by value to the loky worker
+        from styleshot.stages.experts import spawnable
+
+        method = multiprocessing.get_start_method(allow_none=True)
+        with spawnable(), ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+            result = pool.submit(pow, x, 2).result()
+        return method, result, multiprocessing.get_start_method(allow_none=True)
+
+    out = Parallel(n_jobs=2, backend="loky")(delayed(square_in_a_spawned_pool)(x) for x in (3, 4))
+    assert [r for _, r, _ in out] == [9, 16]
+    assert all(before == after == "loky" for before, _, after in out)  # put back for the rest of the job

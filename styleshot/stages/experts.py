@@ -12,6 +12,7 @@ its own statistic (`expert/<style>/leads`).
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import functools
 import multiprocessing
@@ -98,17 +99,35 @@ def ensure_all(cfg) -> dict:
     jobs = min(int(cfg.profile.expert_jobs), len(missing))
     if jobs > 1 and cfg.tracking.enabled:  # without a store a worker's expert could not be found again
         pretrain.ensure(with_sac(cfg), "checkpoint.pt")  # the base first, once, before the workers need it
-        pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"), initializer=tracking.on_sigterm)
-        try:
-            list(pool.map(_ensure_in_worker, [cfg] * len(missing), missing))
-        except BaseException:  # a failed build, Ctrl-C or SIGTERM: stop the other workers, their runs end KILLED
-            for process in list(pool._processes.values()):
-                process.terminate()
-            raise
-        finally:
-            pool.shutdown(wait=True, cancel_futures=True)
+        with spawnable():
+            pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"), initializer=tracking.on_sigterm)
+            try:
+                list(pool.map(_ensure_in_worker, [cfg] * len(missing), missing))
+            except BaseException:  # a failed build, Ctrl-C or SIGTERM: stop the other workers, their runs end KILLED
+                for process in list(pool._processes.values()):
+                    process.terminate()
+                raise
+            finally:
+                pool.shutdown(wait=True, cancel_futures=True)
     base = base_checkpoint(cfg)
     return {style: ensure(cfg, style, base) for style in styles}
+
+
+@contextlib.contextmanager
+def spawnable():
+    """While open, the process's default start method is a standard one. A spawned child re-applies its
+    parent's default start method before anything else, and inside a joblib worker (a sweep with
+    `hydra/launcher=joblib`) that is 'loky', which the child cannot set up: every expert worker died
+    at birth. The default is put back on exit."""
+    previous = multiprocessing.get_start_method(allow_none=True)
+    if previous in (None, *multiprocessing.get_all_start_methods()):
+        yield
+        return
+    multiprocessing.set_start_method("spawn", force=True)
+    try:
+        yield
+    finally:
+        multiprocessing.set_start_method(previous, force=True)
 
 
 def _ensure_in_worker(cfg, style: str) -> None:

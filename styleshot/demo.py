@@ -165,7 +165,10 @@ def main(argv: list[str] | None = None) -> int:
     sho.add_argument("--every", type=int, default=2, help="render every n-th step (default 2)")
     sho.add_argument("--strip", help="also write a PNG strip of 6 frames here")
     sho.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. env=hopper")
-    args = parser.parse_args(argv)
+    args, rest = parser.parse_known_args(argv)  # Hydra overrides may also follow the options
+    if [a for a in rest if a.startswith("-") or "=" not in a]:
+        parser.parse_args(argv)  # argparse's own message for what is neither an option nor an override
+    args.overrides = [*args.overrides, *rest]
     from styleshot.config import compose
 
     try:

@@ -431,7 +431,7 @@ def test_demo_show_replays_a_demo_file_as_a_gif_and_a_strip(tmp_path):
         obs, *_ = env.step(action)
     np.savez(tmp_path / "demo.npz", observations=np.array(observations), actions=np.array(actions))
     assert main(["show", str(tmp_path / "demo.npz"), "--out", str(tmp_path / "demo.gif"), "--every", "3",
-                 "--strip", str(tmp_path / "strip.png")]) == 0
+                 "--strip", str(tmp_path / "strip.png"), "env=hopper"]) == 0  # an override after the options
     frames = gif_frames(tmp_path / "demo.gif")
     assert len(frames) == 10 and len({f.tobytes() for f in frames}) > 1  # a hopper falling from its start
     from PIL import Image

@@ -109,14 +109,17 @@ def open_client(tcfg):
 
 
 def experiment_id(client, tcfg, env_name: str) -> str:
-    """The id of the env's experiment, created once (artifacts under `tracking.artifact_location`)."""
+    """The id of the env's experiment, created once, its artifacts under `tracking.artifact_location`;
+    unset, beside an sqlite store's database (`<its folder>/artifacts`), so a store named by
+    `tracking.uri` holds its own artifacts whatever the launch directory, or where a server keeps them."""
     name = f"{tcfg.experiment_prefix}-{env_name}"
     exp = retry(lambda: client.get_experiment_by_name(name))
     if exp is not None:
         return exp.experiment_id
-    location = None
-    if tcfg.artifact_location:
-        location = Path(tcfg.artifact_location, name).absolute().as_uri()
+    root = tcfg.artifact_location
+    if not root and (tcfg.uri or "").startswith("sqlite:///"):
+        root = Path(tcfg.uri[len("sqlite:///"):]).parent / "artifacts"
+    location = Path(root, name).absolute().as_uri() if root else None
     try:
         return retry(lambda: client.create_experiment(name, artifact_location=location))
     except Exception:  # noqa: BLE001 - another process created it first

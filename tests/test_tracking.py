@@ -174,3 +174,16 @@ def test_sigterm_ends_the_job_and_its_sweep_killed_not_running(tmp_path):
     children = [r for r in runs if r.data.tags.get("mlflow.parentRunId") == parent.info.run_id]
     assert parent.info.status == "KILLED"
     assert [c.info.status for c in children] == ["KILLED"]
+
+
+def test_an_sqlite_store_named_by_its_uri_keeps_its_artifacts_beside_it(tmp_path, monkeypatch):
+    """tracking.uri=sqlite:////elsewhere/mlflow.db from any launch directory: the artifacts go to
+    /elsewhere/artifacts, not under the launch directory (where a deleted checkout took them along)."""
+    store = tmp_path / "store"
+    store.mkdir()
+    monkeypatch.chdir(tmp_path)
+    cfg = compose_cfg(["stage=pretrain", *SMOKE, "tracking=mlflow", f"tracking.uri=sqlite:///{store}/mlflow.db"])
+    assert cfg.tracking.artifact_location is None
+    client = tracking.open_client(cfg.tracking)
+    exp = client.get_experiment(tracking.experiment_id(client, cfg.tracking, "hopper"))
+    assert exp.artifact_location == (store / "artifacts" / "styleshot-hopper").as_uri()

@@ -1,4 +1,4 @@
-# Embedded MLflow store: an sqlite database and artifacts under mlruns/ of the launch directory.
+# Embedded MLflow store: an sqlite database and its artifacts under mlruns/ of the launch directory.
 # Any MLflow URI works instead: tracking.uri=http://host:5000, tracking.uri=postgresql://...
 defaults:
   - /schema/tracking/tracking@_here_
@@ -7,5 +7,5 @@ defaults:
 name: mlflow
 enabled: true
 uri: sqlite:///${launch_dir:}/mlruns/mlflow.db
-artifact_location: ${launch_dir:}/mlruns/artifacts
+artifact_location: null   # null: beside the sqlite database (mlruns/artifacts), wherever tracking.uri puts it
 experiment_prefix: styleshot

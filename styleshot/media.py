@@ -32,12 +32,15 @@ def hopper_frames(observations: np.ndarray, every: int = 2, width: int = 240, he
     try:
         env.reset(seed=0)
         hopper = env.unwrapped
+        env.render()  # builds the offscreen viewer, whose free camera is then kept on the torso
+        camera = hopper.mujoco_renderer._get_viewer("rgb_array").cam
         x, frames = 0.0, []
         for t, obs in enumerate(observations):
             hopper.set_state(np.concatenate([[x], obs[:5]]), obs[5:])
-            x += obs[5] * hopper.dt
             if t % every == 0:
+                camera.lookat[0] = x
                 frames.append(env.render().copy())
+            x += obs[5] * hopper.dt
     except Exception as exc:  # noqa: BLE001 - no GL backend is one user-facing problem
         raise StyleshotError(f"Hopper cannot render offscreen ({type(exc).__name__}: {exc}): set MUJOCO_GL=egl "
                              "or osmesa, or profile.video=false.") from None

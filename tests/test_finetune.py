@@ -429,11 +429,15 @@ def test_demo_show_replays_a_demo_file_as_a_gif_and_a_strip(tmp_path):
         observations.append(obs)
         actions.append(action)
         obs, *_ = env.step(action)
-    np.savez(tmp_path / "demo.npz", observations=np.array(observations), actions=np.array(actions))
+    observations = np.array(observations)
+    observations[:, 5] = 40.0  # a forward velocity that carries it 9 m from the start: the camera must follow
+    np.savez(tmp_path / "demo.npz", observations=observations, actions=np.array(actions))
     assert main(["show", str(tmp_path / "demo.npz"), "--out", str(tmp_path / "demo.gif"), "--every", "3",
                  "--strip", str(tmp_path / "strip.png"), "env=hopper"]) == 0  # an override after the options
     frames = gif_frames(tmp_path / "demo.gif")
     assert len(frames) == 10 and len({f.tobytes() for f in frames}) > 1  # a hopper falling from its start
+    brown = [((f[..., 0].astype(int) > f[..., 1] + 40) & (f[..., 1] > f[..., 2])).sum() for f in frames]
+    assert min(brown) > 100, brown  # the hopper is in every frame
     from PIL import Image
 
     assert Image.open(tmp_path / "strip.png").size == (6 * 240, 180)

@@ -5,7 +5,7 @@ STAMP  := $(VENV)/.installed-stamp
 # threads=2: the main job runs alone, so both cores go to torch (sweeps keep threads=1).
 RUN_ARGS ?= env=hopper style=mix_0011 profile=quick threads=2
 
-.PHONY: install run test test-slow bench clean
+.PHONY: install ui-deps run test test-ui test-slow bench clean
 
 install: $(STAMP)
 
@@ -19,8 +19,17 @@ $(STAMP): pyproject.toml constraints.txt
 run: $(STAMP)
 	$(PY) -m styleshot.run $(RUN_ARGS)
 
-test: $(STAMP)
+# Debian's chromium and chromium-driver for the MLflow UI test (apt-get as root, sudo otherwise).
+ui-deps:
+	@test -x /usr/bin/chromium -a -x /usr/bin/chromedriver || { SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -q && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q chromium chromium-driver; }
+
+test: $(STAMP) ui-deps
 	$(PY) -m pytest -q
+
+# The MLflow server and browser check alone (screenshot: test-artifacts/mlflow-ui.png).
+test-ui: $(STAMP) ui-deps
+	$(PY) -m pytest -q tests/test_server_ui.py
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 
 import pytest
@@ -96,3 +97,33 @@ def test_a_failing_job_leaves_its_parent_ended(tmp_path):
     assert parent.info.status == "FAILED"
     status = {c.data.params["algo.optim.optimizer.weight_decay"]: c.info.status for c in children}
     assert status == {"0": "FINISHED", "-1": "FAILED"}
+
+
+def test_the_slurm_launcher_preset_composes_into_valid_submitit_parameters(tmp_path, monkeypatch):
+    """`hydra/launcher=slurm` composes onto submitit's SlurmLauncher, and every knob is one that
+    submitit's SLURM executor accepts (built as Hydra's launcher builds it; a fake `srun` on PATH)."""
+    import submitit
+    from omegaconf import OmegaConf
+
+    from conftest import CONF
+    from hydra import compose, initialize_config_dir
+    from styleshot.config import register_configs
+
+    register_configs()
+    with initialize_config_dir(str(CONF), version_base="1.3"):
+        cfg = compose("config", overrides=["hydra/launcher=slurm", "hydra.launcher.partition=gpu",
+                                           "hydra.launcher.array_parallelism=4"], return_hydra_config=True)
+    launcher = OmegaConf.to_container(cfg.hydra.launcher, resolve=False)
+    assert launcher.pop("_target_") == "hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher"
+    assert launcher["partition"] == "gpu" and launcher["array_parallelism"] == 4
+    assert {"timeout_min", "cpus_per_task", "gpus_per_node", "mem_gb", "setup"} <= set(launcher)
+    (tmp_path / "srun").write_text("#!/bin/sh\nexit 0\n")
+    (tmp_path / "srun").chmod(0o755)
+    monkeypatch.setenv("PATH", f"{tmp_path}:{os.environ['PATH']}")
+    executor = submitit.AutoExecutor(folder=tmp_path / "submitit", cluster="slurm",
+                                     slurm_max_num_timeout=launcher.pop("max_num_timeout"))
+    launcher.pop("submitit_folder")
+    base = {"timeout_min", "cpus_per_task", "gpus_per_node", "tasks_per_node", "mem_gb", "nodes", "name", "stderr_to_stdout"}
+    executor.update_parameters(**{k if k in base else f"slurm_{k}": v for k, v in launcher.items()})  # raises on an unknown knob
+    params = executor._executor.parameters
+    assert params["partition"] == "gpu" and params["cpus_per_task"] == 2 and params["time"] == 240

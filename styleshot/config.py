@@ -205,6 +205,11 @@ class FinetuneConfig:
     # the base's actor (its layers), a fresh critic fitted alone for critic_warmup_frames, at
     # profile.finetune.ppo's budget.
     algo: str = MISSING
+    # SAC: keep the weights of the best periodic evaluation, scored on episodes of their own with the
+    # reward's discriminator: the highest cos(ẑ, target) among those whose sampled and mode returns
+    # both keep task_floor × the base's (none does: the highest return share).
+    keep_best: bool = False
+    task_floor: float = 0.9
 
 
 @dataclass

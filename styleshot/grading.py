@@ -7,6 +7,8 @@ Used by the fine-tune (the result, and the base policy as the Original-RL contro
 
 from __future__ import annotations
 
+import random
+
 import numpy as np
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -133,6 +135,49 @@ def grade_view(actor, cfg, graders: dict, target, seed: int, prefix: str, explor
     for name, model in graders.items():
         out |= style_metrics(model.embed(obs, act), target, list(cfg.env.styles), f"{prefix}/{name}".rstrip("/"))
     return out
+
+
+class TaskFloorSelector:
+    """`finetune.keep_best`: which of a SAC fine-tune's periodic weights to keep. Each is graded on
+    episodes of its own (seed `seed`, the same for every candidate; never the final grade's) by the
+    reward's discriminator, never the grader. The kept weights keep `floor` × the base's return in
+    both views (sampled actions and the mode) and, among those, have the highest cos(ẑ, target) of
+    the sampled view; if none keeps the floor, the highest share of the base's return."""
+
+    def __init__(self, cfg, reward_disc, target, seed: int, base_actor, floor: float, observer=None):
+        self.cfg, self.graders, self.target, self.seed, self.floor = cfg, {"reward_disc": reward_disc}, target, seed, floor
+        self.observer = observer
+        other = next(e for e in Exploration if e != cfg.evaluate.exploration)
+        self.views = ("select", f"select/{other}")
+        self.base = self.evaluate(base_actor)
+
+    def evaluate(self, actor) -> dict:
+        """`select/*`: return and style metrics of `actor` under the reward's discriminator, both views
+        (the training's random streams are put back afterwards: grading reseeds them)."""
+        state = random.getstate(), np.random.get_state(), torch.get_rng_state()
+        try:
+            return grade(actor, self.cfg, self.graders, self.target, self.seed, "select", self.observer)
+        finally:
+            random.setstate(state[0])
+            np.random.set_state(state[1])
+            torch.set_rng_state(state[2])
+
+    def return_share(self, evaluation: dict) -> float:
+        """The lower of the two views' returns as a share of the base's."""
+        return min(evaluation[f"{v}/return"] / max(self.base[f"{v}/return"], 1e-8) for v in self.views)
+
+    def score(self, evaluation: dict) -> tuple:
+        """(keeps the floor, then cos of the sampled view; else the return share): larger is better."""
+        share = self.return_share(evaluation)
+        keeps = share >= self.floor
+        return (keeps, evaluation["select/reward_disc/style_cos"] if keeps else share)
+
+    def kept_metrics(self, last: dict, kept_frames: int) -> dict:
+        """What the run logs about the choice: the kept weights' frames, the last weights' scores, the base's."""
+        return {"select/kept_frames": float(kept_frames), "select/last_return_share": self.return_share(last),
+                "select/last_style_cos": last["select/reward_disc/style_cos"],
+                "select/base_style_cos": self.base["select/reward_disc/style_cos"],
+                **{f"select/base/{k.removeprefix('select/')}": v for k, v in self.base.items() if k.endswith("/return")}}
 
 
 def load_policy(policy_path, cfg, action_spec):

@@ -228,8 +228,10 @@ class StyleTraining:
     reward.env_weight, scales the env reward: 0 fine-tunes on the style reward alone; `normalize`,
     from reward.normalize, scales the style reward by the env reward's running mean magnitude)."""
 
-    def __init__(self, transform: StyleReward, schedule, env_weight: float = 1.0, normalize: bool = False):
+    def __init__(self, transform: StyleReward, schedule, env_weight: float = 1.0, normalize: bool = False,
+                 selector=None):
         self.transform, self.schedule, self.env_weight = transform, schedule, float(env_weight)
+        self.selector = selector  # finetune.keep_best: a `styleshot.grading.TaskFloorSelector` (SAC keeps its best weights)
         self.normalize = normalize  # reward.normalize: the style term in units of the env reward's running scale
         self._env_abs_sum, self._env_frames = 0.0, 0
         self.obs_key = OBSERVATION_STYLE if transform.observe else "observation"  # what actor and critic read

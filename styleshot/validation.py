@@ -63,6 +63,11 @@ def validate(cfg) -> None:
     if cfg.finetune.algo != "sac" and cfg.finetune.n_steps is not None:
         raise StyleshotError(f"finetune.n_steps is SAC's n-step TD target; a finetune.algo={cfg.finetune.algo} "
                              "fine-tune has its own value estimator (GAE).")
+    if cfg.finetune.keep_best and cfg.finetune.algo != "sac":
+        raise StyleshotError(f"finetune.keep_best selects among SAC's periodic evaluations; a finetune.algo="
+                             f"{cfg.finetune.algo} fine-tune keeps its last weights: set finetune.keep_best=false.")
+    if not 0 <= cfg.finetune.task_floor <= 1:
+        raise StyleshotError(f"finetune.task_floor is a share of the base's return, from 0 to 1, got {cfg.finetune.task_floor}.")
     for name, n in steps.items():
         if n is not None and n < 1:
             raise StyleshotError(f"{name} must be a whole number of steps, 1 or more (1: TD(0)), got {n}.")

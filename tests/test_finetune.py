@@ -188,6 +188,8 @@ def test_the_fine_tune_keeps_its_own_target_entropy_not_the_bases(chain):
     (["discriminator.window=20"], r"discriminator.window \(20\) must equal reward.window \(40\)"),
     (["style=vector", "style.vector=[0,0,0,0]"], "all zeros"),
     (["style=vector", "style.vector=[1,0]"], "has 2 entries but this env has 4 styles"),
+    (["finetune.keep_best=true", "finetune.algo=ppo"], "finetune.keep_best selects among SAC's periodic evaluations"),
+    (["finetune.task_floor=1.5"], "finetune.task_floor is a share of the base's return, from 0 to 1, got 1.5"),
 ])
 def test_bad_fine_tune_settings_get_one_sentence_before_anything_runs(overrides, message):
     cfg = compose_cfg(["stage=finetune", *SMOKE, "tracking=none", *overrides])
@@ -312,6 +314,35 @@ def test_a_fine_tune_repeats_exactly_with_its_seed(chain):
     a, b = load_checkpoint(first["policy"])["actor"], load_checkpoint(second["policy"])["actor"]
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert first["final"] == second["final"]
+
+
+def test_keep_best_keeps_the_weights_that_keep_the_task_floor_and_score_highest(chain):
+    """finetune.keep_best: every periodic evaluation (and the last weights) is scored on the selection
+    episodes by the reward's discriminator; the kept weights are those the rule picks from the logged
+    scores, and the saved policy, graded on the same episodes again, reproduces the kept scores."""
+    from styleshot.grading import grade, load_policy
+    from styleshot.stages.finetune import SELECTION_SEED_OFFSET
+
+    tmp = chain[0]
+    cfg, result = in_store(tmp, ["style=energy", "finetune.keep_best=true", "finetune.task_floor=0.5",
+                                 "profile.eval_every_frames=100", "finetune.total_frames=400", "seed=3"])
+    (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params.get("finetune.keep_best") == "True"]
+    client = client_for(tmp)
+    series = lambda key: {m.step: m.value for m in client.get_metric_history(run.info.run_id, key)}  # noqa: E731
+    cos, sampled, mode = (series(f"select/{k}") for k in ("reward_disc/style_cos", "return", "deterministic/return"))
+    assert sorted(cos) == [100, 200, 300, 400] and sorted(sampled) == sorted(mode) == sorted(cos)  # 3 periodic + the last
+    m = run.data.metrics
+    base_sampled, base_mode = m["select/base/return"], m["select/base/deterministic/return"]
+    share = {s: min(sampled[s] / base_sampled, mode[s] / base_mode) for s in cos}
+    assert m["select/last_return_share"] == pytest.approx(share[400])
+    keeps = [s for s in cos if share[s] >= 0.5]
+    expected = max(keeps, key=lambda s: (cos[s], -s)) if keeps else max(share, key=lambda s: (share[s], -s))
+    assert m["select/kept_frames"] == expected
+    disc = discriminator.ensure(cfg)
+    actor = load_policy(result["policy"], cfg, result["actor"].spec["action"])
+    again = grade(actor, cfg, {"reward_disc": disc}, result["target"], cfg.seed + SELECTION_SEED_OFFSET, "select")
+    assert again["select/reward_disc/style_cos"] == pytest.approx(cos[expected], abs=1e-6)
+    assert again["select/return"] == pytest.approx(sampled[expected], rel=1e-6)
 
 
 def history_of(tmp, run, key):

@@ -168,7 +168,9 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
     weight (Eq. 3), so stale weights never enter the target.
 
     `algo.keep_best` (not for a style fine-tune): the weights of the best periodic evaluation, the
-    last weights included, are loaded at the end, evaluated on fresh episodes and saved.
+    last weights included, are loaded at the end, evaluated on fresh episodes and saved. A style
+    fine-tune keeps its best weights only with a `style.selector` (finetune.keep_best), which scores
+    each periodic evaluation (the last weights included) on its own episodes.
     """
     algo = cfg.algo
     # A style fine-tune grades its own rollouts afterwards (eval/*); the loop's evaluations are its
@@ -184,8 +186,9 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
     if algo.n_steps > 1:
         keys = keys + ["steps_to_next_obs"]
     frames, batches, weight = 0, 0, 0.0
-    keep_best = bool(algo.keep_best) and style is None
-    best: dict = {}  # with keep_best: the best evaluation's return, frames and loss state
+    selector = style.selector if style is not None else None
+    keep_best = bool(algo.keep_best) if style is None else selector is not None
+    best: dict = {}  # with keep_best: the best evaluation's score, frames and loss state
     if init_state is not None:
         load_init_state(loss, init_state, env, obs_key)
     if resume_state is not None:
@@ -195,6 +198,8 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
             buffer.extend(TensorDict(resume_state["buffer"], batch_size=[resume_state["buffer_len"]]))
         frames, batches = resume_state["frames"], resume_state["batches"]
         best.update(resume_state.get("best") or {})
+        if "return" in best:  # a checkpoint written before selectors: its score was the return
+            best["score"] = best.pop("return")
         torch.set_rng_state(resume_state["torch_rng"])
 
     obs_dim = env.observation_spec[obs_key].shape[-1]
@@ -210,22 +215,31 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
             "run_id": tracker.run_id, "policy": policy_state(actor, algo, obs_dim, act_dim), "best": best,
         }, ckpt_path)
 
+    def evaluate() -> dict:
+        """A periodic evaluation: the mode's return; with a selector, its own scores too."""
+        evaluation = evaluate_policy(actor, eval_env, cfg.profile.eval_episodes, max_episode_steps(cfg.env), eval_prefix)
+        return evaluation | (selector.evaluate(actor) if selector is not None else {})
+
     def consider(evaluation: dict) -> None:
-        """Keep the current weights if this evaluation's mean return is the best one yet."""
-        score = evaluation[f"{eval_prefix}/return"]
-        if keep_best and (not best or score > best["return"]):
-            best.update({"return": score, "frames": frames,
+        """Keep the current weights if this evaluation scores best yet (its mean return; a selector's score)."""
+        score = evaluation[f"{eval_prefix}/return"] if selector is None else selector.score(evaluation)
+        if keep_best and (not best or score > best["score"]):
+            best.update({"score": score, "frames": frames,
                          "loss": {k: v.detach().clone() for k, v in loss.state_dict().items()}})
 
     def restore_best() -> None:
         """The last weights are the final candidate; load the best weights for the fresh final evaluation
         (and the checkpoint a warm start reads), and log which they were."""
-        last = evaluate_policy(actor, eval_env, cfg.profile.eval_episodes, max_episode_steps(cfg.env), eval_prefix)
+        last = evaluate()
         consider(last)
         loss.load_state_dict(best["loss"])
+        if selector is not None:
+            tracker.log_metrics({k: v for k, v in last.items() if k.startswith("select/")}
+                                | selector.kept_metrics(last, best["frames"]), step=frames)
+            return
         tracker.log_metrics({f"{eval_prefix}/last_return": last[f"{eval_prefix}/return"],
                              f"{eval_prefix}/kept_frames": best["frames"],
-                             f"{eval_prefix}/kept_selection_return": best["return"]}, step=frames)
+                             f"{eval_prefix}/kept_selection_return": best["score"]}, step=frames)
 
     learning_starts = max(algo.init_random_frames, algo.learning_starts)
     actor_starts = learning_starts + algo.critic_warmup_frames
@@ -263,8 +277,7 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
             collector.update_policy_weights_()
             metrics["train/fps"] = (frames - start_frames) / (time.perf_counter() - start)
             if next_eval is not None and frames >= next_eval and frames < algo.total_frames:
-                evaluation = evaluate_policy(actor, eval_env, cfg.profile.eval_episodes, max_episode_steps(cfg.env),
-                                             eval_prefix)
+                evaluation = evaluate()
                 consider(evaluation)
                 metrics.update(evaluation)
                 next_eval += eval_every

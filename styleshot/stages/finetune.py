@@ -9,6 +9,8 @@ reward discriminator's view beside it as `eval/reward_disc/*`, and the base poli
 same way as the Original-RL control (`eval/base/*`). Graded rollouts sample their actions
 (`eval/*`), as the experts' dataset was collected, so the graders see the behaviour distribution
 they were fitted on; the policy's mode is graded beside them (`eval/deterministic/*`).
+With `finetune.keep_best` a SAC fine-tune keeps its best periodic weights (`TaskFloorSelector`: the
+reward's discriminator on episodes of their own, under a floor on the base's return), not its last.
 """
 
 from __future__ import annotations
@@ -24,11 +26,14 @@ from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.algos.common import seed_everything
 from styleshot.algos.registry import trainer
 from styleshot.envs import make_env
-from styleshot.grading import grade, load_policy, log_rollout_video, style_observer
+from styleshot.grading import TaskFloorSelector, grade, load_policy, log_rollout_video, style_observer
 from styleshot.reward import StyleReward, StyleTraining
 from styleshot.schedules import make_schedule
 from styleshot.stages import discriminator, pretrain
 from styleshot.targets import target_vector
+
+# finetune.keep_best's episodes are seeded seed + this (the final grade's: seed + 10,000), the same for every candidate.
+SELECTION_SEED_OFFSET = 20_000
 
 
 def finetune_cfg(cfg):
@@ -142,7 +147,10 @@ def run(cfg) -> dict:
         env = make_env(ft.env, seed=cfg.seed, style_reward=transform)
         eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1, style_reward=observer() if observer else None)
         action_spec = eval_env.action_spec_unbatched
-        style = StyleTraining(transform, schedule, cfg.reward.env_weight, cfg.reward.normalize)
+        base_actor = load_policy(base_ckpt, cfg, action_spec)
+        selector = TaskFloorSelector(cfg, reward_disc, target, cfg.seed + SELECTION_SEED_OFFSET, base_actor,
+                                     cfg.finetune.task_floor, observer) if cfg.finetune.keep_best else None
+        style = StyleTraining(transform, schedule, cfg.reward.env_weight, cfg.reward.normalize, selector)
         try:
             result = trainer(ft.algo.name)(ft, env, eval_env, run, pretrain.output_dir(), resume_state,
                                             init_state=None if resume_state else base_state, style=style)
@@ -152,7 +160,6 @@ def run(cfg) -> dict:
         graders = {"": eval_disc, "reward_disc": reward_disc}
         seed = cfg.seed + 10_000
         final = grade(result["actor"], cfg, graders, target, seed, "eval", observer)
-        base_actor = load_policy(base_ckpt, cfg, action_spec)
         final |= grade(base_actor, cfg, graders, target, seed, "eval/base")
         log_rollout_video(run, result["actor"], cfg, eval_disc, seed, observer)
         converged = convergence_round([v for _, v in run.metric_history("train/total_reward")])

@@ -25,7 +25,7 @@ from typing import Any, Callable
 from omegaconf import DictConfig, OmegaConf
 
 from styleshot.console import say
-from styleshot.tracking import KEY_TAG, NullRun, Run, retry, experiment_id, open_client, start_run
+from styleshot.tracking import KEY_TAG, NullRun, Run, experiment_id, open_client, retry, start_run
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 # Modules whose code cannot change a stage's output.

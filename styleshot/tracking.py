@@ -14,6 +14,8 @@
 from __future__ import annotations
 
 import atexit
+import functools
+import hashlib
 import contextlib
 import os
 import signal
@@ -247,6 +249,36 @@ def run_tags(cfg, stage: str, info: dict, content_key: str | None) -> dict:
     return tags
 
 
+@functools.cache
+def _file_digest(path: str, size: int, mtime_ns: int) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()[:16]
+
+
+def log_dataset_input(path, context: str, run, name: str | None = None) -> None:
+    """Record the HDF5 file at `path` as an MLflow dataset input (`mlflow.data`) of `run`: the UI's
+    Dataset column then names it (`name`, else the file's stem), with its digest (a hash of the file)
+    and `context` (training, demo). Tracking off (a NullRun): nothing."""
+    if not isinstance(run, Run):
+        return
+    from mlflow.data.meta_dataset import MetaDataset
+    from mlflow.data.sources import LocalArtifactDatasetSource
+    from mlflow.entities import DatasetInput, InputTag
+
+    path = Path(path).resolve()
+    stat = path.stat()
+    dataset = MetaDataset(LocalArtifactDatasetSource(str(path)), name=name or path.stem,
+                          digest=_file_digest(str(path), stat.st_size, stat.st_mtime_ns))
+    entry = DatasetInput(dataset._to_mlflow_entity(), tags=[InputTag("mlflow.data.context", context)])
+    try:
+        retry(lambda: run.client.log_inputs(run.run_id, datasets=[entry]))
+    except Exception as exc:  # noqa: BLE001 - lineage must not fail the job that read the data
+        warn(f"could not log dataset {path.name} as an input of run {run.run_id}: {exc}")
+
+
 # What a job asks for but a prerequisite built for it does not depend on: left out of its params.
 JOB_ONLY_KEYS = ("stage", "style", "schedule", "reward", "finetune", "evaluate", "resume")
 
@@ -291,6 +323,8 @@ def start_run(cfg, stage: str, content_key: str | None = None, resume_run_id: st
         run.log_params(params)
     status = "FAILED"
     try:
+        if stage == "finetune" and cfg.style.get("kind") == "demo" and cfg.style.get("demo"):
+            log_dataset_input(cfg.style.demo, "demo", run)  # the one demonstration the target is inferred from
         with timed(stage, run.run_id) as own:
             yield run
         run.log_metrics({"wall_time_s": own()}, step=0)

@@ -123,6 +123,8 @@ def test_a_demo_round_trip_infers_its_target_and_fine_tunes_toward_it(chain, tmp
     assert m["demo/windows"] == dcfg.profile.max_episode_steps - dcfg.reward.window + 1
     assert np.allclose(result["target"], z / np.linalg.norm(z), atol=1e-6)  # z_target = normalised mean ẑ
     assert sum(m[f"demo/alg2/proba_{s}"] for s in STYLES) == pytest.approx(1.0)
+    (entry,) = client_for(tmp).get_run(run.info.run_id).inputs.dataset_inputs  # lineage: the demo is the run's input
+    assert entry.dataset.name == "energy_demo" and {t.key: t.value for t in entry.tags}["mlflow.data.context"] == "demo"
 
 
 @pytest.mark.parametrize("make_demo, message", [

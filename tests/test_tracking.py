@@ -7,7 +7,7 @@ import threading
 import pytest
 import torch
 
-from conftest import SMOKE, all_runs, client_for, compose_cfg, store_overrides
+from conftest import SMOKE, all_runs, client_for, compose_cfg, runs_by_stage, store_overrides
 from styleshot import StyleshotError, cache, tracking
 from styleshot.stages import pretrain
 
@@ -187,3 +187,38 @@ def test_an_sqlite_store_named_by_its_uri_keeps_its_artifacts_beside_it(tmp_path
     client = tracking.open_client(cfg.tracking)
     exp = client.get_experiment(tracking.experiment_id(client, cfg.tracking, "hopper"))
     assert exp.artifact_location == (store / "artifacts" / "styleshot-hopper").as_uri()
+
+
+def test_a_discriminator_run_names_the_dataset_it_was_fitted_on_as_an_mlflow_input(chain):
+    """Lineage (the UI's Dataset column): the chain's discriminator job and the grader built as a
+    prerequisite each hold the collect run's dataset.h5 as an MLflow dataset input, named by the
+    collect key, with the file's digest; the runs that read no dataset (base, experts, collect) hold none."""
+    import hashlib
+
+    tmp = chain[0]
+    client = client_for(tmp)
+    runs = runs_by_stage(client, before=(tmp / "chain_end").read_text())
+    (collect,) = runs["collect"]
+    local = cache.cached_artifact(client, compose_cfg([*SMOKE, *store_overrides(tmp)]).tracking, collect.info.run_id, "dataset.h5")
+    digest = hashlib.sha256(local.read_bytes()).hexdigest()[:16]
+    key = collect.data.tags["styleshot.content_key"]
+    for run in runs["discriminator"] + [discriminator_run_of(tmp, "grader")]:
+        inputs = client.get_run(run.info.run_id).inputs.dataset_inputs
+        assert [(i.dataset.name, i.dataset.digest) for i in inputs] == [(f"dataset-{key[:8]}", digest)]
+        assert {t.key: t.value for t in inputs[0].tags}["mlflow.data.context"] == "training"
+    for stage in ("pretrain", "experts", "collect"):
+        assert all(not client.get_run(r.info.run_id).inputs.dataset_inputs for r in runs[stage]), stage
+
+
+
+def discriminator_run_of(tmp, which: str):
+    """The chain store's grader run (which="grader"; built here if no fine-tune has built it yet)."""
+    from styleshot.stages import discriminator
+
+    assert which == "grader"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp)
+        discriminator.ensure_grader(compose_cfg(["stage=finetune", *SMOKE, *store_overrides(tmp)]))
+    (run,) = [r for r in all_runs(client_for(tmp)) if r.data.tags.get("styleshot.stage") == "discriminator"
+              and r.data.params.get("discriminator.fit_on") == "heldout"]
+    return run

@@ -128,6 +128,7 @@ def build(cfg, run, out_dir: Path, seed: int, dataset_path=None, fit_on: str = "
     """Fit, report, plot and log one discriminator; returns its folder and the held-out reports
     (the reward's: train, val and test; the grader's: the reward's train split and its k-fold)."""
     dataset_path = dataset_path or collect.ensure(cfg)
+    tracking.log_dataset_input(dataset_path, "training", run, name=f"dataset-{collect.content_key(cfg)[:8]}")  # lineage
     X, y, standardizer, ids = split_features(cfg, dataset_path, fit_on, with_ids=True)
     styles, name = list(cfg.env.styles), cfg.discriminator.name
     make = lambda: make_discriminator(name, random_state=seed, **OmegaConf.to_container(cfg.discriminator.params))  # noqa: E731

@@ -14,9 +14,9 @@
 from __future__ import annotations
 
 import atexit
+import contextlib
 import functools
 import hashlib
-import contextlib
 import os
 import signal
 import subprocess

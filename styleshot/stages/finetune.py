@@ -15,9 +15,12 @@ reward's discriminator on episodes of their own, under a floor on the base's ret
 
 from __future__ import annotations
 
+import contextlib
 import copy
+import random
 
 import numpy as np
+import torch
 from omegaconf import open_dict
 
 from styleshot import tracking
@@ -34,6 +37,18 @@ from styleshot.targets import target_vector
 
 # finetune.keep_best's episodes are seeded seed + this (the final grade's: seed + 10,000), the same for every candidate.
 SELECTION_SEED_OFFSET = 20_000
+
+
+@contextlib.contextmanager
+def preserved_rng():
+    """Python's, numpy's and torch's random streams as they were before the block."""
+    state = random.getstate(), np.random.get_state(), torch.get_rng_state()
+    try:
+        yield
+    finally:
+        random.setstate(state[0])
+        np.random.set_state(state[1])
+        torch.set_rng_state(state[2])
 
 
 def finetune_cfg(cfg):
@@ -147,9 +162,11 @@ def run(cfg) -> dict:
         env = make_env(ft.env, seed=cfg.seed, style_reward=transform)
         eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1, style_reward=observer() if observer else None)
         action_spec = eval_env.action_spec_unbatched
-        base_actor = load_policy(base_ckpt, cfg, action_spec)
-        selector = TaskFloorSelector(cfg, reward_disc, target, cfg.seed + SELECTION_SEED_OFFSET, base_actor,
-                                     cfg.finetune.task_floor, observer) if cfg.finetune.keep_best else None
+        selector = None
+        if cfg.finetune.keep_best:
+            with preserved_rng():  # building the base's actor draws initial weights: not from the training's stream
+                selector = TaskFloorSelector(cfg, reward_disc, target, cfg.seed + SELECTION_SEED_OFFSET,
+                                             load_policy(base_ckpt, cfg, action_spec), cfg.finetune.task_floor, observer)
         style = StyleTraining(transform, schedule, cfg.reward.env_weight, cfg.reward.normalize, selector)
         try:
             result = trainer(ft.algo.name)(ft, env, eval_env, run, pretrain.output_dir(), resume_state,
@@ -160,6 +177,7 @@ def run(cfg) -> dict:
         graders = {"": eval_disc, "reward_disc": reward_disc}
         seed = cfg.seed + 10_000
         final = grade(result["actor"], cfg, graders, target, seed, "eval", observer)
+        base_actor = load_policy(base_ckpt, cfg, action_spec)
         final |= grade(base_actor, cfg, graders, target, seed, "eval/base")
         log_rollout_video(run, result["actor"], cfg, eval_disc, seed, observer)
         converged = convergence_round([v for _, v in run.metric_history("train/total_reward")])

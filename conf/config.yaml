@@ -39,8 +39,8 @@ finetune:
   critic_warmup_frames: ${profile.finetune.critic_warmup_frames}  # SAC: then the critics alone learn the new reward's Q (PPO on a SAC base: its fresh critic)
   target_entropy: null   # SAC: null keeps algo.loss.target_entropy; lower lets sampled actions be calmer
   lr: null               # null keeps algo.optim's learning rates; a number sets them all (Table 4 sweeps it)
-  keep_best: false        # SAC: keep the best periodic evaluation's weights: the highest cos(ẑ, target) under the reward's
-  task_floor: 0.9         #   discriminator among those keeping task_floor × the base's return (sampled and mode), on their own episodes
+  keep_best: false       # SAC: keep the best periodic evaluation's weights: the highest cos(ẑ, target) under the reward's
+  task_floor: 0.9        #   discriminator among those keeping task_floor × the base's return (sampled and mode), on their own episodes
 evaluate:
   policy: null           # stage=evaluate: the policy.pt / checkpoint.pt to grade
   exploration: random    # how graded rollouts act: sampled actions, as the experts' dataset was collected; or deterministic (the mode)

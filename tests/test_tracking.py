@@ -202,7 +202,7 @@ def test_a_discriminator_run_names_the_dataset_it_was_fitted_on_as_an_mlflow_inp
     local = cache.cached_artifact(client, compose_cfg([*SMOKE, *store_overrides(tmp)]).tracking, collect.info.run_id, "dataset.h5")
     digest = hashlib.sha256(local.read_bytes()).hexdigest()[:16]
     key = collect.data.tags["styleshot.content_key"]
-    for run in runs["discriminator"] + [discriminator_run_of(tmp, "grader")]:
+    for run in runs["discriminator"] + [grader_run(tmp)]:
         inputs = client.get_run(run.info.run_id).inputs.dataset_inputs
         assert [(i.dataset.name, i.dataset.digest) for i in inputs] == [(f"dataset-{key[:8]}", digest)]
         assert {t.key: t.value for t in inputs[0].tags}["mlflow.data.context"] == "training"
@@ -211,11 +211,10 @@ def test_a_discriminator_run_names_the_dataset_it_was_fitted_on_as_an_mlflow_inp
 
 
 
-def discriminator_run_of(tmp, which: str):
-    """The chain store's grader run (which="grader"; built here if no fine-tune has built it yet)."""
+def grader_run(tmp):
+    """The chain store's grader run (built here if no fine-tune has built it yet)."""
     from styleshot.stages import discriminator
 
-    assert which == "grader"
     with pytest.MonkeyPatch.context() as mp:
         mp.chdir(tmp)
         discriminator.ensure_grader(compose_cfg(["stage=finetune", *SMOKE, *store_overrides(tmp)]))

@@ -41,6 +41,10 @@ finetune:
   lr: null               # null keeps algo.optim's learning rates; a number sets them all (Table 4 sweeps it)
   keep_best: false       # SAC: keep the best periodic evaluation's weights: the highest cos(ẑ, target) under the reward's
   task_floor: 0.9        #   discriminator among those keeping task_floor × the base's return (sampled and mode), on their own episodes
+  task_constraint: false # the style weight / (1 + λ), λ a Lagrange multiplier for "each training episode's return >= task_floor × the base's mode return"
+  constraint_lr: 1.0     #   λ += constraint_lr × the episode's shortfall as a share of the base's return (negative above the floor), 0 <= λ
+  constraint_max: 10.0   #   <= constraint_max
+  constraint_episodes: 5 #   the base's mode episodes that measure its return (episodes of their own)
 evaluate:
   policy: null           # stage=evaluate: the policy.pt / checkpoint.pt to grade
   exploration: random    # how graded rollouts act: sampled actions, as the experts' dataset was collected; or deterministic (the mode)

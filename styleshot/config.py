@@ -210,6 +210,13 @@ class FinetuneConfig:
     # both keep task_floor × the base's (none does: the highest return share).
     keep_best: bool = False
     task_floor: float = 0.9
+    # The style weight under a Lagrange multiplier (styleshot.constraint): each finished training episode
+    # whose env return falls short of task_floor × the base's mode return (constraint_episodes episodes of
+    # its own) raises λ by constraint_lr × the shortfall's share (λ ≤ constraint_max); s_w / (1 + λ).
+    task_constraint: bool = False
+    constraint_lr: float = 1.0
+    constraint_max: float = 10.0
+    constraint_episodes: int = 5
 
 
 @dataclass

@@ -68,6 +68,15 @@ def validate(cfg) -> None:
                              f"{cfg.finetune.algo} fine-tune keeps its last weights: set finetune.keep_best=false.")
     if not 0 <= cfg.finetune.task_floor <= 1:
         raise StyleshotError(f"finetune.task_floor is a share of the base's return, from 0 to 1, got {cfg.finetune.task_floor}.")
+    if cfg.finetune.constraint_lr <= 0 or cfg.finetune.constraint_max <= 0:
+        raise StyleshotError("finetune.constraint_lr and finetune.constraint_max must be above 0, got "
+                             f"{cfg.finetune.constraint_lr} and {cfg.finetune.constraint_max}.")
+    if cfg.finetune.task_constraint and cfg.env.name == "overcooked":
+        raise StyleshotError("finetune.task_constraint reads one agent's episode return; env=overcooked scores a team: "
+                             "set finetune.task_constraint=false.")
+    if cfg.finetune.constraint_episodes < 1:
+        raise StyleshotError(f"finetune.constraint_episodes must be a whole number of episodes, 1 or more, "
+                             f"got {cfg.finetune.constraint_episodes}.")
     for name, n in steps.items():
         if n is not None and n < 1:
             raise StyleshotError(f"{name} must be a whole number of steps, 1 or more (1: TD(0)), got {n}.")

@@ -192,6 +192,9 @@ def test_the_fine_tune_keeps_its_own_target_entropy_not_the_bases(chain):
     (["style=vector", "style.vector=[1,0]"], "has 2 entries but this env has 4 styles"),
     (["finetune.keep_best=true", "finetune.algo=ppo"], "finetune.keep_best selects among SAC's periodic evaluations"),
     (["finetune.task_floor=1.5"], "finetune.task_floor is a share of the base's return, from 0 to 1, got 1.5"),
+    (["finetune.constraint_lr=0"], "finetune.constraint_lr and finetune.constraint_max must be above 0, got 0"),
+    (["finetune.constraint_episodes=0"], "finetune.constraint_episodes must be a whole number of episodes, 1 or more, got 0"),
+    (["env=overcooked", "algo=ppo", "finetune.task_constraint=true"], "finetune.task_constraint reads one agent's episode return"),
 ])
 def test_bad_fine_tune_settings_get_one_sentence_before_anything_runs(overrides, message):
     cfg = compose_cfg(["stage=finetune", *SMOKE, "tracking=none", *overrides])
@@ -345,6 +348,53 @@ def test_keep_best_keeps_the_weights_that_keep_the_task_floor_and_score_highest(
     again = grade(actor, cfg, {"reward_disc": disc}, result["target"], cfg.seed + SELECTION_SEED_OFFSET, "select")
     assert again["select/reward_disc/style_cos"] == pytest.approx(cos[expected], abs=1e-6)
     assert again["select/return"] == pytest.approx(sampled[expected], rel=1e-6)
+
+
+def test_the_return_floor_multiplier_ascends_on_shortfalls_and_stays_in_its_bounds():
+    from styleshot.constraint import ReturnFloorMultiplier
+
+    multiplier = ReturnFloorMultiplier(reference=100.0, floor=0.9, lr=2.0, max_multiplier=1.5)
+    multiplier.observe([50.0])  # 0.4 short of the floor: λ = 2 · 0.4
+    assert multiplier.value == pytest.approx(0.8) and multiplier.scale == pytest.approx(1 / 1.8)
+    multiplier.observe([100.0, 100.0])  # 0.1 above, twice
+    assert multiplier.value == pytest.approx(0.4) and multiplier.episodes == 3
+    multiplier.observe([0.0, 0.0])  # λ_max
+    assert multiplier.value == 1.5
+    multiplier.observe([300.0])  # never below 0
+    assert multiplier.value == 0.0 and multiplier.scale == 1.0
+
+
+def test_a_task_constraint_divides_the_weight_the_loss_consumes_by_one_plus_its_multiplier(chain):
+    """finetune.task_constraint: the multiplier, logged per iteration after that batch's episodes, moves;
+    every minibatch the loss reads is mixed with s_w(c) / (1 + λ_c); the reference is the base's mode
+    return on episodes of its own."""
+    from torchrl.objectives import SACLoss
+
+    from styleshot.algos.common import evaluate_policy
+    from styleshot.envs import make_env, max_episode_steps
+    from styleshot.grading import load_policy
+    from styleshot.schedules import make_schedule
+    from styleshot.stages.finetune import CONSTRAINT_SEED_OFFSET
+
+    tmp = chain[0]
+    with recording_rewards(SACLoss) as consumed:
+        cfg, result = in_store(tmp, ["style=energy", "finetune.task_constraint=true", "finetune.task_floor=1.0",
+                                     "finetune.constraint_lr=0.5", "seed=5"])
+    (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params.get("finetune.task_constraint") == "True"]
+    multiplier = history_of(tmp, run, "train/constraint_multiplier")
+    weights = history_of(tmp, run, "train/style_weight")
+    schedule = make_schedule(cfg.schedule, cfg.finetune.schedule_scale)
+    iterations = np.arange(1, len(multiplier) + 1)
+    assert weights == pytest.approx([schedule(c) / (1 + lam) for c, lam in zip(iterations, multiplier)], abs=1e-6)
+    assert len(set(multiplier.round(6))) > 2 and (multiplier >= 0).all() and (multiplier <= cfg.finetune.constraint_max).all()
+    per_batch = cfg.finetune.frames_per_batch
+    first = -(-cfg.finetune.learning_starts // per_batch)
+    expected = [w for c, w in zip(iterations, weights) if c >= first for _ in range(per_batch)]
+    assert mixing_weights(consumed) == pytest.approx(expected, abs=1e-4)
+    env = make_env(cfg.env, seed=cfg.seed + CONSTRAINT_SEED_OFFSET, num_envs=1)
+    base = load_policy(pretrain.ensure(cfg, "policy.pt"), cfg, env.action_spec_unbatched)
+    again = evaluate_policy(base, env, cfg.finetune.constraint_episodes, max_episode_steps(cfg.env))["eval/return"]
+    assert run.data.metrics["constraint/base_return"] == pytest.approx(again, rel=1e-5)
 
 
 def history_of(tmp, run, key):

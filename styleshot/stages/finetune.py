@@ -25,10 +25,11 @@ from omegaconf import open_dict
 
 from styleshot import tracking
 from styleshot.config import PPOConfig, group_option, set_learning_rates, set_sac_warm_start
+from styleshot.constraint import ConstrainedStyleTraining, ReturnFloorMultiplier
 from styleshot.algos.checkpoint import load_checkpoint
-from styleshot.algos.common import seed_everything
+from styleshot.algos.common import evaluate_policy, seed_everything
 from styleshot.algos.registry import trainer
-from styleshot.envs import make_env
+from styleshot.envs import make_env, max_episode_steps
 from styleshot.grading import TaskFloorSelector, grade, load_policy, log_rollout_video, style_observer
 from styleshot.reward import StyleReward, StyleTraining
 from styleshot.schedules import make_schedule
@@ -37,6 +38,8 @@ from styleshot.targets import target_vector
 
 # finetune.keep_best's episodes are seeded seed + this (the final grade's: seed + 10,000), the same for every candidate.
 SELECTION_SEED_OFFSET = 20_000
+# finetune.task_constraint's reference episodes of the base are seeded seed + this.
+CONSTRAINT_SEED_OFFSET = 30_000
 
 
 @contextlib.contextmanager
@@ -49,6 +52,16 @@ def preserved_rng():
         random.setstate(state[0])
         np.random.set_state(state[1])
         torch.set_rng_state(state[2])
+
+
+def base_mode_return(cfg, base_actor) -> float:
+    """finetune.task_constraint's reference: the base's mean mode return on `constraint_episodes`
+    episodes of their own (seed + CONSTRAINT_SEED_OFFSET)."""
+    env = make_env(cfg.env, seed=cfg.seed + CONSTRAINT_SEED_OFFSET, num_envs=1)
+    try:
+        return evaluate_policy(base_actor, env, cfg.finetune.constraint_episodes, max_episode_steps(cfg.env))["eval/return"]
+    finally:
+        env.close()
 
 
 def finetune_cfg(cfg):
@@ -167,7 +180,16 @@ def run(cfg) -> dict:
             with preserved_rng():  # building the base's actor draws initial weights: not from the training's stream
                 selector = TaskFloorSelector(cfg, reward_disc, target, cfg.seed + SELECTION_SEED_OFFSET,
                                              load_policy(base_ckpt, cfg, action_spec), cfg.finetune.task_floor, observer)
-        style = StyleTraining(transform, schedule, cfg.reward.env_weight, cfg.reward.normalize, selector)
+        if cfg.finetune.task_constraint:
+            with preserved_rng():
+                reference = base_mode_return(cfg, load_policy(base_ckpt, cfg, action_spec))
+            run.log_metrics({"constraint/base_return": reference}, step=0)
+            multiplier = ReturnFloorMultiplier(reference, cfg.finetune.task_floor, cfg.finetune.constraint_lr,
+                                               cfg.finetune.constraint_max)
+            style = ConstrainedStyleTraining(transform, schedule, multiplier, env_weight=cfg.reward.env_weight,
+                                             normalize=cfg.reward.normalize, selector=selector)
+        else:
+            style = StyleTraining(transform, schedule, cfg.reward.env_weight, cfg.reward.normalize, selector)
         try:
             result = trainer(ft.algo.name)(ft, env, eval_env, run, pretrain.output_dir(), resume_state,
                                             init_state=None if resume_state else base_state, style=style)

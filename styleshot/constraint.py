@@ -1,0 +1,64 @@
+"""`finetune.task_constraint`: the style weight under a Lagrange multiplier for a return floor.
+
+The fine-tune maximises the style reward subject to "each training episode's return ≥ floor × the
+base's", as constrained RL does (dual ascent on λ ≥ 0, e.g. RCPO): after each episode that ends,
+λ ← clip(λ + lr · (floor · B − R) / B, 0, λ_max), where R is the episode's env return and B the
+reference, and the style weight of Eq. 3 becomes s_w(c) / (1 + λ). The Lagrangian
+R_style + λ' · R_env is the same objective up to scale; dividing the style term keeps the reward's
+scale, which the critic has already learnt, near the base's. Falling episodes are short, so a policy
+that starts to fall raises λ fast; one that hops above the floor lowers it slowly.
+"""
+
+from __future__ import annotations
+
+from tensordict import TensorDictBase
+
+from styleshot.reward import StyleTraining
+
+
+class ReturnFloorMultiplier:
+    """λ ≥ 0 for the constraint "episode return ≥ `floor` × `reference`", updated by dual ascent
+    once per finished episode."""
+
+    def __init__(self, reference: float, floor: float, lr: float, max_multiplier: float):
+        self.reference, self.floor, self.lr, self.max_multiplier = max(float(reference), 1e-8), floor, lr, max_multiplier
+        self.value, self.episodes, self.last_shortfall = 0.0, 0, 0.0
+
+    def observe(self, returns: list[float]) -> None:
+        """One ascent step per finished episode."""
+        for episode_return in returns:
+            self.last_shortfall = (self.floor * self.reference - episode_return) / self.reference
+            self.value = min(max(self.value + self.lr * self.last_shortfall, 0.0), self.max_multiplier)
+            self.episodes += 1
+
+    @property
+    def scale(self) -> float:
+        """What multiplies the scheduled style weight: 1 / (1 + λ)."""
+        return 1.0 / (1.0 + self.value)
+
+
+class ConstrainedSchedule:
+    """The fine-tune's schedule times the multiplier's scale at the moment it is asked."""
+
+    def __init__(self, schedule, multiplier: ReturnFloorMultiplier):
+        self.schedule, self.multiplier = schedule, multiplier
+
+    def __call__(self, iteration: int) -> float:
+        return self.schedule(iteration) * self.multiplier.scale
+
+
+class ConstrainedStyleTraining(StyleTraining):
+    """`StyleTraining` whose style weight is divided by (1 + λ): each collected batch first updates λ
+    from the episodes that ended in it, then is weighted (the loop mixes every minibatch with it)."""
+
+    def __init__(self, transform, schedule, multiplier: ReturnFloorMultiplier, **kwargs):
+        super().__init__(transform, ConstrainedSchedule(schedule, multiplier), **kwargs)
+        self.multiplier = multiplier
+
+    def start_iteration(self, iteration: int, batch: TensorDictBase) -> tuple[float, dict]:
+        done = batch["next", "done"].squeeze(-1)
+        self.multiplier.observe(batch["next", "episode_reward"].squeeze(-1)[done].tolist())
+        weight, metrics = super().start_iteration(iteration, batch)
+        return weight, metrics | {"train/constraint_multiplier": self.multiplier.value,
+                                  "train/constraint_shortfall": self.multiplier.last_shortfall,
+                                  "train/constraint_episodes": float(self.multiplier.episodes)}

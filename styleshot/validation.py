@@ -41,6 +41,7 @@ def validate(cfg) -> None:
             raise StyleshotError("reward.observe_style and reward.observe_features are for Hopper: an Overcooked "
                                  "policy does not read ẑ.")
     check_learning_rates(cfg)
+    check_device(cfg.device)
     batch = cfg.profile.expert_frames_per_batch
     if batch is not None and batch < 1:
         raise StyleshotError(f"profile.expert_frames_per_batch must be a whole number of frames above 0, got {batch}.")
@@ -92,6 +93,22 @@ def validate(cfg) -> None:
             raise StyleshotError("stage=evaluate needs evaluate.policy=PATH, a policy.pt or checkpoint.pt written by styleshot.")
         if not os.path.isfile(cfg.evaluate.policy):
             raise StyleshotError(f"Checkpoint '{cfg.evaluate.policy}' does not exist: expected a .pt file written by styleshot.")
+
+
+def check_device(device: str) -> None:
+    """`device` names a torch device this machine has: cpu, or cuda[:N] where CUDA is available."""
+    import re
+
+    import torch
+
+    if not re.fullmatch(r"cpu|cuda(:\d+)?", str(device)):
+        raise StyleshotError(f"device must be cpu, cuda or cuda:N, got {device!r}.")
+    if device.startswith("cuda"):
+        if not torch.cuda.is_available():
+            raise StyleshotError(f"device={device} but this machine has no CUDA device torch can use: set device=cpu.")
+        index = int(device.partition(":")[2] or 0)
+        if index >= torch.cuda.device_count():
+            raise StyleshotError(f"device={device} but this machine has {torch.cuda.device_count()} CUDA device(s).")
 
 
 def check_finetune_algo(cfg) -> None:

@@ -116,6 +116,38 @@ def test_a_discriminator_of_other_styles_or_env_is_refused(chain):
         StyleDiscriminator.load(result["folder"].parent / "nowhere")
 
 
+def truncated_copy(path: Path, into: Path) -> Path:
+    """A copy of `path` in `into` cut to half its bytes (a killed download or copy)."""
+    data = path.read_bytes()
+    (into / path.name).write_bytes(data[:len(data) // 2])
+    return into / path.name
+
+
+def test_truncated_files_get_one_sentence_naming_them(chain, tmp_path):
+    """The chain's own discriminator, base checkpoint and dataset, each cut to half its bytes."""
+    import shutil
+
+    from styleshot.algos.checkpoint import load_checkpoint
+    from styleshot.stages import pretrain
+
+    tmp, cfg, result = chain
+    folder = tmp_path / "disc"
+    shutil.copytree(result["folder"], folder)
+    truncated_copy(folder / "model.skops", folder)
+    with pytest.raises(StyleshotError, match=f"The style discriminator in {folder} is truncated, corrupt"):
+        StyleDiscriminator.load(folder)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp)
+        mp.setenv("STYLESHOT_LAUNCH_DIR", str(tmp))
+        checkpoint, dataset = pretrain.ensure(cfg, "checkpoint.pt"), collect.ensure(cfg)
+    cut = truncated_copy(Path(checkpoint), tmp_path)
+    with pytest.raises(StyleshotError, match=f"Checkpoint '{cut}' could not be read .*: it is truncated, corrupt"):
+        load_checkpoint(cut, "sac")
+    cut = truncated_copy(Path(dataset), tmp_path)
+    with pytest.raises(StyleshotError, match=f"trajectory file {cut} is truncated or corrupt"):
+        read_dataset(cut)
+
+
 def test_another_discriminator_reuses_the_dataset_and_a_foreign_file_is_refused(chain, tmp_path):
     tmp, cfg, _ = chain
     client = client_for(tmp)

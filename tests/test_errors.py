@@ -22,6 +22,7 @@ ONE_SENTENCE = [
     (["algo.optim.actor_lr=fast"], "algo.optim.actor_lr must be a number above 0, got 'fast'."),
     (["algo=ppo", "algo.optim.lr=-1e-3"], "algo.optim.lr must be a number above 0, got -0.001."),
     (["finetune.lr=0"], "finetune.lr must be a number above 0, got 0.0."),
+    (["device=gpu"], "device must be cpu, cuda or cuda:N, got 'gpu'."),
     (["profile.expert_lr=-1e-4"], "profile.expert_lr must be a number above 0, got -0.0001."),
     (["profile.expert_frames_per_batch=0"], "profile.expert_frames_per_batch must be a whole number of frames above 0, got 0."),
     (["profile.expert_critic_warmup_frames=-5"], "profile.expert_critic_warmup_frames must be a whole number of frames, 0 or more, got -5."),
@@ -99,3 +100,13 @@ def test_resume_from_a_policy_or_a_broken_file_is_one_sentence(tmp_path):
         out = run_cli([*BASE, "tracking=none", f"resume={path}"], cwd=tmp_path)
         lines = [line for line in out.stderr.splitlines() if line.strip()]
         assert out.returncode == 2 and len(lines) == 1 and message in lines[0], out.stderr
+
+
+def test_device_cuda_without_cuda_is_one_sentence(tmp_path):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA")
+    out = run_cli([*BASE, "tracking=none", "device=cuda"], cwd=tmp_path)
+    lines = [line for line in out.stderr.splitlines() if line.strip()]
+    assert out.returncode == 2 and lines == ["error: device=cuda but this machine has no CUDA device torch can use: set device=cpu."]

@@ -42,7 +42,8 @@ def load_checkpoint(path: str | os.PathLike, algo: str | None = None) -> dict:
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - any unreadable file is the same user error
-        raise StyleshotError(f"Checkpoint '{path}' could not be read ({type(exc).__name__}): expected a styleshot .pt file.") from None
+        raise StyleshotError(f"Checkpoint '{path}' could not be read ({type(exc).__name__}): it is truncated, corrupt "
+                             "or not a styleshot .pt file.") from None
     if not isinstance(state, dict) or "kind" not in state:
         raise StyleshotError(f"Checkpoint '{path}' is not a styleshot checkpoint.")
     if algo is not None and state.get("algo") != algo:

@@ -10,6 +10,7 @@ standardizer statistics, estimator name and the training split's figures).
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -101,8 +102,9 @@ class StyleDiscriminator:
             name = meta["name"]
             estimator = DISCRIMINATORS[name].load(model_path)
             standardizer = Standardizer.from_state_dict(meta["standardizer"])
-        except (KeyError, ValueError, TypeError, OSError) as exc:
-            raise StyleshotError(f"The style discriminator in {directory} is corrupt or from another version ({exc}).") from None
+        except (KeyError, ValueError, TypeError, OSError, zipfile.BadZipFile) as exc:
+            raise StyleshotError(f"The style discriminator in {directory} is truncated, corrupt or from another version "
+                                 f"({type(exc).__name__}: {exc}).") from None
         if env is not None and meta["env"] != env:
             raise StyleshotError(f"The style discriminator in {directory} was trained on env={meta['env']}, not env={env}.")
         if styles is not None and list(meta["styles"]) != list(styles):

@@ -25,7 +25,8 @@ from typing import Any, Callable
 from omegaconf import DictConfig, OmegaConf
 
 from styleshot.console import say
-from styleshot.tracking import KEY_TAG, NullRun, Run, experiment_id, open_client, retry, start_run
+from styleshot.tracking import (KEY_TAG, RESUME_DIR, NullRun, Run, experiment_id, lease_alive, open_client, retry,
+                                start_run)
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 # Modules whose code cannot change a stage's output.
@@ -131,14 +132,50 @@ def key_lock(tcfg, key: str):
             fcntl.flock(handle, fcntl.LOCK_UN)
 
 
-def ensure(cfg, stage: str, key: str, artifact: str, build: Callable[[Run | NullRun, Path], Path],
-           describe: dict | None = None) -> Path:
+def unfinished_runs(client, tcfg, env_name: str, key: str) -> list:
+    """Runs tagged with `key` that did not finish (RUNNING, KILLED, FAILED), newest first."""
+    exp_id = experiment_id(client, tcfg, env_name)
+    return retry(lambda: client.search_runs(
+        [exp_id], filter_string=f"tags.`{KEY_TAG}` = '{key}' and attributes.status != 'FINISHED'",
+        order_by=["attributes.start_time DESC"]))
+
+
+def resumable_run(client, tcfg, env_name: str, key: str):
+    """The newest unfinished run with `key` whose builder is gone and that logged a training state
+    (`resume/checkpoint.pt`), or None. A RUNNING run whose lease is dead (its process gone, or, from
+    another host, no heartbeat for tracking.lease_timeout_s) is closed as KILLED first; one whose
+    builder may be alive is left alone, so it is not resumed twice."""
+    for run in unfinished_runs(client, tcfg, env_name, key):
+        if run.info.status == "RUNNING":
+            if lease_alive(run.data.tags, tcfg.lease_timeout_s):
+                continue
+            retry(lambda: client.set_terminated(run.info.run_id, "KILLED"))
+            say(f"run {run.info.run_id[:8]} was left RUNNING by a process that is gone: closed as KILLED")
+        names = [f.path for f in retry(lambda: client.list_artifacts(run.info.run_id, RESUME_DIR))]
+        if f"{RESUME_DIR}/checkpoint.pt" in names:
+            return run
+    return None
+
+
+def resume_state(client, tcfg, run) -> dict:
+    """The training state a resumable run last logged (downloaded to a temporary folder)."""
+    from styleshot.algos.checkpoint import load_checkpoint
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = retry(lambda: client.download_artifacts(run.info.run_id, f"{RESUME_DIR}/checkpoint.pt", tmp))
+        return load_checkpoint(path)
+
+
+def ensure(cfg, stage: str, key: str, artifact: str, build: Callable[..., Path],
+           describe: dict | None = None, resumable: bool = False) -> Path:
     """A local copy of `artifact` from the finished run with `key`, building it first if missing.
 
     `build(run, out_dir)` trains the prerequisite and logs into `run`, `artifact` included.
     The prerequisite is a top-level run (never a sweep's child), so a 3-seed sweep shows 3 children;
     `describe` ({param: value}: an expert's style, a discriminator's family) names what it is, in
-    its params, its tags and its run name.
+    its params, its tags and its run name. `resumable` (a base policy): the build checkpoints into
+    its run, and a build that was killed is resumed in its own run from its last checkpoint,
+    `build(run, out_dir, resume_state)`.
     """
     describe = describe or {}
     if not cfg.tracking.enabled:
@@ -149,12 +186,18 @@ def ensure(cfg, stage: str, key: str, artifact: str, build: Callable[[Run | Null
         if found is not None:
             say(f"{stage} {key[:8]}: reused from run {found.info.run_id[:8]}")
         else:
-            say(f"{stage} {key[:8]}: not in the store, building it")
+            previous = resumable_run(client, cfg.tracking, cfg.env.name, key) if resumable else None
+            state = resume_state(client, cfg.tracking, previous) if previous is not None else None
+            if state is not None:
+                say(f"{stage} {key[:8]}: resuming run {previous.info.run_id[:8]} from its checkpoint at {state['frames']} frames")
+            else:
+                say(f"{stage} {key[:8]}: not in the store, building it")
             out_dir = Path(tempfile.mkdtemp(prefix=f"styleshot-{stage}-"))
             try:
                 name = "-".join([stage, cfg.env.name, *map(str, describe.values()), key[:8]])
-                with start_run(cfg, stage, content_key=key, name=name, prerequisite=describe) as run:
-                    build(run, out_dir)
+                with start_run(cfg, stage, content_key=key, name=name, prerequisite=describe, resumable=resumable,
+                               resume_run_id=previous.info.run_id if state is not None else None) as run:
+                    build(run, out_dir, state) if resumable else build(run, out_dir)
             finally:
                 shutil.rmtree(out_dir, ignore_errors=True)  # what matters was logged to the run
             found = retry(lambda: client.get_run(run.run_id))

@@ -176,6 +176,9 @@ class TrackingConfig:
     uri: Optional[str] = None
     artifact_location: Optional[str] = None
     experiment_prefix: str = "styleshot"
+    # A RUNNING run built on another host whose last checkpoint (heartbeat) is older than this is dead:
+    # the next job that needs it resumes it from that checkpoint.
+    lease_timeout_s: float = 1800.0
 
 
 @dataclass

@@ -36,6 +36,11 @@ KEY_TAG = "styleshot.content_key"
 STAGE_TAG = "styleshot.stage"
 SWEEP_TAG = "styleshot.sweep"
 PARENT_TAG = "mlflow.parentRunId"
+# A resumable run's lease: which process builds it, and when it last checkpointed (unix seconds).
+LEASE_HOST_TAG = "styleshot.lease.host"
+LEASE_PID_TAG = "styleshot.lease.pid"
+HEARTBEAT_TAG = "styleshot.lease.heartbeat"
+RESUME_DIR = "resume"  # a resumable run's periodic training state: resume/checkpoint.pt
 PARENT_FILE = "mlflow_parent_run_id"
 _OPEN_SWEEPS: list[tuple[str, str]] = []  # (tracking uri, parent run id) created in this process
 os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")  # one bar per download is noise
@@ -144,20 +149,44 @@ class NullRun:
     def log_artifact(self, path, artifact_path: str | None = None) -> None: ...
     def log_artifacts(self, path, artifact_path: str | None = None) -> None: ...
     def metric_history(self, key: str) -> list[tuple[int, float]]: return []
+    def log_checkpoint(self, path) -> None: ...
 
 
 class Run:
-    """One MLflow run, driven through the client (never the fluent stack)."""
+    """One MLflow run, driven through the client (never the fluent stack).
 
-    def __init__(self, client, run_id: str):
-        self.client, self.run_id = client, run_id
+    A `resumable` run (a base policy's build) holds its metrics back until the next `log_checkpoint`,
+    which logs the training state under `resume/` and beats the lease's heartbeat: the store never
+    holds metrics past the last checkpoint, so a resumed run continues its steps with nothing twice.
+    """
+
+    def __init__(self, client, run_id: str, resumable: bool = False):
+        self.client, self.run_id, self.resumable = client, run_id, resumable
+        self._held: list = []
 
     def log_metrics(self, metrics: dict, step: int) -> None:
         from mlflow.entities import Metric
 
         now = int(time.time() * 1000)
         items = [Metric(k, float(v), now, int(step)) for k, v in metrics.items()]
+        if self.resumable:
+            self._held += items
+            return
         retry(lambda: self.client.log_batch(self.run_id, metrics=items))  # MLflow splits it into batches
+
+    def flush_metrics(self) -> None:
+        """Log the metrics held back since the last checkpoint."""
+        items, self._held = self._held, []
+        if items:
+            retry(lambda: self.client.log_batch(self.run_id, metrics=items))
+
+    def log_checkpoint(self, path) -> None:
+        """A resumable run's training state (`resume/<name>`), then its held metrics, then a heartbeat."""
+        if not self.resumable:
+            return
+        self.log_artifact(path, RESUME_DIR)
+        self.flush_metrics()
+        self.set_tags({HEARTBEAT_TAG: f"{time.time():.0f}"})
 
     def log_params(self, params: dict) -> None:
         """Params as MLflow stores them: keys up to 250 characters, values up to 6,000."""
@@ -180,6 +209,7 @@ class Run:
 
     def metric_history(self, key: str) -> list[tuple[int, float]]:
         """(step, value) of every logged value of `key`, by step."""
+        self.flush_metrics()
         return sorted((m.step, m.value) for m in retry(lambda: self.client.get_metric_history(self.run_id, key)))
 
     def end(self, status: str) -> None:
@@ -283,10 +313,38 @@ def log_dataset_input(path, context: str, run, name: str | None = None) -> None:
 JOB_ONLY_KEYS = ("stage", "style", "schedule", "reward", "finetune", "evaluate", "resume")
 
 
+def lease_tags() -> dict:
+    """This process's lease on a run it builds: host, pid, and a first heartbeat."""
+    import socket
+
+    return {LEASE_HOST_TAG: socket.gethostname(), LEASE_PID_TAG: str(os.getpid()), HEARTBEAT_TAG: f"{time.time():.0f}"}
+
+
+def lease_alive(tags: dict, timeout_s: float) -> bool:
+    """Whether the process holding a RUNNING run's lease may still be alive: on this host, its pid
+    exists; elsewhere, its last heartbeat is younger than `timeout_s` (a run without a lease: dead)."""
+    import socket
+
+    if tags.get(LEASE_HOST_TAG) == socket.gethostname():
+        try:
+            os.kill(int(tags.get(LEASE_PID_TAG, "0")), 0)
+        except (ProcessLookupError, ValueError):
+            return False
+        except PermissionError:  # another user's live process
+            return True
+        return int(tags.get(LEASE_PID_TAG, "0")) > 0
+    heartbeat = float(tags.get(HEARTBEAT_TAG, "0") or 0)
+    return time.time() - heartbeat < timeout_s
+
+
 @contextlib.contextmanager
 def start_run(cfg, stage: str, content_key: str | None = None, resume_run_id: str | None = None,
-              name: str | None = None, prerequisite: dict | None = None) -> Iterator[Run | NullRun]:
+              name: str | None = None, prerequisite: dict | None = None, resumable: bool = False) -> Iterator[Run | NullRun]:
     """A run for one job, ended in `finally`: FINISHED, or FAILED on error.
+
+    `resumable` (a base policy's build): the run carries a lease (host, pid, heartbeat) and holds its
+    metrics until each checkpoint (`Run.log_checkpoint`); if it does not finish, what it held past its
+    last checkpoint is dropped, so resuming from that checkpoint logs every step once.
 
     `prerequisite` ({param: value}, e.g. {"expert.style": "smooth"}) marks a run built for another
     job: top-level (never a sweep's child), logging its own config without the job's `style.*`,
@@ -305,10 +363,12 @@ def start_run(cfg, stage: str, content_key: str | None = None, resume_run_id: st
         except Exception:  # noqa: BLE001
             raise StyleshotError(f"The checkpoint's MLflow run {resume_run_id} is not in tracking.uri '{cfg.tracking.uri}'.") from None
         retry(lambda: client.update_run(resume_run_id, status="RUNNING"))
-        run = Run(client, resume_run_id)
+        run = Run(client, resume_run_id, resumable)
+        if resumable:
+            run.set_tags(lease_tags())
     else:
         exp_id = experiment_id(client, cfg.tracking, cfg.env.name)
-        tags = run_tags(cfg, stage, info, content_key)
+        tags = run_tags(cfg, stage, info, content_key) | (lease_tags() if resumable else {})
         params = flatten(cfg)
         if prerequisite is None:
             parent = sweep_parent_id(info)
@@ -319,7 +379,7 @@ def start_run(cfg, stage: str, content_key: str | None = None, resume_run_id: st
             tags |= {f"styleshot.{k}": v for k, v in prerequisite.items()}
         run_name = name or _run_name(stage, info, cfg)
         mlflow_run = retry(lambda: client.create_run(exp_id, run_name=run_name, tags={k: str(v) for k, v in tags.items()}))
-        run = Run(client, mlflow_run.info.run_id)
+        run = Run(client, mlflow_run.info.run_id, resumable)
         run.log_params(params)
     status = "FAILED"
     try:
@@ -328,6 +388,7 @@ def start_run(cfg, stage: str, content_key: str | None = None, resume_run_id: st
         with timed(stage, run.run_id) as own:
             yield run
         run.log_metrics({"wall_time_s": own()}, step=0)
+        run.flush_metrics()
         status = "FINISHED"
     except KeyboardInterrupt:  # Ctrl-C, or SIGTERM through `on_sigterm`
         status = "KILLED"

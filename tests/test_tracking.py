@@ -7,7 +7,7 @@ import threading
 import pytest
 import torch
 
-from conftest import SMOKE, all_runs, client_for, compose_cfg, runs_by_stage, store_overrides
+from conftest import SMOKE, all_runs, client_for, compose_cfg, run_cli, runs_by_stage, store_overrides
 from styleshot import StyleshotError, cache, tracking
 from styleshot.stages import pretrain
 
@@ -130,9 +130,9 @@ def test_a_stage_key_changes_with_the_code_it_runs_not_with_its_docstrings(tmp_p
     cache.code_fingerprint.cache_clear()
 
 
-def _launch_and_terminate(args: list[str], cwd, wait_for) -> tuple[int, str]:
-    """Start `python -m styleshot.run ARGS`, send SIGTERM once `wait_for(client)` holds, return
-    (exit code, stderr)."""
+def _launch_and_terminate(args: list[str], cwd, wait_for, signum=None) -> tuple[int, str]:
+    """Start `python -m styleshot.run ARGS`, send `signum` (SIGTERM) once `wait_for(client)` holds,
+    return (exit code, stderr)."""
     import os
     import signal
     import subprocess
@@ -149,7 +149,7 @@ def _launch_and_terminate(args: list[str], cwd, wait_for) -> tuple[int, str]:
             break
         time.sleep(0.5)
     assert proc.poll() is None, "the job ended before it could be terminated"
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(signal.SIGTERM if signum is None else signum)
     _, stderr = proc.communicate(timeout=120)
     return proc.returncode, stderr
 
@@ -158,6 +158,74 @@ def _training(client) -> bool:
     """A job's run exists and has logged a training metric: it is inside the SAC loop."""
     return any(r.data.tags.get("styleshot.stage") == "pretrain" and "train/fps" in r.data.metrics
                and "styleshot.sweep" not in r.data.tags for r in all_runs(client))
+
+
+KILLED_BASE = ["stage=pretrain", "profile=smoke", "profile.budget.sac.total_frames=3000", "seed=4"]
+
+
+def _checkpointed(client) -> bool:
+    """The base's run has logged a training state to resume from (and so its first metrics)."""
+    runs = [r for r in all_runs(client) if r.data.tags.get("styleshot.stage") == "pretrain"]
+    return bool(runs) and any(f.path == "resume/checkpoint.pt"
+                              for f in client.list_artifacts(runs[0].info.run_id, "resume"))
+
+
+def _resumed_once(tmp_path, stderr: str) -> None:
+    """One pretrain run, FINISHED, the same one that was interrupted; each training step logged once,
+    up to the budget; the final state counts the budget's frames once."""
+    import torch
+
+    client = client_for(tmp_path)
+    (run,) = [r for r in all_runs(client) if r.data.tags.get("styleshot.stage") == "pretrain"]
+    assert run.info.status == "FINISHED", stderr[-2000:]
+    assert f"resuming run {run.info.run_id[:8]} from its checkpoint at" in stderr
+    steps = [m.step for m in client.get_metric_history(run.info.run_id, "train/fps")]
+    assert steps == sorted(set(steps)) == list(range(100, 3001, 100))
+    evals = [m.step for m in client.get_metric_history(run.info.run_id, "eval/return")]
+    assert evals and evals == sorted(set(evals))
+    final = torch.load(client.download_artifacts(run.info.run_id, "checkpoint.pt", str(tmp_path)), weights_only=True)
+    assert final["frames"] == 3000 and final["buffer_len"] == 3000 and final["run_id"] == run.info.run_id
+
+
+def test_a_base_build_killed_by_sigkill_is_resumed_by_the_same_command(tmp_path):
+    """SIGKILL (no handler runs) mid-training leaves the run RUNNING; the same command again finds its
+    lease dead (this host, its pid gone), closes it and resumes it from its last checkpoint."""
+    import signal
+
+    code, _ = _launch_and_terminate(KILLED_BASE, tmp_path, _checkpointed, signal.SIGKILL)
+    assert code == -signal.SIGKILL
+    (left,) = all_runs(client_for(tmp_path))
+    assert left.info.status == "RUNNING" and left.data.tags["styleshot.lease.host"]
+    out = run_cli(KILLED_BASE, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "was left RUNNING by a process that is gone: closed as KILLED" in out.stderr
+    _resumed_once(tmp_path, out.stderr)
+
+
+def test_ctrl_c_ends_the_base_killed_and_the_same_command_resumes_it(tmp_path):
+    import signal
+
+    code, stderr = _launch_and_terminate(KILLED_BASE, tmp_path, _checkpointed, signal.SIGINT)
+    assert code == 130 and "Traceback" not in stderr, stderr[-2000:]
+    (left,) = all_runs(client_for(tmp_path))
+    assert left.info.status == "KILLED"
+    out = run_cli(KILLED_BASE, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-2000:]
+    _resumed_once(tmp_path, out.stderr)
+
+
+def test_a_lease_is_alive_while_its_process_is_or_its_heartbeat_is_recent():
+    import os
+    import socket
+    import time
+
+    here = {tracking.LEASE_HOST_TAG: socket.gethostname(), tracking.HEARTBEAT_TAG: "0"}
+    assert tracking.lease_alive(here | {tracking.LEASE_PID_TAG: str(os.getpid())}, timeout_s=60)
+    assert not tracking.lease_alive(here | {tracking.LEASE_PID_TAG: str(2 ** 22 + 12345)}, timeout_s=60)  # above pid_max
+    there = {tracking.LEASE_HOST_TAG: "another-node", tracking.LEASE_PID_TAG: str(os.getpid())}
+    assert tracking.lease_alive(there | {tracking.HEARTBEAT_TAG: f"{time.time() - 30:.0f}"}, timeout_s=60)
+    assert not tracking.lease_alive(there | {tracking.HEARTBEAT_TAG: f"{time.time() - 90:.0f}"}, timeout_s=60)
+    assert not tracking.lease_alive({}, timeout_s=60)  # a run from before leases: no process claims it
 
 
 @pytest.mark.slow  # passed alone twice; in one full-suite run the job did not exit within 120 s of SIGTERM (open)

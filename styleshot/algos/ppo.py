@@ -231,6 +231,7 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
             bar.update(batch.numel())
             if batches % cfg.profile.checkpoint_every_batches == 0:
                 save_checkpoint()
+                tracker.log_checkpoint(ckpt_path)  # a resumable run: the state to resume from, then its metrics
         bar.close()
         collector.shutdown()
     save_checkpoint()

@@ -286,6 +286,7 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
             bar.set_postfix({k.split("/")[-1]: f"{v:.3g}" for k, v in metrics.items() if "return" in k or k.endswith("qvalue")})
             if batches % cfg.profile.checkpoint_every_batches == 0:
                 save_checkpoint()
+                tracker.log_checkpoint(ckpt_path)  # a resumable run: the state to resume from, then its metrics
         bar.close()
         collector.shutdown()
     if keep_best:

@@ -144,3 +144,6 @@ class _Prefixed:
 
     def log_artifact(self, path, artifact_path: str | None = None) -> None:
         self.run.log_artifact(path, "base" if artifact_path is None else f"base/{artifact_path}")
+
+    def log_checkpoint(self, path) -> None:  # the learnability job is not resumable
+        pass

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import tempfile
 from pathlib import Path
@@ -13,6 +14,7 @@ from styleshot import StyleshotError, cache, tracking
 from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.algos.common import seed_everything
 from styleshot.algos.registry import trainer
+from styleshot.console import say
 from styleshot.envs import make_env
 
 
@@ -63,8 +65,17 @@ def run(cfg) -> dict:
     if resume_state is not None and resume_state.get("kind") != "train_state":
         raise StyleshotError(f"Checkpoint '{cfg.resume}' holds a policy, not a training state: resume from checkpoint.pt.")
     run_id = resume_state.get("run_id") if resume_state else None
-    with tracking.start_run(cfg, "pretrain", content_key=content_key(cfg, cfg.seed), resume_run_id=run_id) as run:
-        result = train(cfg, run, output_dir(), resume_state)
+    key = content_key(cfg, cfg.seed)
+    with cache.key_lock(cfg.tracking, key) if cfg.tracking.enabled else contextlib.nullcontext():
+        if resume_state is None and cfg.tracking.enabled:  # the same command after a kill: resume that run
+            client = tracking.open_client(cfg.tracking)
+            previous = cache.resumable_run(client, cfg.tracking, cfg.env.name, key)
+            if previous is not None:
+                resume_state = cache.resume_state(client, cfg.tracking, previous)
+                run_id = previous.info.run_id
+                say(f"pretrain {key[:8]}: resuming run {run_id[:8]} from its checkpoint at {resume_state['frames']} frames")
+        with tracking.start_run(cfg, "pretrain", content_key=key, resume_run_id=run_id, resumable=True) as run:
+            result = train(cfg, run, output_dir(), resume_state)
     print(f"pretrain: {result['frames']} frames, eval/return {result['metrics']['eval/return']:.1f}, "
           f"policy at {result['policy']}")
     return result
@@ -84,4 +95,5 @@ def ensure(cfg, artifact: str = "policy.pt") -> Path:
     content key, built if missing."""
     pre = prerequisite_cfg(cfg)
     return cache.ensure(pre, "pretrain", content_key(pre, pre.seed), artifact,
-                           lambda run, out_dir: train(pre, run, out_dir)[artifact.removesuffix(".pt")])
+                        lambda run, out_dir, state: train(pre, run, out_dir, state)[artifact.removesuffix(".pt")],
+                        resumable=True)

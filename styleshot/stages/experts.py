@@ -79,12 +79,13 @@ def ensure(cfg, style: str, base=None):
     base = base or base_checkpoint(cfg)
     ecfg = expert_cfg(cfg, style)
 
-    def build(run, out_dir):
-        result = pretrain.train(ecfg, run, out_dir, init_state=base(), shaping=style)
+    def build(run, out_dir, resume_state=None):  # a killed build resumes its own training state, not the base's
+        result = pretrain.train(ecfg, run, out_dir, resume_state, init_state=None if resume_state else base(), shaping=style)
         log_rollout_video(run, result["actor"], ecfg, None, ecfg.seed + 10_000)  # unshaped, as it is graded
         return result["policy"]
 
-    return cache.ensure(ecfg, "experts", content_key(cfg, style), "policy.pt", build, describe={"expert.style": style})
+    return cache.ensure(ecfg, "experts", content_key(cfg, style), "policy.pt", build, describe={"expert.style": style},
+                        resumable=True)
 
 
 def ensure_all(cfg) -> dict:

@@ -26,7 +26,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from styleshot.console import say
 from styleshot.tracking import (KEY_TAG, RESUME_DIR, NullRun, Run, experiment_id, lease_alive, open_client, retry,
-                                start_run)
+                                sqlite_path, start_run)
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 # Modules whose code cannot change a stage's output.
@@ -114,8 +114,9 @@ def missing_keys(cfg, keys: list[str]) -> list[str]:
 
 
 def lock_dir(tcfg) -> Path:
-    if tcfg.uri and tcfg.uri.startswith("sqlite:///"):
-        return Path(tcfg.uri[len("sqlite:///"):]).parent / "locks"
+    """Where the per-key build locks live: beside an sqlite store, else in the user's cache folder (per machine)."""
+    if (db := sqlite_path(tcfg.uri)) is not None:
+        return db.parent / "locks"
     return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "styleshot" / "locks"
 
 

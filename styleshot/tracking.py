@@ -91,8 +91,7 @@ def open_client(tcfg):
                              "(e.g. MLFLOW_TRACKING_URI=http://127.0.0.1:5000) or pass tracking.uri=...")
     if not uri:
         raise StyleshotError("tracking.uri is empty: give an MLflow URI or use tracking=none.")
-    if uri.startswith("sqlite:///"):
-        db = Path(uri[len("sqlite:///"):])
+    if (db := sqlite_path(uri)) is not None:
         try:
             db.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -115,6 +114,12 @@ def open_client(tcfg):
     return client
 
 
+def sqlite_path(uri: str | None) -> Path | None:
+    """The database file of an `sqlite:///PATH` tracking URI, or None for any other store."""
+    prefix = "sqlite:///"
+    return Path(uri[len(prefix):]) if uri and uri.startswith(prefix) else None
+
+
 def experiment_id(client, tcfg, env_name: str) -> str:
     """The id of the env's experiment, created once, its artifacts under `tracking.artifact_location`;
     unset, beside an sqlite store's database (`<its folder>/artifacts`), so a store named by
@@ -124,8 +129,8 @@ def experiment_id(client, tcfg, env_name: str) -> str:
     if exp is not None:
         return exp.experiment_id
     root = tcfg.artifact_location
-    if not root and (tcfg.uri or "").startswith("sqlite:///"):
-        root = Path(tcfg.uri[len("sqlite:///"):]).parent / "artifacts"
+    if not root and (db := sqlite_path(tcfg.uri)) is not None:
+        root = db.parent / "artifacts"
     location = Path(root, name).absolute().as_uri() if root else None
     try:
         return retry(lambda: client.create_experiment(name, artifact_location=location))

@@ -19,14 +19,15 @@ import json
 import os
 import shutil
 import tempfile
+import time
 from pathlib import Path
 from typing import Any, Callable
 
 from omegaconf import DictConfig, OmegaConf
 
 from styleshot.console import say
-from styleshot.tracking import (KEY_TAG, RESUME_DIR, NullRun, Run, experiment_id, lease_alive, open_client, retry,
-                                sqlite_path, start_run)
+from styleshot.tracking import (KEY_TAG, LEASE_HOST_TAG, LEASE_PID_TAG, RESUME_DIR, LostLease, NullRun, Run,
+                                experiment_id, lease_alive, open_client, retry, sqlite_path, start_run)
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 # Modules whose code cannot change a stage's output.
@@ -114,7 +115,10 @@ def missing_keys(cfg, keys: list[str]) -> list[str]:
 
 
 def lock_dir(tcfg) -> Path:
-    """Where the per-key build locks live: beside an sqlite store, else in the user's cache folder (per machine)."""
+    """Where the per-key build locks live: tracking.lock_dir, else beside an sqlite store, else in the
+    user's cache folder (per machine)."""
+    if tcfg.get("lock_dir"):
+        return Path(tcfg.lock_dir)
     if (db := sqlite_path(tcfg.uri)) is not None:
         return db.parent / "locks"
     return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "styleshot" / "locks"
@@ -158,6 +162,28 @@ def resumable_run(client, tcfg, env_name: str, key: str):
     return None
 
 
+def live_builder(client, tcfg, env_name: str, key: str, other_than: str | None = None):
+    """The oldest RUNNING run with `key` whose builder may be alive (its lease), other than `other_than`."""
+    live = [r for r in unfinished_runs(client, tcfg, env_name, key)
+            if r.info.status == "RUNNING" and r.info.run_id != other_than and lease_alive(r.data.tags, tcfg.lease_timeout_s)]
+    return min(live, key=lambda r: (r.info.start_time, r.info.run_id), default=None)
+
+
+def claim(client, tcfg, env_name: str, key: str, run, resumed: bool) -> None:
+    """Raise `LostLease` unless `run` holds the build of `key`: no older live run builds it, and (a
+    resumed run) its lease still names this process a moment after this process wrote it. Creating a
+    run is atomic, so of two builders that missed each other's file lock the one created first goes
+    on, and the other sees it; two resuming one run at once: the last to write its lease goes on."""
+    if resumed:
+        time.sleep(min(2.0, tcfg.lease_poll_s))
+    own = retry(lambda: client.get_run(run.run_id))
+    rival = live_builder(client, tcfg, env_name, key, other_than=run.run_id)
+    if rival is not None and (rival.info.start_time, rival.info.run_id) < (own.info.start_time, own.info.run_id):
+        raise LostLease(rival.info.run_id)
+    if own.data.tags.get(LEASE_PID_TAG) != str(os.getpid()):
+        raise LostLease(run.run_id)
+
+
 def resume_state(client, tcfg, run) -> dict:
     """The training state a resumable run last logged (downloaded to a temporary folder)."""
     from styleshot.algos.checkpoint import load_checkpoint
@@ -183,26 +209,53 @@ def ensure(cfg, stage: str, key: str, artifact: str, build: Callable[..., Path],
         return build(NullRun(), Path(tempfile.mkdtemp(prefix=f"styleshot-{stage}-")))
     client = open_client(cfg.tracking)
     with key_lock(cfg.tracking, key):
-        found = find_finished(client, cfg.tracking, cfg.env.name, key)
+        found = build_once(cfg, client, stage, key, build, describe, resumable)
+        return cached_artifact(client, cfg.tracking, found.info.run_id, artifact)
+
+
+def build_once(cfg, client, stage: str, key: str, build: Callable[..., Path], describe: dict, resumable: bool):
+    """The finished run with `key`: found, or built here (resumed, if a killed build left a checkpoint).
+    A resumable build is leased: while another process's build of `key` is alive (a machine that does
+    not share this one's file lock), this one waits for it rather than building it twice."""
+    tcfg, waiting = cfg.tracking, None
+    while True:
+        found = find_finished(client, tcfg, cfg.env.name, key)
         if found is not None:
             say(f"{stage} {key[:8]}: reused from run {found.info.run_id[:8]}")
+            return found
+        rival = live_builder(client, tcfg, cfg.env.name, key) if resumable else None
+        if rival is not None:
+            if waiting != rival.info.run_id:
+                say(f"{stage} {key[:8]}: being built by run {rival.info.run_id[:8]} on "
+                    f"{rival.data.tags.get(LEASE_HOST_TAG, '?')}: waiting for it")
+                waiting = rival.info.run_id
+            time.sleep(tcfg.lease_poll_s)
+            continue
+        previous = resumable_run(client, tcfg, cfg.env.name, key) if resumable else None
+        state = resume_state(client, tcfg, previous) if previous is not None else None
+        if state is not None:
+            say(f"{stage} {key[:8]}: resuming run {previous.info.run_id[:8]} from its checkpoint at {state['frames']} frames")
         else:
-            previous = resumable_run(client, cfg.tracking, cfg.env.name, key) if resumable else None
-            state = resume_state(client, cfg.tracking, previous) if previous is not None else None
-            if state is not None:
-                say(f"{stage} {key[:8]}: resuming run {previous.info.run_id[:8]} from its checkpoint at {state['frames']} frames")
-            else:
-                say(f"{stage} {key[:8]}: not in the store, building it")
-            out_dir = Path(tempfile.mkdtemp(prefix=f"styleshot-{stage}-"))
-            try:
-                name = "-".join([stage, cfg.env.name, *map(str, describe.values()), key[:8]])
-                with start_run(cfg, stage, content_key=key, name=name, prerequisite=describe, resumable=resumable,
-                               resume_run_id=previous.info.run_id if state is not None else None) as run:
-                    build(run, out_dir, state) if resumable else build(run, out_dir)
-            finally:
-                shutil.rmtree(out_dir, ignore_errors=True)  # what matters was logged to the run
-            found = retry(lambda: client.get_run(run.run_id))
-        return cached_artifact(client, cfg.tracking, found.info.run_id, artifact)
+            say(f"{stage} {key[:8]}: not in the store, building it")
+        out_dir = Path(tempfile.mkdtemp(prefix=f"styleshot-{stage}-"))
+        run = None
+        try:
+            name = "-".join([stage, cfg.env.name, *map(str, describe.values()), key[:8]])
+            with start_run(cfg, stage, content_key=key, name=name, prerequisite=describe, resumable=resumable,
+                           resume_run_id=previous.info.run_id if state is not None else None) as run:
+                if resumable:
+                    claim(client, tcfg, cfg.env.name, key, run, resumed=state is not None)
+                    build(run, out_dir, state)
+                else:
+                    build(run, out_dir)
+            return retry(lambda: client.get_run(run.run_id))
+        except LostLease as lost:
+            say(f"{stage} {key[:8]}: run {lost.args[0][:8]} claimed it first")
+            if state is None and run is not None:
+                retry(lambda: client.set_terminated(run.run_id, "KILLED"))  # an empty claim that lost
+                retry(lambda: client.delete_run(run.run_id))
+        finally:
+            shutil.rmtree(out_dir, ignore_errors=True)  # what matters was logged to the run
 
 
 def cached_artifact(client, tcfg, run_id: str, artifact: str) -> Path:

@@ -179,6 +179,8 @@ class TrackingConfig:
     # A RUNNING run built on another host whose last checkpoint (heartbeat) is older than this is dead:
     # the next job that needs it resumes it from that checkpoint.
     lease_timeout_s: float = 1800.0
+    lease_poll_s: float = 15.0  # how often a job waiting for another process's build looks again
+    lock_dir: Optional[str] = None  # the per-key file locks; null: beside an sqlite store, else ~/.cache/styleshot
 
 
 @dataclass

@@ -318,6 +318,11 @@ def log_dataset_input(path, context: str, run, name: str | None = None) -> None:
 JOB_ONLY_KEYS = ("stage", "style", "schedule", "reward", "finetune", "evaluate", "resume")
 
 
+class LostLease(Exception):
+    """Another process claimed the same build first (`cache.claim`): this one waits for it instead,
+    and leaves the run it opened alone."""
+
+
 def lease_tags() -> dict:
     """This process's lease on a run it builds: host, pid, and a first heartbeat."""
     import socket
@@ -398,13 +403,17 @@ def start_run(cfg, stage: str, content_key: str | None = None, resume_run_id: st
     except KeyboardInterrupt:  # Ctrl-C, or SIGTERM through `on_sigterm`
         status = "KILLED"
         raise
+    except LostLease:  # the run is another process's (resumed) or an empty claim the caller deletes
+        status = None
+        raise
     finally:
         if info.get("output_dir") and (Path(info["output_dir"]) / ".hydra").is_dir():
             try:
                 run.log_artifacts(Path(info["output_dir"]) / ".hydra", ".hydra")
             except Exception as exc:  # noqa: BLE001 - the run's status matters more than its config copy
                 warn(f"could not log the job's .hydra folder to run {run.run_id}: {exc}")
-        run.end(status)
+        if status is not None:
+            run.end(status)
 
 
 def _run_name(stage: str, info: dict, cfg) -> str:

@@ -228,6 +228,31 @@ def test_a_lease_is_alive_while_its_process_is_or_its_heartbeat_is_recent():
     assert not tracking.lease_alive({}, timeout_s=60)  # a run from before leases: no process claims it
 
 
+def test_two_builders_that_share_only_the_store_build_each_prerequisite_once(tmp_path):
+    """Two machines: two `stage=experts` jobs at once on one store, each with its own lock folder (so
+    the file lock cannot keep them apart). The leases do: one builds the base and each expert, the
+    other waits for it (or, having opened a claim a moment later, drops it) and reuses the result."""
+    import os
+    import subprocess
+    import sys
+
+    client_for(tmp_path).search_experiments()
+    env = {k: v for k, v in os.environ.items() if not k.startswith("STYLESHOT_") and k != "MLFLOW_TRACKING_URI"}
+    procs = [subprocess.Popen([sys.executable, "-m", "styleshot.run", "stage=experts", "profile=smoke",
+                               f"tracking.lock_dir={tmp_path}/locks-{host}", "tracking.lease_poll_s=1"],
+                              cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+             for host in ("a", "b")]
+    errs = [p.communicate(timeout=900)[1] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], errs[0][-1500:] + errs[1][-1500:]
+    runs = runs_by_stage(client_for(tmp_path))
+    built = {stage: [r for r in runs[stage] if "styleshot.content_key" in r.data.tags] for stage in ("pretrain", "experts")}
+    assert len(built["pretrain"]) == 1 and len(built["experts"]) == 4, {k: len(v) for k, v in built.items()}
+    assert all(r.info.status == "FINISHED" for r in runs["pretrain"] + runs["experts"])  # the two jobs' own runs too
+    assert len({r.data.tags["styleshot.content_key"] for r in built["experts"]}) == 4
+    said = "\n".join(errs)
+    assert "waiting for it" in said or "claimed it first" in said  # the two did meet
+
+
 @pytest.mark.slow  # passed alone twice; in one full-suite run the job did not exit within 120 s of SIGTERM (open)
 def test_sigterm_ends_the_job_and_its_sweep_killed_not_running(tmp_path):
     """`kill` (SIGTERM) mid-training, in a sweep: the child and the parent end KILLED; the sweep's

@@ -200,9 +200,9 @@ def ensure(cfg, stage: str, key: str, artifact: str, build: Callable[..., Path],
     `build(run, out_dir)` trains the prerequisite and logs into `run`, `artifact` included.
     The prerequisite is a top-level run (never a sweep's child), so a 3-seed sweep shows 3 children;
     `describe` ({param: value}: an expert's style, a discriminator's family) names what it is, in
-    its params, its tags and its run name. `resumable` (a base policy): the build checkpoints into
-    its run, and a build that was killed is resumed in its own run from its last checkpoint,
-    `build(run, out_dir, resume_state)`.
+    its params, its tags and its run name. `resumable` (a base policy, an expert): the build
+    checkpoints into its run under a lease, and a build that was killed is resumed in its own run
+    from its last checkpoint, `build(run, out_dir, resume_state)`.
     """
     describe = describe or {}
     if not cfg.tracking.enabled:

@@ -141,8 +141,11 @@ def _launch_and_terminate(args: list[str], cwd, wait_for, signum=None) -> tuple[
 
     client_for(cwd).search_experiments()  # the store exists before the job, so no two processes create it
     env = {k: v for k, v in os.environ.items() if not k.startswith("STYLESHOT_")}
+    # A shell's background jobs ignore SIGINT, and an ignored signal stays ignored in the child: the job
+    # gets Ctrl-C's default, as from a terminal.
     proc = subprocess.Popen([sys.executable, "-m", "styleshot.run", *args], cwd=cwd, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 120
     while time.time() < deadline and proc.poll() is None:
         if wait_for(client_for(cwd)):

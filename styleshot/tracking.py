@@ -160,7 +160,7 @@ class NullRun:
 class Run:
     """One MLflow run, driven through the client (never the fluent stack).
 
-    A `resumable` run (a base policy's build) holds its metrics back until the next `log_checkpoint`,
+    A `resumable` run (the build of a base policy or an expert) holds its metrics back until the next `log_checkpoint`,
     which logs the training state under `resume/` and beats the lease's heartbeat: the store never
     holds metrics past the last checkpoint, so a resumed run continues its steps with nothing twice.
     """
@@ -352,7 +352,7 @@ def start_run(cfg, stage: str, content_key: str | None = None, resume_run_id: st
               name: str | None = None, prerequisite: dict | None = None, resumable: bool = False) -> Iterator[Run | NullRun]:
     """A run for one job, ended in `finally`: FINISHED, or FAILED on error.
 
-    `resumable` (a base policy's build): the run carries a lease (host, pid, heartbeat) and holds its
+    `resumable` (the build of a base policy or an expert): the run carries a lease (host, pid, heartbeat) and holds its
     metrics until each checkpoint (`Run.log_checkpoint`); if it does not finish, what it held past its
     last checkpoint is dropped, so resuming from that checkpoint logs every step once.
 

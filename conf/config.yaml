@@ -45,6 +45,7 @@ finetune:
   constraint_lr: 1.0     #   λ += constraint_lr × the episode's shortfall as a share of the base's return (negative above the floor), 0 <= λ
   constraint_max: 10.0   #   <= constraint_max
   constraint_episodes: 5 #   the base's mode episodes that measure its return (episodes of their own)
+  base_buffer_frames: 0  # SAC: the fine-tune's buffer starts with the base's last N transitions, relabeled with the style reward (0: empty)
 evaluate:
   policy: null           # stage=evaluate: the policy.pt / checkpoint.pt to grade
   exploration: random    # how graded rollouts act: sampled actions, as the experts' dataset was collected; or deterministic (the mode)

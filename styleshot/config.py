@@ -222,6 +222,9 @@ class FinetuneConfig:
     constraint_lr: float = 1.0
     constraint_max: float = 10.0
     constraint_episodes: int = 5
+    # SAC: seed the fine-tune's replay buffer with the last base_buffer_frames transitions of the base's
+    # (from an episode start), relabeled with the style reward; 0: a fresh buffer (the paper's).
+    base_buffer_frames: int = 0
 
 
 @dataclass

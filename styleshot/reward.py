@@ -193,6 +193,32 @@ class StyleReward(Transform):
         nxt.set("style_reward", style)
         return batch
 
+    @torch.no_grad()
+    def score_sequence(self, obs: Tensor, act: Tensor, done: Tensor, chunk: int = 4096) -> Tensor:
+        """The style reward [T, 1] of a stored single-env sequence (a replay buffer's transitions in
+        collection order; `done` [T] ends an episode after its step), as this transform writes it during
+        collection: 0 until an episode's window fills, then the reward of the window ending at each step.
+        Relabels transitions collected without the transform (finetune.base_buffer_frames)."""
+        if self.agent is not None or self.obs_after_step:
+            raise ValueError("score_sequence scores a single agent's (observation, action) pairs.")
+        obs, act = obs.to(torch.float32), act.to(torch.float32)
+        done = done.reshape(-1).bool()
+        T = done.shape[0]
+        starts = torch.zeros(T, dtype=torch.bool)  # each episode's first step
+        starts[0] = True
+        starts[1:] = done[:-1]
+        index = torch.arange(T)
+        first = torch.cummax(torch.where(starts, index, torch.zeros_like(index)), 0).values
+        count = index - first + 1  # pairs in this episode so far, this one included (`step_count`)
+        ends = torch.nonzero(count >= self.window).flatten()  # steps whose window is full
+        r = obs.new_zeros(T)
+        offsets = torch.arange(-self.window + 1, 1)
+        for part in ends.split(chunk):
+            rows = part[:, None] + offsets  # [N, L]: the window ending at each step
+            z = self.embed(obs[rows], act[rows]).to(r)
+            r[part] = style_reward(z, self.target, self.kind, self.alpha)
+        return r.unsqueeze(-1)
+
     def transform_observation_spec(self, observation_spec):
         shape, device = observation_spec.shape, observation_spec.device
         observation_spec["env_reward"] = Unbounded(shape=(*shape, 1), dtype=torch.float32, device=device)

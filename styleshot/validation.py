@@ -78,6 +78,7 @@ def validate(cfg) -> None:
     if cfg.finetune.constraint_episodes < 1:
         raise StyleshotError(f"finetune.constraint_episodes must be a whole number of episodes, 1 or more, "
                              f"got {cfg.finetune.constraint_episodes}.")
+    check_base_buffer(cfg)
     for name, n in steps.items():
         if n is not None and n < 1:
             raise StyleshotError(f"{name} must be a whole number of steps, 1 or more (1: TD(0)), got {n}.")
@@ -93,6 +94,21 @@ def validate(cfg) -> None:
             raise StyleshotError("stage=evaluate needs evaluate.policy=PATH, a policy.pt or checkpoint.pt written by styleshot.")
         if not os.path.isfile(cfg.evaluate.policy):
             raise StyleshotError(f"Checkpoint '{cfg.evaluate.policy}' does not exist: expected a .pt file written by styleshot.")
+
+
+def check_base_buffer(cfg) -> None:
+    """finetune.base_buffer_frames: a whole number of frames, for a SAC fine-tune of a SAC base whose
+    networks read the plain observation (the base's buffer holds no running ẑ)."""
+    frames = cfg.finetune.base_buffer_frames
+    if frames < 0:
+        raise StyleshotError(f"finetune.base_buffer_frames must be a whole number of frames, 0 or more (0: an empty "
+                             f"buffer), got {frames}.")
+    if frames and (cfg.algo.name != "sac" or cfg.finetune.algo != "sac"):
+        raise StyleshotError(f"finetune.base_buffer_frames replays a SAC base's replay buffer; a finetune.algo="
+                             f"{cfg.finetune.algo} fine-tune of an algo={cfg.algo.name} base has none: set it to 0.")
+    if frames and (cfg.reward.observe_style or cfg.reward.observe_features):
+        raise StyleshotError("finetune.base_buffer_frames cannot go with reward.observe_style or observe_features: the "
+                             "base's buffer holds no running ẑ to observe.")
 
 
 def check_device(device: str) -> None:

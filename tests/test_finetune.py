@@ -195,6 +195,9 @@ def test_the_fine_tune_keeps_its_own_target_entropy_not_the_bases(chain):
     (["finetune.constraint_lr=0"], "finetune.constraint_lr and finetune.constraint_max must be above 0, got 0"),
     (["finetune.constraint_episodes=0"], "finetune.constraint_episodes must be a whole number of episodes, 1 or more, got 0"),
     (["env=overcooked", "algo=ppo", "finetune.task_constraint=true"], "finetune.task_constraint reads one agent's episode return"),
+    (["finetune.base_buffer_frames=-1"], "finetune.base_buffer_frames must be a whole number of frames, 0 or more"),
+    (["finetune.base_buffer_frames=100", "finetune.algo=ppo"], "finetune.base_buffer_frames replays a SAC base's replay buffer"),
+    (["finetune.base_buffer_frames=100", "reward.observe_style=true"], "cannot go with reward.observe_style"),
 ])
 def test_bad_fine_tune_settings_get_one_sentence_before_anything_runs(overrides, message):
     cfg = compose_cfg(["stage=finetune", *SMOKE, "tracking=none", *overrides])
@@ -399,6 +402,38 @@ def test_a_task_constraint_divides_the_weight_the_loss_consumes_by_one_plus_its_
 
 def history_of(tmp, run, key):
     return np.array([m.value for m in sorted(client_for(tmp).get_metric_history(run.info.run_id, key), key=lambda m: m.step)])
+
+
+def test_base_buffer_frames_start_the_buffer_with_the_bases_transitions_relabeled(chain):
+    """finetune.base_buffer_frames: the fine-tune's buffer starts with the base's last transitions, from
+    the first episode start among them, their env rewards summed over the fine-tune's n steps, and the
+    style reward zero until each episode's window fills."""
+    from tensordict import TensorDict
+
+    tmp = chain[0]
+    cfg, result = in_store(tmp, ["style=smooth", "finetune.base_buffer_frames=250", "finetune.n_steps=3", "seed=11"])
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp)
+        base = load_checkpoint(pretrain.ensure(cfg, "checkpoint.pt"))
+    stored = TensorDict(base["buffer"], batch_size=[base["buffer_len"]])
+    cut = base["buffer_len"] - 250
+    start = cut + int(torch.nonzero(stored["next", "done"].reshape(-1)[cut:])[0]) + 1
+    replayed = stored[start:]
+    n = len(replayed)
+    ft = load_checkpoint(result["checkpoint"])
+    assert ft["buffer_len"] == n + cfg.finetune.total_frames
+    kept = TensorDict(ft["buffer"], batch_size=[ft["buffer_len"]])[:n]
+    assert torch.equal(kept["observation"], replayed["observation"]) and torch.equal(kept["action"], replayed["action"])
+    r, gamma = replayed["next", "reward"].reshape(-1), cfg.algo.gamma
+    assert kept["steps_to_next_obs"][0].item() == 3
+    assert kept["next", "env_reward"][0].item() == pytest.approx((r[0] + gamma * r[1] + gamma ** 2 * r[2]).item(), rel=1e-5)
+    assert torch.equal(kept["next", "observation"][0], replayed["next", "observation"][2])
+    style = kept["next", "style_reward"].reshape(-1)
+    window, episode = cfg.reward.window, cfg.profile.max_episode_steps  # the smoke episodes all last 60 steps
+    position = torch.arange(n) % episode  # the replay starts at an episode's first step
+    assert (style[position < window - 3] == 0).all() and (style[(position >= window - 1) & (position < episode - 2)] > 0).all()
+    (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params.get("finetune.base_buffer_frames") == "250"]
+    assert run.data.metrics["base_buffer/frames"] == n
 
 
 def test_the_style_reward_rises_over_a_smoke_fine_tune(chain):

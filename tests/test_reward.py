@@ -193,6 +193,33 @@ def test_batch_scoring_gives_the_step_scoring_rewards(num_envs):
     assert sum((b["next", "style_reward"] > 0).sum().item() for b in batches["batch"]) > 0
 
 
+def test_score_sequence_relabels_a_stored_sequence_as_collection_scored_it():
+    """A replay buffer's single-env transitions in collection order (episodes ending inside them):
+    `score_sequence` gives each step the style reward the transform wrote while collecting."""
+    from hydra.utils import instantiate
+    from tensordict.nn import TensorDictModule
+
+    cfg = compose_cfg(["profile=smoke"])  # 60-step episodes
+
+    def embed(obs, act):
+        return torch.softmax(torch.cat([obs[:, :, :2].mean(1), act[:, :, :2].std(1)], -1), dim=-1)
+
+    torch.manual_seed(1)
+    net = torch.nn.Linear(11, 3)
+    t = StyleReward(embed, [0, 1, 1, 0], window=40, scoring="step")
+    env = make_env(cfg.env, seed=3, num_envs=1, style_reward=t)
+    policy = TensorDictModule(lambda o: torch.tanh(net(o)).detach(), in_keys=["observation"], out_keys=["action"])
+    collector = instantiate(cfg.algo.collector, total_frames=-1, init_random_frames=0, frames_per_batch=50)(
+        create_env_fn=env, policy=policy)
+    seq = torch.cat([b.reshape(-1) for b, _ in zip(collector, range(5))])
+    collector.shutdown()
+    assert seq["next", "done"].sum() >= 3
+    relabel = StyleReward(embed, [0, 1, 1, 0], window=40)
+    rewards = relabel.score_sequence(seq["observation"], seq["action"], seq["next", "done"])
+    assert torch.allclose(rewards, seq["next", "style_reward"], atol=1e-6)
+    assert ((rewards > 0).reshape(-1) == (seq["next", "step_count"] >= 40).reshape(-1)).all()
+
+
 def test_observe_style_appends_the_running_z_hat_to_the_next_observation():
     t = StyleReward(embed_by_last_obs, target=[1.0, 1.0], window=L, observe=True)
     reset = t._reset(None, TensorDict({"observation": torch.ones(2, 2)}, batch_size=[2]))

@@ -150,7 +150,7 @@ def sac_update(loss, optim, target_updater, sample, max_grad_norm=None, critic_o
 
 
 def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | None = None,
-              init_state: dict | None = None, style=None) -> dict:
+              init_state: dict | None = None, style=None, init_buffer: TensorDict | None = None) -> dict:
     """The SAC loop: collect a batch, extend the buffer, `utd_ratio` updates per frame, log, checkpoint.
 
     `algo.n_steps` > 1 stores n-step transitions (`n_step_transitions`): the critic's target sums the
@@ -165,7 +165,9 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
     warm-starts from one (actor, critics, targets and α only: a fresh optimiser and buffer).
     `style` (a `styleshot.reward.StyleTraining`) fine-tunes on the style reward: the buffer keeps
     `env_reward` and `style_reward` unweighted, and every sampled minibatch is mixed with the current
-    weight (Eq. 3), so stale weights never enter the target.
+    weight (Eq. 3), so stale weights never enter the target. `init_buffer` (transitions with every
+    key the buffer keeps, e.g. the base's relabeled by `stages.finetune.base_replay`) fills the buffer
+    before the first frame; a resumed run's buffer already holds them.
 
     `algo.keep_best` (not for a style fine-tune): the weights of the best periodic evaluation, the
     last weights included, are loaded at the end, evaluated on fresh episodes and saved. A style
@@ -201,6 +203,8 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
         if "return" in best:  # a checkpoint written before selectors: its score was the return
             best["score"] = best.pop("return")
         torch.set_rng_state(resume_state["torch_rng"])
+    elif init_buffer is not None:
+        buffer.extend(init_buffer.select(*keys))
 
     obs_dim = env.observation_spec[obs_key].shape[-1]
     act_dim = actor.spec["action"].shape[-1]

@@ -11,6 +11,8 @@ same way as the Original-RL control (`eval/base/*`). Graded rollouts sample thei
 they were fitted on; the policy's mode is graded beside them (`eval/deterministic/*`).
 With `finetune.keep_best` a SAC fine-tune keeps its best periodic weights (`TaskFloorSelector`: the
 reward's discriminator on episodes of their own, under a floor on the base's return), not its last.
+With `finetune.base_buffer_frames` its replay buffer starts with the base's last transitions,
+relabeled with the style reward (`base_replay`), not empty.
 """
 
 from __future__ import annotations
@@ -22,13 +24,15 @@ import random
 import numpy as np
 import torch
 from omegaconf import open_dict
+from tensordict import TensorDict
 
-from styleshot import tracking
+from styleshot import StyleshotError, tracking
 from styleshot.config import PPOConfig, group_option, set_learning_rates, set_sac_warm_start
 from styleshot.constraint import ConstrainedStyleTraining, ReturnFloorMultiplier
 from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.algos.common import evaluate_policy, seed_everything
 from styleshot.algos.registry import trainer
+from styleshot.algos.sac import n_step_transitions
 from styleshot.envs import make_env, max_episode_steps
 from styleshot.grading import TaskFloorSelector, grade, load_policy, log_rollout_video, style_observer
 from styleshot.reward import StyleReward, StyleTraining
@@ -62,6 +66,29 @@ def base_mode_return(cfg, base_actor) -> float:
         return evaluate_policy(base_actor, env, cfg.finetune.constraint_episodes, max_episode_steps(cfg.env))["eval/return"]
     finally:
         env.close()
+
+
+def base_replay(base_state: dict, frames: int, transform: StyleReward, n_steps: int, gamma: float) -> TensorDict:
+    """finetune.base_buffer_frames: the base's last `frames` transitions (collection order, one env),
+    from the first episode start among them, relabeled for the fine-tune: `env_reward` the env's reward,
+    `style_reward` scored by `transform` on the stored sequence (as collection writes it), as the
+    fine-tune's n-step transitions."""
+    length = int(base_state.get("buffer_len") or 0)
+    if not length:
+        raise StyleshotError("finetune.base_buffer_frames replays the base's replay buffer, but the base checkpoint "
+                             "holds none: set finetune.base_buffer_frames=0.")
+    data = TensorDict(base_state["buffer"], batch_size=[length])
+    if frames < length:  # a cut: from the first episode that starts inside it, so every window is whole
+        data = data[length - frames:]
+        ends = torch.nonzero(data["next", "done"].reshape(-1)).flatten()
+        data = data[int(ends[0]) + 1:] if len(ends) else data[:0]
+    if not len(data):
+        raise StyleshotError(f"finetune.base_buffer_frames={frames} holds no whole episode of the base's buffer: "
+                             "raise it.")
+    done = data["next", "done"].reshape(-1)
+    data.set(("next", "env_reward"), data["next", "reward"].clone())
+    data.set(("next", "style_reward"), transform.score_sequence(data["observation"], data["action"], done))
+    return n_step_transitions(data, n_steps, gamma, ["reward", "env_reward", "style_reward"])
 
 
 def finetune_cfg(cfg):
@@ -190,9 +217,15 @@ def run(cfg) -> dict:
                                              normalize=cfg.reward.normalize, selector=selector)
         else:
             style = StyleTraining(transform, schedule, cfg.reward.env_weight, cfg.reward.normalize, selector)
+        replay = {}
+        if cfg.finetune.base_buffer_frames and not resume_state:
+            replayed = base_replay(base_state, cfg.finetune.base_buffer_frames, transform, ft.algo.n_steps, ft.algo.gamma)
+            run.log_metrics({"base_buffer/frames": float(len(replayed)),
+                             "base_buffer/style_reward": replayed["next", "style_reward"].mean().item()}, step=0)
+            replay = {"init_buffer": replayed}
         try:
             result = trainer(ft.algo.name)(ft, env, eval_env, run, pretrain.output_dir(), resume_state,
-                                            init_state=None if resume_state else base_state, style=style)
+                                            init_state=None if resume_state else base_state, style=style, **replay)
         finally:
             env.close()
             eval_env.close()

@@ -436,6 +436,26 @@ def test_base_buffer_frames_start_the_buffer_with_the_bases_transitions_relabele
     assert run.data.metrics["base_buffer/frames"] == n
 
 
+def test_a_base_buffer_that_cannot_be_replayed_gets_one_sentence():
+    """finetune.base_buffer_frames on a base checkpoint without a buffer, or on a cut holding no whole
+    episode, is refused by name before training."""
+    from tensordict import TensorDict
+
+    from styleshot.reward import StyleReward
+    from styleshot.stages.finetune import base_replay
+
+    transform = StyleReward(lambda obs, act: torch.full((obs.shape[0], 4), 0.25), [1, 0, 0, 0], window=4)
+    with pytest.raises(StyleshotError, match="the base checkpoint holds none"):
+        base_replay({"buffer": {}, "buffer_len": 0}, 100, transform, 1, 0.99)
+    steps = TensorDict({"observation": torch.zeros(10, 3), "action": torch.zeros(10, 2),
+                        "next": {"reward": torch.ones(10, 1), "done": torch.zeros(10, 1, dtype=torch.bool)}}, [10])
+    with pytest.raises(StyleshotError, match="holds no whole episode of the base's buffer"):
+        base_replay({"buffer": steps.to_dict(), "buffer_len": 10}, 5, transform, 1, 0.99)
+    replayed = base_replay({"buffer": steps.to_dict(), "buffer_len": 10}, 10, transform, 1, 0.99)
+    style = replayed["next", "style_reward"].reshape(-1)  # ẑ uniform against a one-hot target: α cos² = 0.4 × 0.25
+    assert len(replayed) == 10 and (style[:3] == 0).all() and style[3:].tolist() == pytest.approx([0.1] * 7)
+
+
 def test_the_style_reward_rises_over_a_smoke_fine_tune(chain):
     """A learning test: 3,000 frames toward energy at a constant weight, α = 20 so the style reward
     outweighs the env's, against its control, the same fine-tune at weight 0: in the last fifth the

@@ -24,8 +24,10 @@ ui-deps:
 	@test -x /usr/bin/chromium -a -x /usr/bin/chromedriver || { SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
 	  $$SUDO apt-get update -q && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q chromium chromium-driver; }
 
+# Two pytest-xdist workers: each test file, and every test of the shared smoke chain, stays on one worker.
+TEST_JOBS ?= 2
 test: $(STAMP) ui-deps
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_JOBS) --dist loadgroup --durations=15
 
 # The MLflow server and browser check alone (screenshot: test-artifacts/mlflow-ui.png).
 test-ui: $(STAMP) ui-deps

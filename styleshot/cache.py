@@ -32,7 +32,8 @@ from styleshot.tracking import (KEY_TAG, LEASE_HOST_TAG, LEASE_PID_TAG, RESUME_D
 PACKAGE_DIR = Path(__file__).resolve().parent
 # Modules whose code cannot change a stage's output.
 OUTPUT_NEUTRAL = ("styleshot.tracking", "styleshot.cache", "styleshot.console", "styleshot.plots",
-                  "styleshot.discriminator.plots", "styleshot.report", "styleshot.config", "styleshot.run")
+                  "styleshot.discriminator.plots", "styleshot.report", "styleshot.config", "styleshot.run",
+                  "styleshot.interrupts")
 OTHER_ENV_MODULES = {"hopper": ("styleshot.envs.overcooked", "styleshot.envs.agents"),
                      "overcooked": ("styleshot.envs.hopper",)}
 

@@ -7,6 +7,7 @@ Used by the fine-tune (the result, and the base policy as the Original-RL contro
 
 from __future__ import annotations
 
+import math
 import random
 
 import numpy as np
@@ -170,13 +171,14 @@ class TaskFloorSelector:
         """(keeps the floor, then cos of the sampled view; else the return share): larger is better."""
         share = self.return_share(evaluation)
         keeps = share >= self.floor
-        return (keeps, evaluation["select/reward_disc/style_cos"] if keeps else share)
+        return (keeps, evaluation.get("select/reward_disc/style_cos", -math.inf) if keeps else share)
 
     def kept_metrics(self, last: dict, kept_frames: int) -> dict:
-        """What the run logs about the choice: the kept weights' frames, the last weights' scores, the base's."""
+        """What the run logs about the choice: the kept weights' frames, the last weights' scores, the base's
+        (a style cos is NaN where every episode ended before its first whole window)."""
+        cos = "select/reward_disc/style_cos"
         return {"select/kept_frames": float(kept_frames), "select/last_return_share": self.return_share(last),
-                "select/last_style_cos": last["select/reward_disc/style_cos"],
-                "select/base_style_cos": self.base["select/reward_disc/style_cos"],
+                "select/last_style_cos": last.get(cos, math.nan), "select/base_style_cos": self.base.get(cos, math.nan),
                 **{f"select/base/{k.removeprefix('select/')}": v for k, v in self.base.items() if k.endswith("/return")}}
 
 

@@ -44,9 +44,9 @@ def dispatch(cfg: DictConfig):
 def hydra_main(cfg: DictConfig):
     from hydra.core.hydra_config import HydraConfig
 
-    from styleshot.tracking import on_sigterm
+    from styleshot.interrupts import catch_interrupts
 
-    on_sigterm()  # also in a joblib worker, where the job runs in that process's main thread
+    catch_interrupts()  # also in a joblib worker, where the job runs in that process's main thread
     try:
         dispatch(cfg)
     except StyleshotError as exc:
@@ -66,11 +66,12 @@ def print_ui_hint() -> None:
 
 
 def main() -> None:
-    from styleshot.tracking import close_open_sweeps, on_sigterm
+    from styleshot.interrupts import catch_interrupts
+    from styleshot.tracking import close_open_sweeps
 
     os.environ.setdefault("STYLESHOT_LAUNCH_DIR", os.getcwd())
     sys.argv = move_multirun_flag_first(sys.argv)
-    on_sigterm()
+    catch_interrupts()
     ok, killed = False, False
     try:
         hydra_main()

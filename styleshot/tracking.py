@@ -7,8 +7,8 @@
 - Hydra skips `on_multirun_end` when a job fails, so `close_open_sweeps()` also runs from
   `styleshot.run`'s `finally` (and atexit): the parent always ends, FAILED if any child did.
 - Prerequisites are found and built by `styleshot.cache`; they log here as top-level runs.
-- A run interrupted by Ctrl-C or SIGTERM (`kill`, a cluster scheduler; `on_sigterm()` turns it
-  into an exception, so every `finally` runs) ends KILLED, not FAILED or RUNNING.
+- A run interrupted by Ctrl-C or SIGTERM (`kill`, a cluster scheduler; `styleshot.interrupts` turns
+  it into an exception, so every `finally` runs) ends KILLED, not FAILED or RUNNING.
 """
 
 from __future__ import annotations
@@ -18,10 +18,8 @@ import contextlib
 import functools
 import hashlib
 import os
-import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Any, Callable, Iterator, Optional
@@ -44,23 +42,6 @@ RESUME_DIR = "resume"  # a resumable run's periodic training state: resume/check
 PARENT_FILE = "mlflow_parent_run_id"
 _OPEN_SWEEPS: list[tuple[str, str]] = []  # (tracking uri, parent run id) created in this process
 os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")  # one bar per download is noise
-
-
-# ---------------------------------------------------------------- interruption
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised in the main thread so runs end KILLED and their `finally` blocks run."""
-
-
-def on_sigterm() -> None:
-    """Raise `Terminated` on SIGTERM in this process (main thread only; elsewhere a no-op)."""
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _raise_terminated)
-
-
-def _raise_terminated(signum, frame):
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM kills at once
-    raise Terminated(f"signal {signum}")
 
 
 def warn(message: str) -> None:
@@ -400,7 +381,7 @@ def start_run(cfg, stage: str, content_key: str | None = None, resume_run_id: st
         run.log_metrics({"wall_time_s": own()}, step=0)
         run.flush_metrics()
         status = "FINISHED"
-    except KeyboardInterrupt:  # Ctrl-C, or SIGTERM through `on_sigterm`
+    except KeyboardInterrupt:  # Ctrl-C, or SIGTERM through `interrupts.catch_interrupts`
         status = "KILLED"
         raise
     except LostLease:  # the run is another process's (resumed) or an empty claim the caller deletes

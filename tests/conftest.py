@@ -87,6 +87,16 @@ def chain(tmp_path_factory):
         yield tmp, cfg, result
 
 
+def pytest_collection_modifyitems(items):
+    """`make test` runs on two pytest-xdist workers with `--dist loadgroup`: each file is one group, so
+    its module fixtures are built once, and every test of the session's `chain` store is in one group,
+    so the chain is built once too."""
+    for item in items:
+        defs = item._fixtureinfo.name2fixturedefs.get("chain")
+        uses_session_chain = bool(defs) and defs[-1].scope == "session"
+        item.add_marker(pytest.mark.xdist_group("chain" if uses_session_chain else item.path.name))
+
+
 REWARD_KEYS = (("next", "reward"), ("next", "env_reward"), ("next", "style_reward"))
 
 

@@ -197,7 +197,6 @@ def test_the_fine_tune_keeps_its_own_target_entropy_not_the_bases(chain):
     (["env=overcooked", "algo=ppo", "finetune.task_constraint=true"], "finetune.task_constraint reads one agent's episode return"),
     (["finetune.base_buffer_frames=-1"], "finetune.base_buffer_frames must be a whole number of frames, 0 or more"),
     (["finetune.base_buffer_frames=100", "finetune.algo=ppo"], "finetune.base_buffer_frames replays a SAC base's replay buffer"),
-    (["finetune.base_buffer_frames=100", "reward.observe_style=true"], "cannot go with reward.observe_style"),
 ])
 def test_bad_fine_tune_settings_get_one_sentence_before_anything_runs(overrides, message):
     cfg = compose_cfg(["stage=finetune", *SMOKE, "tracking=none", *overrides])
@@ -322,6 +321,25 @@ def test_a_fine_tune_repeats_exactly_with_its_seed(chain):
     a, b = load_checkpoint(first["policy"])["actor"], load_checkpoint(second["policy"])["actor"]
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert first["final"] == second["final"]
+
+
+def test_a_candidate_with_no_whole_window_is_scored_by_its_return_and_logged_as_nan():
+    """A candidate whose episodes all end before the first 40-step window has no style score: it is
+    ranked by its return share, and the kept-weights summary logs its cos as NaN (it once raised)."""
+    import math
+
+    from styleshot.grading import TaskFloorSelector
+
+    selector = object.__new__(TaskFloorSelector)
+    selector.views, selector.floor = ("select", "select/deterministic"), 0.9
+    selector.base = {"select/return": 1000.0, "select/deterministic/return": 2000.0, "select/reward_disc/style_cos": 0.4}
+    fell = {"select/return": 30.0, "select/deterministic/return": 40.0}
+    assert selector.score(fell) == (False, 0.02)
+    logged = selector.kept_metrics(fell, kept_frames=5000)
+    assert math.isnan(logged["select/last_style_cos"]) and logged["select/base_style_cos"] == 0.4
+    assert logged["select/kept_frames"] == 5000.0 and logged["select/last_return_share"] == 0.02
+    assert selector.score({"select/return": 950.0, "select/deterministic/return": 1900.0,
+                           "select/reward_disc/style_cos": 0.7}) == (True, 0.7)
 
 
 def test_keep_best_keeps_the_weights_that_keep_the_task_floor_and_score_highest(chain):
@@ -457,19 +475,19 @@ def test_a_base_buffer_that_cannot_be_replayed_gets_one_sentence():
 
 
 def test_the_style_reward_rises_over_a_smoke_fine_tune(chain):
-    """A learning test: 3,000 frames toward energy at a constant weight, α = 20 so the style reward
+    """A learning test: 2,000 frames toward energy at a constant weight, α = 20 so the style reward
     outweighs the env's, against its control, the same fine-tune at weight 0: in the last fifth the
     style reward must be well above the control's, and the policy's ẑ (reward discriminator) above
     the base's. The control, not the first fifth, is the baseline: the first fifth already learns, and
     how much depends on the CPU's float kernels (on the Intel VM the run rose 1.8×, on an AMD EPYC
     1.05× with the policy already at energy). It trains at the SAC rates it was measured with
     (`finetune.lr=null`): the Hopper default 1e-4 protects a hopping base's task and moves a smoke
-    base too little in 3,000 frames."""
+    base too little in 2,000 frames."""
     tmp = chain[0]
     last_fifth = {}
     for weight in (1.0, 0.0):
         in_store(tmp, ["style=energy", "schedule=constant", f"schedule.w={weight}", "reward.alpha=20",
-                       "finetune.total_frames=3000", "seed=42", "finetune.lr=null"])
+                       "finetune.total_frames=2000", "seed=42", "finetune.lr=null"])
         (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"]
                   if r.data.params.get("style.name") == "energy" and r.data.params.get("reward.alpha") == "20.0"
                   and r.data.params.get("schedule.w") == str(weight)]

@@ -14,9 +14,11 @@ from styleshot.run import dispatch
 
 @pytest.fixture(scope="module")
 def jittery(tmp_path_factory):
-    """`experiment=learnability` (target: jittery, alpha 0.4), its result and its MLflow run."""
+    """`experiment=learnability` (target: jittery, alpha 0.4), its result and its MLflow run. The
+    fine-tune and its control get 3,000 frames, half the experiment's: within a few thousand steps."""
     tmp = tmp_path_factory.mktemp("learnability")
-    cfg = compose_cfg(["experiment=learnability", *SMOKE, *store_overrides(tmp), "profile.eval_episodes=5"])
+    cfg = compose_cfg(["experiment=learnability", *SMOKE, *store_overrides(tmp), "profile.eval_episodes=5",
+                       "profile.finetune.point_sac.total_frames=3000"])
     result = dispatch(cfg)
     (run,) = all_runs(client_for(tmp))
     return cfg, result, run

@@ -163,7 +163,8 @@ def _training(client) -> bool:
                and "styleshot.sweep" not in r.data.tags for r in all_runs(client))
 
 
-KILLED_BASE = ["stage=pretrain", "profile=smoke", "profile.budget.sac.total_frames=3000", "seed=4"]
+KILLED_FRAMES = 1000  # checkpointed every 200 frames: killed after one, some batches before the end
+KILLED_BASE = ["stage=pretrain", "profile=smoke", f"profile.budget.sac.total_frames={KILLED_FRAMES}", "seed=4"]
 
 
 def _checkpointed(client) -> bool:
@@ -183,11 +184,11 @@ def _resumed_once(tmp_path, stderr: str) -> None:
     assert run.info.status == "FINISHED", stderr[-2000:]
     assert f"resuming run {run.info.run_id[:8]} from its checkpoint at" in stderr
     steps = [m.step for m in client.get_metric_history(run.info.run_id, "train/fps")]
-    assert steps == sorted(set(steps)) == list(range(100, 3001, 100))
+    assert steps == sorted(set(steps)) == list(range(100, KILLED_FRAMES + 1, 100))
     evals = [m.step for m in client.get_metric_history(run.info.run_id, "eval/return")]
     assert evals and evals == sorted(set(evals))
     final = torch.load(client.download_artifacts(run.info.run_id, "checkpoint.pt", str(tmp_path)), weights_only=True)
-    assert final["frames"] == 3000 and final["buffer_len"] == 3000 and final["run_id"] == run.info.run_id
+    assert final["frames"] == final["buffer_len"] == KILLED_FRAMES and final["run_id"] == run.info.run_id
 
 
 def test_a_base_build_killed_by_sigkill_is_resumed_by_the_same_command(tmp_path):
@@ -241,7 +242,7 @@ def test_two_builders_that_share_only_the_store_build_each_prerequisite_once(tmp
 
     client_for(tmp_path).search_experiments()
     env = {k: v for k, v in os.environ.items() if not k.startswith("STYLESHOT_") and k != "MLFLOW_TRACKING_URI"}
-    procs = [subprocess.Popen([sys.executable, "-m", "styleshot.run", "stage=experts", "profile=smoke",
+    procs = [subprocess.Popen([sys.executable, "-m", "styleshot.run", "stage=experts", "profile=smoke", "profile.expert_frames=300",
                                f"tracking.lock_dir={tmp_path}/locks-{host}", "tracking.lease_poll_s=1"],
                               cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
              for host in ("a", "b")]

@@ -18,6 +18,7 @@ from styleshot.algos.checkpoint import atomic_torch_save, policy_state, saved_po
 from styleshot.algos.common import (episode_metrics, evaluate_policy, finish_training, load_actor_weights, load_init_state,
                                     make_tanh_gaussian_actor, progress_bar)
 from styleshot.envs import max_episode_steps
+from styleshot.interrupts import interrupts_held
 
 
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
@@ -204,19 +205,20 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
                 frac = max(0.0, 1.0 - (batches - 1) / total_batches)
                 for group, lr in zip(optim.param_groups, base_lr):
                     group["lr"] = lr * frac
-            with torch.no_grad():
+            with torch.no_grad(), interrupts_held():
                 advantage(batch)
             data = batch.reshape(-1)
             logs = []
             critic_only = frames <= algo.critic_warmup_frames
             for _ in range(algo.epochs):
                 for idx in torch.randperm(data.numel()).split(algo.minibatch_size):
-                    loss_td = loss(data[idx])
-                    optim.zero_grad(set_to_none=True)
-                    (loss_td["loss_critic"] if critic_only else ppo_losses(loss_td)).backward()
-                    if algo.max_grad_norm is not None:
-                        torch.nn.utils.clip_grad_norm_(loss.parameters(), algo.max_grad_norm)
-                    optim.step()
+                    with interrupts_held():  # Ctrl-C and SIGTERM wait for the step's end
+                        loss_td = loss(data[idx])
+                        optim.zero_grad(set_to_none=True)
+                        (loss_td["loss_critic"] if critic_only else ppo_losses(loss_td)).backward()
+                        if algo.max_grad_norm is not None:
+                            torch.nn.utils.clip_grad_norm_(loss.parameters(), algo.max_grad_norm)
+                        optim.step()
                     logs.append(loss_td.detach().select(*[k for k in loss_td.keys() if k.startswith("loss_")]))
             mean = torch.stack(logs).mean()
             metrics.update({f"train/{k}": mean[k].item() for k in mean.keys()})

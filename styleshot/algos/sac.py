@@ -21,6 +21,7 @@ from styleshot.algos.checkpoint import actor_obs_key, atomic_torch_save, policy_
 from styleshot.algos.common import (episode_metrics, evaluate_policy, finish_training, load_init_state,
                                     make_tanh_gaussian_actor, progress_bar)
 from styleshot.envs import max_episode_steps
+from styleshot.interrupts import interrupts_held
 
 # Keys the SAC loss reads; everything else a batch carries stays out of the replay buffer.
 BUFFER_KEYS = ["observation", "action", ("next", "observation"), ("next", "reward"),
@@ -137,15 +138,17 @@ def make_sac(algo_cfg, env, obs_key: str = "observation"):
 
 def sac_update(loss, optim, target_updater, sample, max_grad_norm=None, critic_only: bool = False) -> TensorDict:
     """One gradient step on actor, critics and temperature (one summed backward; SACLoss detaches);
-    `critic_only`: the critics alone (the actor and α get no gradient, so Adam leaves them)."""
-    loss_td = loss(sample)
-    total = loss_td["loss_qvalue"] if critic_only else loss_td["loss_actor"] + loss_td["loss_qvalue"] + loss_td["loss_alpha"]
-    optim.zero_grad(set_to_none=True)
-    total.backward()
-    if max_grad_norm is not None:
-        torch.nn.utils.clip_grad_norm_(loss.parameters(), max_grad_norm)
-    optim.step()
-    target_updater.step()
+    `critic_only`: the critics alone (the actor and α get no gradient, so Adam leaves them). Ctrl-C and
+    SIGTERM wait for the step's end (`interrupts_held`)."""
+    with interrupts_held():
+        loss_td = loss(sample)
+        total = loss_td["loss_qvalue"] if critic_only else loss_td["loss_actor"] + loss_td["loss_qvalue"] + loss_td["loss_alpha"]
+        optim.zero_grad(set_to_none=True)
+        total.backward()
+        if max_grad_norm is not None:
+            torch.nn.utils.clip_grad_norm_(loss.parameters(), max_grad_norm)
+        optim.step()
+        target_updater.step()
     return loss_td.detach()
 
 

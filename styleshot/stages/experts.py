@@ -29,6 +29,7 @@ from styleshot.algos.registry import load_actor
 from styleshot.envs import make_env, max_episode_steps
 from styleshot.envs.hopper import ANGLE, X_VEL, Z
 from styleshot.grading import log_rollout_video
+from styleshot.interrupts import catch_interrupts
 from styleshot.stages import pretrain
 
 
@@ -101,7 +102,7 @@ def ensure_all(cfg) -> dict:
     if jobs > 1 and cfg.tracking.enabled:  # without a store a worker's expert could not be found again
         pretrain.ensure(with_sac(cfg), "checkpoint.pt")  # the base first, once, before the workers need it
         with spawnable():
-            pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"), initializer=tracking.on_sigterm)
+            pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"), initializer=catch_interrupts)
             try:
                 list(pool.map(_ensure_in_worker, [cfg] * len(missing), missing))
             except BaseException:  # a failed build, Ctrl-C or SIGTERM: stop the other workers, their runs end KILLED

@@ -97,8 +97,8 @@ def validate(cfg) -> None:
 
 
 def check_base_buffer(cfg) -> None:
-    """finetune.base_buffer_frames: a whole number of frames, for a SAC fine-tune of a SAC base whose
-    networks read the plain observation (the base's buffer holds no running ẑ)."""
+    """finetune.base_buffer_frames: a whole number of frames, for a SAC fine-tune of a SAC base (with
+    observe_style, the replayed transitions get the running ẑ that collection would have written)."""
     frames = cfg.finetune.base_buffer_frames
     if frames < 0:
         raise StyleshotError(f"finetune.base_buffer_frames must be a whole number of frames, 0 or more (0: an empty "
@@ -106,9 +106,6 @@ def check_base_buffer(cfg) -> None:
     if frames and (cfg.algo.name != "sac" or cfg.finetune.algo != "sac"):
         raise StyleshotError(f"finetune.base_buffer_frames replays a SAC base's replay buffer; a finetune.algo="
                              f"{cfg.finetune.algo} fine-tune of an algo={cfg.algo.name} base has none: set it to 0.")
-    if frames and (cfg.reward.observe_style or cfg.reward.observe_features):
-        raise StyleshotError("finetune.base_buffer_frames cannot go with reward.observe_style or observe_features: the "
-                             "base's buffer holds no running ẑ to observe.")
 
 
 def check_device(device: str) -> None:

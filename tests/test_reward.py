@@ -220,6 +220,42 @@ def test_score_sequence_relabels_a_stored_sequence_as_collection_scored_it():
     assert ((rewards > 0).reshape(-1) == (seq["next", "step_count"] >= 40).reshape(-1)).all()
 
 
+def test_a_replayed_base_buffer_observes_what_collection_would_have_written():
+    """finetune.base_buffer_frames with observe_features: `base_replay` gives each replayed transition the
+    `observation_style` (observation, running ẑ, the window's features) before and after its step that
+    the observing transform wrote while collecting, across episode resets; the base's buffer holds none."""
+    from hydra.utils import instantiate
+    from tensordict.nn import TensorDictModule
+
+    from styleshot.stages.finetune import base_replay
+
+    cfg = compose_cfg(["profile=smoke"])  # 60-step episodes
+
+    def embed(obs, act):
+        return torch.softmax(torch.cat([obs[:, :, :2].mean(1), act[:, :, :2].std(1)], -1), dim=-1)
+
+    def features(obs, act):
+        return torch.cat([obs[:, :, 3:5].std(1), act.diff(dim=1).norm(dim=-1).mean(1, keepdim=True)], -1)
+
+    def observing():
+        return StyleReward(embed, [0, 1, 1, 0], window=40, scoring="step", observe=True, features=features, feature_dim=3)
+
+    torch.manual_seed(2)
+    net = torch.nn.Linear(11, 3)
+    env = make_env(cfg.env, seed=5, num_envs=1, style_reward=observing())
+    policy = TensorDictModule(lambda o: torch.tanh(net(o)).detach(), in_keys=["observation"], out_keys=["action"])
+    collector = instantiate(cfg.algo.collector, total_frames=-1, init_random_frames=0, frames_per_batch=50)(
+        create_env_fn=env, policy=policy)
+    seq = torch.cat([b.reshape(-1) for b, _ in zip(collector, range(4))])
+    collector.shutdown()
+    assert seq["next", "done"].sum() >= 2
+    stored = seq.select("observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done"))
+    replayed = base_replay({"buffer": stored.to_dict(), "buffer_len": len(seq)}, len(seq), observing(), n_steps=1, gamma=0.99)
+    for key in ("observation_style", ("next", "observation_style")):
+        assert torch.allclose(replayed[key], seq[key], atol=1e-6), key
+    assert replayed["next", "observation_style"][:, 11 + 4:].abs().sum() > 0  # the features were observed
+
+
 def test_observe_style_appends_the_running_z_hat_to_the_next_observation():
     t = StyleReward(embed_by_last_obs, target=[1.0, 1.0], window=L, observe=True)
     reset = t._reset(None, TensorDict({"observation": torch.ones(2, 2)}, batch_size=[2]))

@@ -199,25 +199,33 @@ class StyleReward(Transform):
         collection order; `done` [T] ends an episode after its step), as this transform writes it during
         collection: 0 until an episode's window fills, then the reward of the window ending at each step.
         Relabels transitions collected without the transform (finetune.base_buffer_frames)."""
+        return self.relabel_sequence(obs, act, done, chunk)[0]
+
+    @torch.no_grad()
+    def relabel_sequence(self, obs: Tensor, act: Tensor, done: Tensor, chunk: int = 4096) -> tuple[Tensor, Tensor | None]:
+        """`score_sequence`'s reward [T, 1] and, for an observing transform (observe=True), what it appends
+        to the observation after each step [T, K (+ F)]: ẑ of the window ending there (and its features),
+        zeros until the window fills; None otherwise. One embedding per window serves both."""
         if self.agent is not None or self.obs_after_step:
             raise ValueError("score_sequence scores a single agent's (observation, action) pairs.")
         obs, act = obs.to(torch.float32), act.to(torch.float32)
         done = done.reshape(-1).bool()
         T = done.shape[0]
-        starts = torch.zeros(T, dtype=torch.bool)  # each episode's first step
-        starts[0] = True
-        starts[1:] = done[:-1]
         index = torch.arange(T)
-        first = torch.cummax(torch.where(starts, index, torch.zeros_like(index)), 0).values
+        first = torch.cummax(torch.where(episode_starts(done), index, torch.zeros_like(index)), 0).values
         count = index - first + 1  # pairs in this episode so far, this one included (`step_count`)
         ends = torch.nonzero(count >= self.window).flatten()  # steps whose window is full
         r = obs.new_zeros(T)
+        observed = obs.new_zeros(T, self.target.shape[0] + self.feature_dim) if self.observe else None
         offsets = torch.arange(-self.window + 1, 1)
         for part in ends.split(chunk):
             rows = part[:, None] + offsets  # [N, L]: the window ending at each step
             z = self.embed(obs[rows], act[rows]).to(r)
             r[part] = style_reward(z, self.target, self.kind, self.alpha)
-        return r.unsqueeze(-1)
+            if observed is not None:
+                columns = [z] if self.features is None else [z, self.features(obs[rows], act[rows]).to(r)]
+                observed[part] = torch.cat(columns, -1)
+        return r.unsqueeze(-1), observed
 
     def transform_observation_spec(self, observation_spec):
         shape, device = observation_spec.shape, observation_spec.device
@@ -229,6 +237,15 @@ class StyleReward(Transform):
             width = observation_spec[self.obs_key].shape[-1] + self.target.shape[0] + self.feature_dim
             observation_spec[OBSERVATION_STYLE] = Unbounded(shape=(*shape, width), dtype=torch.float32, device=device)
         return observation_spec
+
+
+def episode_starts(done: Tensor) -> Tensor:
+    """[T] bool: the first step of each episode of a single-env sequence whose `done` [T] ends one."""
+    done = done.reshape(-1).bool()
+    starts = torch.zeros_like(done)
+    starts[0] = True
+    starts[1:] = done[:-1]
+    return starts
 
 
 def batch_style_metrics(batch: TensorDictBase, weight: float, target: Tensor, prefix: str = "train",

@@ -193,26 +193,34 @@ def test_batch_scoring_gives_the_step_scoring_rewards(num_envs):
     assert sum((b["next", "style_reward"] > 0).sum().item() for b in batches["batch"]) > 0
 
 
-def test_score_sequence_relabels_a_stored_sequence_as_collection_scored_it():
-    """A replay buffer's single-env transitions in collection order (episodes ending inside them):
-    `score_sequence` gives each step the style reward the transform wrote while collecting."""
+def window_embed(obs, act):
+    """A known ẑ of Hopper windows [N, L, 11], [N, L, 3]: a softmax of two observation means and two action stds."""
+    return torch.softmax(torch.cat([obs[:, :, :2].mean(1), act[:, :, :2].std(1)], -1), dim=-1)
+
+
+def collected_sequence(transform, torch_seed: int, env_seed: int, batches: int):
+    """`batches` 50-frame batches of one smoke Hopper env (60-step episodes) through `transform`, acted by a
+    fixed random linear policy: a replay buffer's transitions in collection order."""
     from hydra.utils import instantiate
     from tensordict.nn import TensorDictModule
 
-    cfg = compose_cfg(["profile=smoke"])  # 60-step episodes
-
-    def embed(obs, act):
-        return torch.softmax(torch.cat([obs[:, :, :2].mean(1), act[:, :, :2].std(1)], -1), dim=-1)
-
-    torch.manual_seed(1)
+    cfg = compose_cfg(["profile=smoke"])
+    torch.manual_seed(torch_seed)
     net = torch.nn.Linear(11, 3)
-    t = StyleReward(embed, [0, 1, 1, 0], window=40, scoring="step")
-    env = make_env(cfg.env, seed=3, num_envs=1, style_reward=t)
+    env = make_env(cfg.env, seed=env_seed, num_envs=1, style_reward=transform)
     policy = TensorDictModule(lambda o: torch.tanh(net(o)).detach(), in_keys=["observation"], out_keys=["action"])
     collector = instantiate(cfg.algo.collector, total_frames=-1, init_random_frames=0, frames_per_batch=50)(
         create_env_fn=env, policy=policy)
-    seq = torch.cat([b.reshape(-1) for b, _ in zip(collector, range(5))])
+    seq = torch.cat([b.reshape(-1) for b, _ in zip(collector, range(batches))])
     collector.shutdown()
+    return seq
+
+
+def test_score_sequence_relabels_a_stored_sequence_as_collection_scored_it():
+    """A replay buffer's single-env transitions in collection order (episodes ending inside them):
+    `score_sequence` gives each step the style reward the transform wrote while collecting."""
+    embed = window_embed
+    seq = collected_sequence(StyleReward(embed, [0, 1, 1, 0], window=40, scoring="step"), torch_seed=1, env_seed=3, batches=5)
     assert seq["next", "done"].sum() >= 3
     relabel = StyleReward(embed, [0, 1, 1, 0], window=40)
     rewards = relabel.score_sequence(seq["observation"], seq["action"], seq["next", "done"])
@@ -224,30 +232,15 @@ def test_a_replayed_base_buffer_observes_what_collection_would_have_written():
     """finetune.base_buffer_frames with observe_features: `base_replay` gives each replayed transition the
     `observation_style` (observation, running ẑ, the window's features) before and after its step that
     the observing transform wrote while collecting, across episode resets; the base's buffer holds none."""
-    from hydra.utils import instantiate
-    from tensordict.nn import TensorDictModule
-
     from styleshot.stages.finetune import base_replay
-
-    cfg = compose_cfg(["profile=smoke"])  # 60-step episodes
-
-    def embed(obs, act):
-        return torch.softmax(torch.cat([obs[:, :, :2].mean(1), act[:, :, :2].std(1)], -1), dim=-1)
 
     def features(obs, act):
         return torch.cat([obs[:, :, 3:5].std(1), act.diff(dim=1).norm(dim=-1).mean(1, keepdim=True)], -1)
 
     def observing():
-        return StyleReward(embed, [0, 1, 1, 0], window=40, scoring="step", observe=True, features=features, feature_dim=3)
+        return StyleReward(window_embed, [0, 1, 1, 0], window=40, scoring="step", observe=True, features=features, feature_dim=3)
 
-    torch.manual_seed(2)
-    net = torch.nn.Linear(11, 3)
-    env = make_env(cfg.env, seed=5, num_envs=1, style_reward=observing())
-    policy = TensorDictModule(lambda o: torch.tanh(net(o)).detach(), in_keys=["observation"], out_keys=["action"])
-    collector = instantiate(cfg.algo.collector, total_frames=-1, init_random_frames=0, frames_per_batch=50)(
-        create_env_fn=env, policy=policy)
-    seq = torch.cat([b.reshape(-1) for b, _ in zip(collector, range(4))])
-    collector.shutdown()
+    seq = collected_sequence(observing(), torch_seed=2, env_seed=5, batches=4)
     assert seq["next", "done"].sum() >= 2
     stored = seq.select("observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done"))
     replayed = base_replay({"buffer": stored.to_dict(), "buffer_len": len(seq)}, len(seq), observing(), n_steps=1, gamma=0.99)

@@ -35,7 +35,7 @@ from styleshot.algos.registry import trainer
 from styleshot.algos.sac import n_step_transitions
 from styleshot.envs import make_env, max_episode_steps
 from styleshot.grading import TaskFloorSelector, grade, load_policy, log_rollout_video, style_observer
-from styleshot.reward import OBSERVATION_STYLE, StyleReward, StyleTraining
+from styleshot.reward import OBSERVATION_STYLE, StyleReward, StyleTraining, episode_starts
 from styleshot.schedules import make_schedule
 from styleshot.stages import discriminator, pretrain
 from styleshot.targets import target_vector
@@ -87,42 +87,14 @@ def base_replay(base_state: dict, frames: int, transform: StyleReward, n_steps: 
                              "raise it.")
     done = data["next", "done"].reshape(-1)
     data.set(("next", "env_reward"), data["next", "reward"].clone())
-    data.set(("next", "style_reward"), transform.score_sequence(data["observation"], data["action"], done))
-    if transform.observe:  # reward.observe_style / observe_features: what the networks read, before and after each step
-        after = observed_after_each_step(transform, data["observation"], data["action"], done)
+    style, after = transform.relabel_sequence(data["observation"], data["action"], done)
+    data.set(("next", "style_reward"), style)
+    if after is not None:  # reward.observe_style / observe_features: what the networks read, before and after each step
         before = torch.cat([after.new_zeros(1, after.shape[-1]), after[:-1]])
         before[episode_starts(done)] = 0.0  # a reset observes zeros
         data.set(OBSERVATION_STYLE, torch.cat([data["observation"], before], -1))
         data.set(("next", OBSERVATION_STYLE), torch.cat([data["next", "observation"], after], -1))
     return n_step_transitions(data, n_steps, gamma, ["reward", "env_reward", "style_reward"])
-
-
-def episode_starts(done: torch.Tensor) -> torch.Tensor:
-    """[T] bool: the first step of each episode of a single-env sequence whose `done` [T] ends one."""
-    starts = torch.zeros_like(done, dtype=torch.bool)
-    starts[0] = True
-    starts[1:] = done[:-1]
-    return starts
-
-
-def observed_after_each_step(transform: StyleReward, obs: torch.Tensor, act: torch.Tensor, done: torch.Tensor,
-                             chunk: int = 4096) -> torch.Tensor:
-    """[T, K (+ F)]: what an observe_style transform appends to the observation after each step of a stored
-    single-env sequence, as collection writes it: ẑ of the window ending at that step (and, with
-    observe_features, that window's standardised features); zeros until the episode's window fills."""
-    obs, act = obs.to(torch.float32), act.to(torch.float32)
-    index = torch.arange(done.shape[0])
-    first = torch.cummax(torch.where(episode_starts(done), index, torch.zeros_like(index)), 0).values
-    full = torch.nonzero(index - first + 1 >= transform.window).flatten()  # steps whose window is whole
-    out = obs.new_zeros(done.shape[0], transform.target.shape[0] + transform.feature_dim)
-    offsets = torch.arange(-transform.window + 1, 1)
-    for part in full.split(chunk):
-        rows = part[:, None] + offsets  # [N, L]: the window ending at each step
-        columns = [transform.embed(obs[rows], act[rows])]
-        if transform.features is not None:
-            columns.append(transform.features(obs[rows], act[rows]))
-        out[part] = torch.cat([c.to(out) for c in columns], -1)
-    return out
 
 
 def finetune_cfg(cfg):

@@ -27,6 +27,7 @@ reward:
   scoring: batch         # batch: one discriminator call per collected batch (same windows as step); step: every env step
   observe_style: false   # append the running z_hat to the actor's and critic's observation
   observe_features: false   # also append the window's standardised features after z_hat (implies observe_style)
+  observe_action: false  # also append the last action taken, after z_hat and any features (implies observe_style)
   normalize: false       # true: the style term times the env reward's running mean |r| per step (alpha: its largest share)
   score_window: null     # steps the reward scores, with a reward GB fitted on windows that long; null: window (the grader keeps window)
 # The style fine-tune's budget (per algo, from the profile); an iteration is one collector batch.

@@ -192,6 +192,7 @@ class RewardConfig:
     scoring: Scoring = Scoring.batch
     observe_style: bool = False
     observe_features: bool = False  # also append the window's standardised features (implies observe_style)
+    observe_action: bool = False  # also append the last action taken (implies observe_style)
     normalize: bool = False  # the style term times the env reward's running mean |r| per step
     score_window: Optional[int] = None  # steps the reward scores (a GB fitted on them); None: window
 
@@ -284,6 +285,11 @@ def register_configs() -> None:
     cs.store(group="schema/schedule", name="constant", node=ConstantScheduleConfig)
     cs.store(group="schema/profile", name="profile", node=ProfileConfig)
     cs.store(group="schema/tracking", name="tracking", node=TrackingConfig)
+
+
+def observes(reward_cfg) -> bool:
+    """Whether the fine-tune's actor and critic read `observation_style` (any of reward.observe_*)."""
+    return bool(reward_cfg.observe_style or reward_cfg.observe_features or reward_cfg.observe_action)
 
 
 def learning_rate_keys(optim_cfg) -> list[str]:

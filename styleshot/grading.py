@@ -19,7 +19,8 @@ from styleshot.algos.registry import load_actor
 from styleshot.choices import Exploration
 from styleshot.data import WINDOW_STRIDE
 from styleshot.envs import make_env, max_episode_steps
-from styleshot.features import OBS_DIM, sliding_windows
+from styleshot.features import ACT_DIM, OBS_DIM, sliding_windows
+from styleshot import StyleshotError
 from styleshot.reward import StyleReward
 
 
@@ -195,10 +196,11 @@ def load_policy(policy_path, cfg, action_spec):
     return load_actor(policy_path, action_spec)
 
 
-def style_observer(cfg, reward_disc, target, enabled: bool, features: bool = False):
+def style_observer(cfg, reward_disc, target, enabled: bool, features: bool = False, action: bool = False):
     """If `enabled` (reward.observe_style): a maker of the per-step `StyleReward` whose running ẑ the
     actor reads (one per env, as it keeps windows), followed by the window's standardised features
-    if `features` (reward.observe_features); None otherwise."""
+    if `features` (reward.observe_features) and the last action if `action` (reward.observe_action);
+    None otherwise."""
     if not enabled:
         return None
     window_stats = None
@@ -208,13 +210,19 @@ def style_observer(cfg, reward_disc, target, enabled: bool, features: bool = Fal
         window_stats = lambda obs, act: reward_disc.standardizer.transform(window_features(cfg.env.name, obs, act))  # noqa: E731
     width = reward_disc.standardizer.width if features else 0
     return lambda: StyleReward(reward_disc.embed, target, cfg.reward.window, cfg.reward.alpha, cfg.reward.kind,
-                               scoring="step", observe=True, features=window_stats, feature_dim=width)
+                               scoring="step", observe=True, features=window_stats, feature_dim=width,
+                               action_dim=ACT_DIM if action else 0)
 
 
-def observes_features(actor, cfg) -> bool:
-    """Whether an `observation_style` actor also reads the window features (its input is wider than
-    the observation and ẑ)."""
+def observed_parts(actor, cfg, reward_disc) -> tuple[bool, bool]:
+    """What an `observation_style` actor reads after the observation and ẑ, from its input width:
+    (the window features, the last action). observe_style is Hopper's."""
     from torch import nn
 
-    width = next(m for m in actor.modules() if isinstance(m, nn.Linear)).in_features
-    return width > OBS_DIM + len(cfg.env.styles)  # observe_style is Hopper's
+    extra = next(m for m in actor.modules() if isinstance(m, nn.Linear)).in_features - OBS_DIM - len(cfg.env.styles)
+    features = reward_disc.standardizer.width
+    parts = {0: (False, False), ACT_DIM: (False, True), features: (True, False), features + ACT_DIM: (True, True)}
+    if extra not in parts:
+        raise StyleshotError(f"The policy reads {extra} inputs after the observation and ẑ: expected 0, {ACT_DIM} "
+                             f"(the last action), {features} (the window features) or {features + ACT_DIM} (both).")
+    return parts[extra]

@@ -60,7 +60,9 @@ class StyleReward(Transform):
     observation followed by the running ẑ of the window that ends at the last action (zeros until it
     fills), for an actor and critic that see the style so far. `features(obs, act) -> [N, feature_dim]`
     (reward.observe_features: the window's standardised features) appends those after ẑ, so that the
-    critic can predict the next windows' score from the statistics it is made of.
+    critic can predict the next windows' score from the statistics it is made of. `action_dim=A`
+    (reward.observe_action) appends the action just taken last, so that a style of action changes is a
+    function of what the networks read (zeros at a reset).
 
     `in_keys` name the (observation, action) pair the features read. A multi-agent env scores one
     agent: `agent=i` picks entry i of the agent dimension (the one after the batch dimensions).
@@ -73,15 +75,16 @@ class StyleReward(Transform):
                  in_keys: tuple = ("observation", "action"), scoring: str = "step",
                  observe: bool = False, agent: int | None = None, obs_after_step: bool = False,
                  reward_key="reward", features: Callable[[Tensor, Tensor], Tensor] | None = None,
-                 feature_dim: int = 0):
+                 feature_dim: int = 0, action_dim: int = 0):
         super().__init__(in_keys=[], out_keys=[])
         kind, scoring = RewardKind(kind), Scoring(scoring)  # the config's schema names the valid values
         if window < 2:
             raise ValueError(f"window must be at least 2 steps, got {window}.")
         if observe and (scoring != Scoring.step or agent is not None or obs_after_step):
             raise ValueError("observe=True needs step scoring in a single-agent env that scores its own observation.")
-        if features is not None and not observe:
-            raise ValueError("features are observed only with observe=True.")
+        if (features is not None or action_dim) and not observe:
+            raise ValueError("features and actions are observed only with observe=True.")
+        self.action_dim = int(action_dim)
         self.features, self.feature_dim = features, int(feature_dim) if features is not None else 0
         self.agent, self.obs_after_step, self.reward_key = agent, obs_after_step, reward_key
         target = torch.as_tensor(target, dtype=torch.float32).flatten()
@@ -120,7 +123,7 @@ class StyleReward(Transform):
         tensordict_reset.set("style_reward", torch.zeros(*shape, 1))
         tensordict_reset.set("style_vector", torch.zeros(*shape, self.target.shape[0]))
         if self.observe:
-            observed = torch.zeros(*shape, self.target.shape[0] + self.feature_dim)
+            observed = torch.zeros(*shape, self.observed_dim)
             tensordict_reset.set(OBSERVATION_STYLE, torch.cat([tensordict_reset[self.obs_key], observed], -1))
         return tensordict_reset
 
@@ -165,6 +168,8 @@ class StyleReward(Transform):
                 if full.any():
                     f[full] = self.features(self._obs[full], self._act[full]).to(f)
                 observed.append(f.reshape(*batch, -1))
+            if self.action_dim:
+                observed.append(act.reshape(*batch, -1))
             next_tensordict.set(OBSERVATION_STYLE, torch.cat([next_tensordict[self.obs_key], *observed], -1))
         return next_tensordict
 
@@ -205,7 +210,8 @@ class StyleReward(Transform):
     def relabel_sequence(self, obs: Tensor, act: Tensor, done: Tensor, chunk: int = 4096) -> tuple[Tensor, Tensor | None]:
         """`score_sequence`'s reward [T, 1] and, for an observing transform (observe=True), what it appends
         to the observation after each step [T, K (+ F)]: ẑ of the window ending there (and its features),
-        zeros until the window fills; None otherwise. One embedding per window serves both."""
+        zeros until the window fills (and the action taken there); None otherwise. One embedding per
+        window serves both."""
         if self.agent is not None or self.obs_after_step:
             raise ValueError("score_sequence scores a single agent's (observation, action) pairs.")
         obs, act = obs.to(torch.float32), act.to(torch.float32)
@@ -216,7 +222,7 @@ class StyleReward(Transform):
         count = index - first + 1  # pairs in this episode so far, this one included (`step_count`)
         ends = torch.nonzero(count >= self.window).flatten()  # steps whose window is full
         r = obs.new_zeros(T)
-        observed = obs.new_zeros(T, self.target.shape[0] + self.feature_dim) if self.observe else None
+        observed = obs.new_zeros(T, self.observed_dim) if self.observe else None
         offsets = torch.arange(-self.window + 1, 1)
         for part in ends.split(chunk):
             rows = part[:, None] + offsets  # [N, L]: the window ending at each step
@@ -224,8 +230,15 @@ class StyleReward(Transform):
             r[part] = style_reward(z, self.target, self.kind, self.alpha)
             if observed is not None:
                 columns = [z] if self.features is None else [z, self.features(obs[rows], act[rows]).to(r)]
-                observed[part] = torch.cat(columns, -1)
+                observed[part, :len(self.target) + self.feature_dim] = torch.cat(columns, -1)
+        if self.action_dim:  # the last action is known from the first step on
+            observed[:, -self.action_dim:] = act
         return r.unsqueeze(-1), observed
+
+    @property
+    def observed_dim(self) -> int:
+        """Columns appended after the observation (observe=True): ẑ, then the features, then the last action."""
+        return self.target.shape[0] + self.feature_dim + self.action_dim
 
     def transform_observation_spec(self, observation_spec):
         shape, device = observation_spec.shape, observation_spec.device
@@ -234,7 +247,7 @@ class StyleReward(Transform):
         observation_spec["style_vector"] = Bounded(0.0, 1.0, shape=(*shape, self.target.shape[0]),
                                                    dtype=torch.float32, device=device)
         if self.observe:
-            width = observation_spec[self.obs_key].shape[-1] + self.target.shape[0] + self.feature_dim
+            width = observation_spec[self.obs_key].shape[-1] + self.observed_dim
             observation_spec[OBSERVATION_STYLE] = Unbounded(shape=(*shape, width), dtype=torch.float32, device=device)
         return observation_spec
 

@@ -11,7 +11,7 @@ import os
 
 from styleshot import StyleshotError
 from styleshot.choices import Stage, StyleKind
-from styleshot.config import learning_rate_keys
+from styleshot.config import learning_rate_keys, observes
 
 OVERCOOKED_STAGES = (Stage.pretrain, Stage.collect, Stage.discriminator, Stage.finetune, Stage.evaluate)
 
@@ -37,8 +37,8 @@ def validate(cfg) -> None:
                                  f"{', '.join(OVERCOOKED_STAGES[:-1])} and {OVERCOOKED_STAGES[-1]}.")
         if cfg.algo.name != "ppo":
             raise StyleshotError(f"env=overcooked trains with algo=ppo (a team of discrete-action agents), not algo={cfg.algo.name}.")
-        if cfg.reward.observe_style or cfg.reward.observe_features:
-            raise StyleshotError("reward.observe_style and reward.observe_features are for Hopper: an Overcooked "
+        if observes(cfg.reward):
+            raise StyleshotError("reward.observe_style, observe_features and observe_action are for Hopper: an Overcooked "
                                  "policy does not read ẑ.")
     check_learning_rates(cfg)
     check_device(cfg.device)
@@ -132,8 +132,8 @@ def check_finetune_algo(cfg) -> None:
     if algo != "ppo" or cfg.algo.name != "sac" or cfg.env.name != "hopper":
         raise StyleshotError(f"finetune.algo must be the base's algorithm (algo={cfg.algo.name}) or, on env=hopper "
                              f"with algo=sac, ppo; got finetune.algo={algo}.")
-    if cfg.reward.observe_style or cfg.reward.observe_features:
-        raise StyleshotError("finetune.algo=ppo cannot be combined with reward.observe_style or observe_features: "
+    if observes(cfg.reward):
+        raise StyleshotError("finetune.algo=ppo cannot be combined with reward.observe_style, observe_features or observe_action: "
                              "the PPO fine-tune starts from the base actor's own inputs.")
 
 
@@ -164,8 +164,8 @@ def check_style_reward(cfg) -> None:
     if short is not None and not 3 <= short <= cfg.reward.window:
         raise StyleshotError(f"reward.score_window must be null or a whole number of steps from 3 to reward.window "
                              f"({cfg.reward.window}), got {short}.")
-    if short is not None and short != cfg.reward.window and (cfg.reward.observe_style or cfg.reward.observe_features):
-        raise StyleshotError("reward.score_window and reward.observe_style or observe_features cannot be combined: "
+    if short is not None and short != cfg.reward.window and observes(cfg.reward):
+        raise StyleshotError("reward.score_window and reward.observe_style, observe_features or observe_action cannot be combined: "
                              "what the actor observes is of reward.window-step windows.")
     make_schedule(cfg.schedule, cfg.finetune.schedule_scale)
     if cfg.style.kind == StyleKind.demo:

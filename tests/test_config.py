@@ -37,7 +37,7 @@ def test_every_lever_is_the_papers_form_with_its_own_settings(lever):
     settings (a control: the style weight at 0); a command-line value still wins over a lever's."""
     cfg = compose_cfg([f"+lever={lever}"])
     paper = {"alpha": 0.4, "env_weight": 1.0, "normalize": False, "score_window": None,
-             "observe_style": False, "observe_features": False, "target_entropy": None, "n_steps": None,
+             "observe_style": False, "observe_features": False, "observe_action": False, "target_entropy": None, "n_steps": None,
              "algo": "sac", "keep_best": False, "task_constraint": False, "base_buffer_frames": 0}
     ft_keys = ("target_entropy", "n_steps", "algo", "keep_best", "task_constraint", "base_buffer_frames")
     settings = {k: cfg.reward[k] for k in paper if k not in cfg.finetune} | {k: cfg.finetune[k] for k in ft_keys}
@@ -53,7 +53,12 @@ def test_every_lever_is_the_papers_form_with_its_own_settings(lever):
                 "low_entropy_n_step_constrained": {"target_entropy", "n_steps", "keep_best", "task_constraint"},
                 "low_entropy_n_step_replay": {"target_entropy", "n_steps", "keep_best", "base_buffer_frames"},
                 "low_entropy_n_step_replay_control": {"target_entropy", "n_steps", "keep_best", "base_buffer_frames", "alpha"},
-                "ppo_control": {"algo", "alpha"}}
+                "low_entropy_replay": {"target_entropy", "keep_best", "base_buffer_frames"},
+                "low_entropy_replay_control": {"target_entropy", "keep_best", "base_buffer_frames", "alpha"},
+                "low_entropy_replay_observe_action": {"target_entropy", "keep_best", "base_buffer_frames", "observe_action"},
+                "low_entropy_replay_observe_action_control": {"target_entropy", "keep_best", "base_buffer_frames",
+                                                              "observe_action", "alpha"},
+                "observe_action": {"observe_action"}, "ppo_control": {"algo", "alpha"}}
     assert changed == expected[lever]
     assert (cfg.reward.alpha == 0.0) == lever.endswith("control")
     assert compose_cfg([f"+lever={lever}", "reward.alpha=2"]).reward.alpha == 2.0

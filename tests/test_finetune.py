@@ -185,6 +185,9 @@ def test_the_fine_tune_keeps_its_own_target_entropy_not_the_bases(chain):
     (["reward.score_window=41"], r"from 3 to reward.window \(40\), got 41"),
     (["reward.score_window=10", "reward.observe_style=true"], "cannot be combined"),
     (["env=overcooked", "algo=ppo", "reward.observe_features=true"], "are for Hopper: an Overcooked policy does not read"),
+    (["env=overcooked", "algo=ppo", "reward.observe_action=true"], "are for Hopper: an Overcooked policy does not read"),
+    (["finetune.algo=ppo", "reward.observe_action=true"], "finetune.algo=ppo cannot be combined with reward.observe_style"),
+    (["reward.score_window=10", "reward.observe_action=true"], "cannot be combined"),
     (["schedule.c_min=50", "schedule.c_max=50"], r"schedule.c_max \(50\) must be greater than schedule.c_min \(50\)"),
     (["schedule=constant", "schedule.w=null"], "schedule=constant needs schedule.w"),
     (["discriminator.window=20"], r"discriminator.window \(20\) must equal reward.window \(40\)"),
@@ -265,7 +268,8 @@ def test_a_fine_tune_logs_its_reward_curves_and_style_vector_plots(mix_0011):
     assert all(size > 5_000 for size in plots.values())  # drawn figures, not empty files
 
 
-@pytest.mark.parametrize("observed, extra", [("observe_style", 4), ("observe_features", 4 + HOPPER_FEATURE_DIM)])
+@pytest.mark.parametrize("observed, extra", [("observe_style", 4), ("observe_features", 4 + HOPPER_FEATURE_DIM),
+                                             ("observe_action", 4 + 3)])
 def test_observe_style_feeds_the_running_z_hat_to_actor_and_critic_and_evaluates(chain, observed, extra):
     from styleshot.algos.checkpoint import actor_obs_key
     from styleshot.algos.registry import load_actor
@@ -282,6 +286,8 @@ def test_observe_style_feeds_the_running_z_hat_to_actor_and_critic_and_evaluates
     if observed == "observe_features":  # the window's standardised features follow ẑ, zeros until it fills
         features = buffer["observation_style"][:, 15:]
         assert torch.equal(features.abs().sum(-1) > 0, z.sum(-1) > 0)
+    if observed == "observe_action":  # the action just taken: the next step's observation holds it
+        assert torch.equal(buffer["next"]["observation_style"][:, 15:], buffer["action"])
     assert torch.equal(buffer["observation_style"][:, :11], buffer["observation"])
     assert (z.sum(-1) == 0).any() and torch.allclose(z[z.sum(-1) > 0].sum(-1), torch.ones(1))  # zeros, then ẑ
     env = make_env(cfg.env, seed=0, num_envs=1)

@@ -33,6 +33,25 @@ def test_smoke_pretrain_logs_metrics_and_checkpoint(algo, in_tmp):
     assert state["algo"] == algo and state["obs_dim"] == 11 and state["act_dim"] == 3
     for k, v in result["actor"].state_dict().items():
         assert torch.equal(state["actor"][k], v), k
+    # The training state on disk is the size of what it holds: no view drags a buffer's whole
+    # preallocated storage (algo.buffer_size rows) into the file.
+    ckpt = torch.load(result["checkpoint"], weights_only=True)
+    held = sum(t.numel() * t.element_size() for t in tensors(ckpt))
+    assert result["checkpoint"].stat().st_size < 1.2 * held + 2**20, (result["checkpoint"].stat().st_size, held)
+    if algo == "sac":
+        assert ckpt["buffer_len"] == cfg.algo.total_frames and held > 100 * ckpt["buffer_len"]
+
+
+def tensors(tree):
+    """Every tensor in a nested dict/list."""
+    if isinstance(tree, torch.Tensor):
+        yield tree
+    elif isinstance(tree, dict):
+        for v in tree.values():
+            yield from tensors(v)
+    elif isinstance(tree, (list, tuple)):
+        for v in tree:
+            yield from tensors(v)
 
 
 def test_smoke_run_repeats_to_the_same_numbers(tmp_path, monkeypatch):

@@ -238,7 +238,8 @@ def test_a_replayed_base_buffer_observes_what_collection_would_have_written():
         return torch.cat([obs[:, :, 3:5].std(1), act.diff(dim=1).norm(dim=-1).mean(1, keepdim=True)], -1)
 
     def observing():
-        return StyleReward(window_embed, [0, 1, 1, 0], window=40, scoring="step", observe=True, features=features, feature_dim=3)
+        return StyleReward(window_embed, [0, 1, 1, 0], window=40, scoring="step", observe=True, features=features,
+                           feature_dim=3, action_dim=3)
 
     seq = collected_sequence(observing(), torch_seed=2, env_seed=5, batches=4)
     assert seq["next", "done"].sum() >= 2
@@ -247,6 +248,7 @@ def test_a_replayed_base_buffer_observes_what_collection_would_have_written():
     for key in ("observation_style", ("next", "observation_style")):
         assert torch.allclose(replayed[key], seq[key], atol=1e-6), key
     assert replayed["next", "observation_style"][:, 11 + 4:].abs().sum() > 0  # the features were observed
+    assert torch.equal(replayed["next", "observation_style"][:, -3:], seq["action"])  # and the action just taken
 
 
 def test_observe_style_appends_the_running_z_hat_to_the_next_observation():
@@ -276,8 +278,24 @@ def test_observe_features_appends_the_windows_features_after_z_hat():
             assert torch.equal(observed, torch.zeros(2, 4)), k  # nothing until the window fills
     mean_k = (L - 1) / 2
     assert torch.equal(observed, torch.tensor([[1.0, 0, 0.0, mean_k], [0, 1, 1.0, mean_k]]))
-    with pytest.raises(ValueError, match="features are observed only with observe=True"):
+    with pytest.raises(ValueError, match="features and actions are observed only with observe=True"):
         StyleReward(embed_by_last_obs, [1.0, 0.0], features=window_mean, feature_dim=2)
+
+
+def test_observe_action_appends_the_last_action_from_the_first_step():
+    """reward.observe_action: after ẑ (zeros until the window fills), the action just taken; zeros at a reset."""
+    t = StyleReward(embed_by_last_obs, target=[1.0, 1.0], window=L, observe=True, action_dim=1)
+    assert t.transform_observation_spec(make_spec())["observation_style"].shape[-1] == 2 + 2 + 1
+    reset = t._reset(None, TensorDict({"observation": torch.ones(2, 2)}, batch_size=[2]))
+    assert torch.equal(reset["observation_style"], torch.tensor([[1.0, 1, 0, 0, 0]] * 2))
+    for k in range(L):
+        act = torch.tensor([[0.1 * k], [-0.2 * k]])
+        td = TensorDict({"observation": torch.tensor([[0.0, 5.0], [1.0, 5.0]]), "action": act}, batch_size=[2])
+        nxt = t._step(td, TensorDict({"reward": torch.ones(2, 1), "observation": torch.zeros(2, 2)}, batch_size=[2]))
+        z = torch.zeros(2, 2) if k < L - 1 else torch.eye(2)
+        assert torch.equal(nxt["observation_style"], torch.cat([torch.zeros(2, 2), z, act], -1)), k
+    with pytest.raises(ValueError, match="features and actions are observed only with observe=True"):
+        StyleReward(embed_by_last_obs, [1.0, 0.0], action_dim=1)
 
 
 def test_widened_networks_act_as_the_base_did_until_they_learn_the_z_hat_inputs():

@@ -214,7 +214,9 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
     ckpt_path = out_dir / "checkpoint.pt"
 
     def save_checkpoint():
-        data = buffer.storage[:len(buffer)] if len(buffer) else None  # raw: `buffer[...]` would apply transforms
+        # Raw (`buffer[...]` would apply transforms) and cloned: torch.save writes a view's whole storage,
+        # so the slice alone would write the buffer's full preallocated capacity (algo.buffer_size rows).
+        data = buffer.storage[:len(buffer)].clone() if len(buffer) else None
         atomic_torch_save({
             "kind": "train_state", "algo": "sac", "frames": frames, "batches": batches,
             "loss": loss.state_dict(), "optim": optim.state_dict(), "torch_rng": torch.get_rng_state(),

@@ -10,7 +10,7 @@ from __future__ import annotations
 from styleshot import tracking
 from styleshot.algos.checkpoint import actor_obs_key
 from styleshot.envs import make_env
-from styleshot.grading import grade, load_policy, log_rollout_video, observes_features, style_observer
+from styleshot.grading import grade, load_policy, log_rollout_video, observed_parts, style_observer
 from styleshot.reward import OBSERVATION_STYLE
 from styleshot.stages import discriminator
 from styleshot.targets import target_vector
@@ -28,7 +28,8 @@ def run(cfg) -> dict:
     with tracking.start_run(cfg, "evaluate") as run:
         # An observe_style policy reads the running ẑ of the reward discriminator.
         observes = actor_obs_key(actor) == OBSERVATION_STYLE
-        observer = style_observer(cfg, reward_disc, target, observes, observes and observes_features(actor, cfg))
+        features, action = observed_parts(actor, cfg, reward_disc) if observes else (False, False)
+        observer = style_observer(cfg, reward_disc, target, observes, features, action)
         metrics = grade(actor, cfg, graders, target, seed, "eval", observer)
         log_rollout_video(run, actor, cfg, graders[""], seed, observer)
         run.log_metrics(metrics | info | {f"target/{s}": float(v) for s, v in zip(cfg.env.styles, target)}, step=0)

@@ -27,7 +27,7 @@ from omegaconf import open_dict
 from tensordict import TensorDict
 
 from styleshot import StyleshotError, tracking
-from styleshot.config import PPOConfig, group_option, set_learning_rates, set_sac_warm_start
+from styleshot.config import PPOConfig, group_option, observes, set_learning_rates, set_sac_warm_start
 from styleshot.constraint import ConstrainedStyleTraining, ReturnFloorMultiplier
 from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.algos.common import evaluate_policy, seed_everything
@@ -89,7 +89,7 @@ def base_replay(base_state: dict, frames: int, transform: StyleReward, n_steps: 
     data.set(("next", "env_reward"), data["next", "reward"].clone())
     style, after = transform.relabel_sequence(data["observation"], data["action"], done)
     data.set(("next", "style_reward"), style)
-    if after is not None:  # reward.observe_style / observe_features: what the networks read, before and after each step
+    if after is not None:  # reward.observe_*: what the networks read, before and after each step
         before = torch.cat([after.new_zeros(1, after.shape[-1]), after[:-1]])
         before[episode_starts(done)] = 0.0  # a reset observes zeros
         data.set(OBSERVATION_STYLE, torch.cat([data["observation"], before], -1))
@@ -198,8 +198,8 @@ def run(cfg) -> dict:
     resume_state = load_checkpoint(cfg.resume, ft.algo.name) if cfg.resume else None
     with tracking.start_run(cfg, "finetune", resume_run_id=resume_state.get("run_id") if resume_state else None) as run:
         run.log_metrics({f"target/{s}": float(v) for s, v in zip(cfg.env.styles, target)} | target_info, step=0)
-        observer = style_observer(cfg, reward_disc, target, cfg.reward.observe_style or cfg.reward.observe_features,
-                                  cfg.reward.observe_features)
+        observer = style_observer(cfg, reward_disc, target, observes(cfg.reward), cfg.reward.observe_features,
+                                  cfg.reward.observe_action)
         # An actor that observes ẑ (and the window's features) needs them at every step, so it scores per step.
         transform = observer() if observer else StyleReward(scoring_disc.embed, target, score_window,
                                                             cfg.reward.alpha, cfg.reward.kind, scoring=cfg.reward.scoring,

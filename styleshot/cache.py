@@ -33,7 +33,7 @@ PACKAGE_DIR = Path(__file__).resolve().parent
 # Modules whose code cannot change a stage's output.
 OUTPUT_NEUTRAL = ("styleshot.tracking", "styleshot.cache", "styleshot.console", "styleshot.plots",
                   "styleshot.discriminator.plots", "styleshot.report", "styleshot.config", "styleshot.run",
-                  "styleshot.interrupts")
+                  "styleshot.interrupts", "styleshot.media")  # media: the frames a run draws, never what it trains
 OTHER_ENV_MODULES = {"hopper": ("styleshot.envs.overcooked", "styleshot.envs.agents"),
                      "overcooked": ("styleshot.envs.hopper",)}
 
@@ -171,12 +171,17 @@ def live_builder(client, tcfg, env_name: str, key: str, other_than: str | None =
 
 
 def claim(client, tcfg, env_name: str, key: str, run, resumed: bool) -> None:
-    """Raise `LostLease` unless `run` holds the build of `key`: no older live run builds it, and (a
-    resumed run) its lease still names this process a moment after this process wrote it. Creating a
-    run is atomic, so of two builders that missed each other's file lock the one created first goes
-    on, and the other sees it; two resuming one run at once: the last to write its lease goes on."""
+    """Raise `LostLease` unless `run` holds the build of `key`: no run has finished it, no older live
+    run builds it, and (a resumed run) its lease still names this process a moment after this process
+    wrote it. Creating a run is atomic, so of two builders that missed each other's file lock the one
+    created first goes on, and the other sees it; two resuming one run at once: the last to write its
+    lease goes on. A rival that finished between this builder's look for a finished run and its look
+    for a live one is seen here, after this run exists, so it is reused rather than built twice."""
     if resumed:
         time.sleep(min(2.0, tcfg.lease_poll_s))
+    done = find_finished(client, tcfg, env_name, key)
+    if done is not None:
+        raise LostLease(done.info.run_id)
     own = retry(lambda: client.get_run(run.run_id))
     rival = live_builder(client, tcfg, env_name, key, other_than=run.run_id)
     if rival is not None and (rival.info.start_time, rival.info.run_id) < (own.info.start_time, own.info.run_id):

@@ -17,8 +17,9 @@ view (the demo resized to 200 steps) is logged beside it as `demo/alg2/*`, never
         [--exploration random|deterministic] [--seed 0] [env=hopper profile=quick]
     python -m styleshot.demo record --policy TEAM/policy.pt --out demo.h5 --style cooperative env=overcooked
         (Overcooked: the rule-based partner style plays player 0 beside the team's player 1)
-    python -m styleshot.demo show demo.h5 --out demo.gif [--strip strip.png]
-        (Hopper: the demo replayed offscreen as an animated GIF; --strip adds a row of 6 frames)
+    python -m styleshot.demo show demo.h5 --out demo.gif [--strip strip.png] [env=overcooked]
+        (the demo as an animated GIF: Hopper replayed offscreen, Overcooked drawn on its grid;
+        --strip adds a row of 6 frames)
 """
 
 from __future__ import annotations
@@ -132,17 +133,20 @@ def record(policy_path, out, env_cfg, seed: int = 0, style: str | None = None, a
 
 
 def show(path, out, env_cfg, every: int = 2, strip=None) -> Path:
-    """Replay a Hopper demo file (its observations set MuJoCo's state) into an animated GIF at `out`,
-    and a strip of 6 frames as a PNG at `strip` when given."""
-    from styleshot.media import frame_strip, hopper_gif
+    """Replay a demo file into an animated GIF at `out`, and a strip of 6 frames as a PNG at `strip`
+    when given: Hopper's observations set MuJoCo's state; an Overcooked demo's records are drawn on
+    the layout's grid (both chefs, what they hold)."""
+    from styleshot.media import frame_strip, hopper_gif, overcooked_gif, overcooked_strip
 
-    if env_cfg.name != "hopper":
-        raise StyleshotError(f"show replays Hopper demos; env={env_cfg.name} has no renderer here.")
     if every < 1:
         raise StyleshotError(f"--every must be a whole number of steps, 1 or more, got {every}.")
     if Path(str(out)).suffix.lower() != ".gif":
         raise StyleshotError(f"--out must name a .gif file, got '{out}'.")
     obs, act = read_demo(path, env_cfg, window=1)
+    if env_cfg.name == "overcooked":
+        if strip:
+            overcooked_strip(obs, strip, env_cfg.layout)
+        return overcooked_gif(obs, act[:, 0], out, env_cfg.layout, list(env_cfg.styles), every=every)
     if strip:
         frame_strip(obs, strip)
     return hopper_gif(obs, act, out, list(env_cfg.styles), every=every)
@@ -159,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
     rec.add_argument("--exploration", default="random", choices=["random", "deterministic"],
                      help="sample the actions (default, as the dataset was collected) or take the mode")
     rec.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. env=hopper profile=smoke")
-    sho = sub.add_parser("show", help="replay a Hopper demo file as an animated GIF")
+    sho = sub.add_parser("show", help="replay a demo file as an animated GIF")
     sho.add_argument("demo", help="the demo file (.h5 or .npz)")
     sho.add_argument("--out", required=True, help="the GIF to write")
     sho.add_argument("--every", type=int, default=2, help="render every n-th step (default 2)")

@@ -169,13 +169,26 @@ def pad_top(frame: np.ndarray, rows: int) -> np.ndarray:
 
 def frame_strip(observations, path, count: int = 6, width: int = 240, height: int = 180) -> Path:
     """`count` evenly spaced frames of a Hopper trajectory side by side, as a PNG (a figure of a style)."""
+    observations = np.asarray(observations)
+    every = max(1, len(observations) // count)
+    return save_strip(hopper_frames(observations, every, width, height)[:count], path)
+
+
+def overcooked_strip(records, path, layout: str, count: int = 6) -> Path:
+    """`count` evenly spaced grid drawings of an Overcooked game (player 0's records) side by side, as a PNG."""
+    records = np.asarray(records)
+    every = max(1, len(records) // count)
+    return save_strip(overcooked_frames(records, layout, every)[:count], path)
+
+
+def save_strip(frames: list[np.ndarray], path, gap: int = 4) -> Path:
+    """`frames` side by side with a white `gap` between them, as a PNG at `path` (atomically)."""
     from PIL import Image
 
     from styleshot.atomic import atomic_path
 
-    observations = np.asarray(observations)
-    every = max(1, len(observations) // count)
-    frames = hopper_frames(observations, every, width, height)[:count]
+    white = np.full((frames[0].shape[0], gap, frames[0].shape[2]), 255, dtype=frames[0].dtype)
+    row = np.concatenate([part for f in frames for part in (f, white)][:-1], axis=1)
     with atomic_path(path) as tmp:
-        Image.fromarray(np.concatenate(frames, axis=1)).save(tmp, format="PNG")
+        Image.fromarray(row).save(tmp, format="PNG")
     return Path(path)

@@ -38,6 +38,15 @@ def run_cli(args: list[str], cwd: Path, module: str = "styleshot.run", timeout: 
                           capture_output=True, text=True, timeout=timeout)
 
 
+def gif_frames(path) -> list:
+    """The frames of a GIF file, as RGB arrays."""
+    import numpy as np
+    from PIL import Image, ImageSequence
+
+    with Image.open(path) as im:
+        return [np.asarray(frame.convert("RGB")) for frame in ImageSequence.Iterator(im)]
+
+
 def client_for(tmp_path: Path):
     from mlflow.tracking import MlflowClient
 

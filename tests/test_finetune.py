@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import SMOKE, client_for, compose_cfg, recording_rewards, run_cli, runs_by_stage, store_overrides
+from conftest import SMOKE, client_for, compose_cfg, gif_frames, recording_rewards, run_cli, runs_by_stage, store_overrides
 from styleshot import StyleshotError
 from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.features import HOPPER_FEATURE_DIM
@@ -543,13 +543,6 @@ def test_a_ppo_fine_tune_of_the_sac_base_starts_from_its_actor_and_fits_its_crit
         assert torch.equal(actor(td.clone())["action"], result["actor"](td.clone())["action"])
 
 
-def gif_frames(path) -> list[np.ndarray]:
-    from PIL import Image, ImageSequence
-
-    with Image.open(path) as im:
-        return [np.asarray(frame.convert("RGB")) for frame in ImageSequence.Iterator(im)]
-
-
 def test_graded_runs_hold_a_rollout_gif_with_the_graders_style_bars(mix_0011, chain):
     """The fine-tune's and every expert's run log media/rollout.gif: a decodable animation of distinct
     frames; the fine-tune's has ẑ bars once the 40-step window fills (smoke: 60 steps, every 6th)."""
@@ -602,6 +595,6 @@ def test_demo_show_replays_a_demo_file_as_a_gif_and_a_strip(tmp_path):
     assert min(brown) > 100, brown  # the hopper is in every frame
     from PIL import Image
 
-    assert Image.open(tmp_path / "strip.png").size == (6 * 240, 180)
+    assert Image.open(tmp_path / "strip.png").size == (6 * 240 + 5 * 4, 180)  # six frames, 4-pixel gaps
     assert main(["show", str(tmp_path / "demo.npz"), "--out", str(tmp_path / "demo.mp4")]) == 2
     assert not (tmp_path / "demo.mp4").exists()

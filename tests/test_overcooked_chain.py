@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import CONF, SMOKE, client_for, compose_cfg, recording_rewards, runs_by_stage, store_overrides
+from conftest import CONF, SMOKE, client_for, compose_cfg, gif_frames, recording_rewards, runs_by_stage, store_overrides
 from styleshot.data import read_dataset
 from styleshot.envs.overcooked import FIELD, RECORD_FIELDS
 from styleshot.run import dispatch
@@ -255,6 +255,17 @@ def test_a_one_shot_demo_of_a_partner_style_infers_its_target(chain, tmp_path):
         target, info = target_vector(demo_cfg, discriminator.ensure(demo_cfg))
     assert int(np.argmax(target)) == STYLES.index("selfish") and info["demo/windows"] == 61
     assert demo_main(["record", "--policy", str(team), "--out", str(tmp_path / "x.h5"), "env=overcooked"]) == 2
+    # The demo drawn on the layout's grid: a GIF of its steps and a strip of 6 frames, in which the chefs move.
+    from PIL import Image
+
+    assert demo_main(["show", str(out), "--out", str(tmp_path / "selfish.gif"), "--every", "5",
+                      "--strip", str(tmp_path / "strip.png"), "env=overcooked"]) == 0
+    frames = gif_frames(tmp_path / "selfish.gif")
+    assert len({f.tobytes() for f in frames}) > 1 and len(frames) <= 20  # 100 steps, every 5th (GIF merges repeats)
+    strip = np.asarray(Image.open(tmp_path / "strip.png").convert("RGB"))
+    width = (strip.shape[1] + 4) // 6  # six frames with a 4-pixel gap between them
+    cells = [strip[:, k * width:k * width + width - 4] for k in range(6)]
+    assert all(c.shape == cells[0].shape for c in cells) and len({c.tobytes() for c in cells}) > 1
 
 
 def test_stage_evaluate_grades_a_team_checkpoint_like_the_fine_tune(team_finetune):

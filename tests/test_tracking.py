@@ -232,6 +232,22 @@ def test_a_lease_is_alive_while_its_process_is_or_its_heartbeat_is_recent():
     assert not tracking.lease_alive({}, timeout_s=60)  # a run from before leases: no process claims it
 
 
+def test_a_claim_made_after_a_rival_finished_the_build_is_dropped(tmp_path):
+    """The race two builders can run: B looks for a finished run, A finishes, B looks for a live one
+    and finds none, and opens its own. B's claim sees A's finished run and drops its own."""
+    from styleshot import cache
+
+    cfg = compose_cfg(["profile=smoke", *store_overrides(tmp_path)])
+    client = tracking.open_client(cfg.tracking)
+    key = "k" * 20
+    with tracking.start_run(cfg, "pretrain", content_key=key, prerequisite={}, resumable=True) as first:
+        cache.claim(client, cfg.tracking, cfg.env.name, key, first, resumed=False)  # nobody else: it holds the build
+    with pytest.raises(cache.LostLease) as lost:
+        with tracking.start_run(cfg, "pretrain", content_key=key, prerequisite={}, resumable=True) as second:
+            cache.claim(client, cfg.tracking, cfg.env.name, key, second, resumed=False)
+    assert lost.value.args[0] == first.run_id
+
+
 def test_two_builders_that_share_only_the_store_build_each_prerequisite_once(tmp_path):
     """Two machines: two `stage=experts` jobs at once on one store, each with its own lock folder (so
     the file lock cannot keep them apart). The leases do: one builds the base and each expert, the
@@ -257,7 +273,6 @@ def test_two_builders_that_share_only_the_store_build_each_prerequisite_once(tmp
     assert "waiting for it" in said or "claimed it first" in said  # the two did meet
 
 
-@pytest.mark.slow  # passed alone twice; in one full-suite run the job did not exit within 120 s of SIGTERM (open)
 def test_sigterm_ends_the_job_and_its_sweep_killed_not_running(tmp_path):
     """`kill` (SIGTERM) mid-training, in a sweep: the child and the parent end KILLED; the sweep's
     second job never starts."""

@@ -221,15 +221,15 @@ def ensure(cfg, stage: str, key: str, artifact: str, build: Callable[..., Path],
 
 def build_once(cfg, client, stage: str, key: str, build: Callable[..., Path], describe: dict, resumable: bool):
     """The finished run with `key`: found, or built here (resumed, if a killed build left a checkpoint).
-    A resumable build is leased: while another process's build of `key` is alive (a machine that does
-    not share this one's file lock), this one waits for it rather than building it twice."""
+    Every build is leased: while another process's build of `key` is alive (a machine that does not
+    share this one's file lock), this one waits for it rather than building it twice."""
     tcfg, waiting = cfg.tracking, None
     while True:
         found = find_finished(client, tcfg, cfg.env.name, key)
         if found is not None:
             say(f"{stage} {key[:8]}: reused from run {found.info.run_id[:8]}")
             return found
-        rival = live_builder(client, tcfg, cfg.env.name, key) if resumable else None
+        rival = live_builder(client, tcfg, cfg.env.name, key)
         if rival is not None:
             if waiting != rival.info.run_id:
                 say(f"{stage} {key[:8]}: being built by run {rival.info.run_id[:8]} on "
@@ -237,7 +237,8 @@ def build_once(cfg, client, stage: str, key: str, build: Callable[..., Path], de
                 waiting = rival.info.run_id
             time.sleep(tcfg.lease_poll_s)
             continue
-        previous = resumable_run(client, tcfg, cfg.env.name, key) if resumable else None
+        previous = resumable_run(client, tcfg, cfg.env.name, key)  # also closes a dead builder's run as KILLED
+        previous = previous if resumable else None
         state = resume_state(client, tcfg, previous) if previous is not None else None
         if state is not None:
             say(f"{stage} {key[:8]}: resuming run {previous.info.run_id[:8]} from its checkpoint at {state['frames']} frames")
@@ -248,9 +249,9 @@ def build_once(cfg, client, stage: str, key: str, build: Callable[..., Path], de
         try:
             name = "-".join([stage, cfg.env.name, *map(str, describe.values()), key[:8]])
             with start_run(cfg, stage, content_key=key, name=name, prerequisite=describe, resumable=resumable,
-                           resume_run_id=previous.info.run_id if state is not None else None) as run:
+                           leased=True, resume_run_id=previous.info.run_id if state is not None else None) as run:
+                claim(client, tcfg, cfg.env.name, key, run, resumed=state is not None)
                 if resumable:
-                    claim(client, tcfg, cfg.env.name, key, run, resumed=state is not None)
                     build(run, out_dir, state)
                 else:
                     build(run, out_dir)

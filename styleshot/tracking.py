@@ -20,6 +20,7 @@ import hashlib
 import os
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any, Callable, Iterator, Optional
@@ -311,6 +312,28 @@ def lease_tags() -> dict:
     return {LEASE_HOST_TAG: socket.gethostname(), LEASE_PID_TAG: str(os.getpid()), HEARTBEAT_TAG: f"{time.time():.0f}"}
 
 
+@contextlib.contextmanager
+def heartbeat(run, every_s: float) -> Iterator[None]:
+    """Refresh `run`'s lease heartbeat every `every_s` seconds from a daemon thread while the block runs,
+    so that other hosts see a build that logs no checkpoint (a dataset, a discriminator) as alive."""
+    stop = threading.Event()
+
+    def beat():
+        while not stop.wait(every_s):
+            try:
+                run.set_tags({HEARTBEAT_TAG: f"{time.time():.0f}"})
+            except Exception as exc:  # noqa: BLE001 - a missed beat must not end the build
+                warn(f"could not refresh the lease heartbeat of run {run.run_id}: {exc}")
+
+    thread = threading.Thread(target=beat, name=f"heartbeat-{run.run_id[:8]}", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join(timeout=30)
+
+
 def lease_alive(tags: dict, timeout_s: float) -> bool:
     """Whether the process holding a RUNNING run's lease may still be alive: on this host, its pid
     exists; elsewhere, its last heartbeat is younger than `timeout_s` (a run without a lease: dead)."""
@@ -330,12 +353,16 @@ def lease_alive(tags: dict, timeout_s: float) -> bool:
 
 @contextlib.contextmanager
 def start_run(cfg, stage: str, content_key: str | None = None, resume_run_id: str | None = None,
-              name: str | None = None, prerequisite: dict | None = None, resumable: bool = False) -> Iterator[Run | NullRun]:
+              name: str | None = None, prerequisite: dict | None = None, resumable: bool = False,
+              leased: bool = False) -> Iterator[Run | NullRun]:
     """A run for one job, ended in `finally`: FINISHED, or FAILED on error.
 
     `resumable` (the build of a base policy or an expert): the run carries a lease (host, pid, heartbeat) and holds its
     metrics until each checkpoint (`Run.log_checkpoint`); if it does not finish, what it held past its
     last checkpoint is dropped, so resuming from that checkpoint logs every step once.
+
+    `leased` (any prerequisite's build): the run carries the lease, and a daemon thread refreshes its heartbeat every
+    tracking.lease_timeout_s / 3 while it runs, so a build on another host never looks dead while it is not.
 
     `prerequisite` ({param: value}, e.g. {"expert.style": "smooth"}) marks a run built for another
     job: top-level (never a sweep's child), logging its own config without the job's `style.*`,
@@ -355,11 +382,11 @@ def start_run(cfg, stage: str, content_key: str | None = None, resume_run_id: st
             raise StyleshotError(f"The checkpoint's MLflow run {resume_run_id} is not in tracking.uri '{cfg.tracking.uri}'.") from None
         retry(lambda: client.update_run(resume_run_id, status="RUNNING"))
         run = Run(client, resume_run_id, resumable)
-        if resumable:
+        if resumable or leased:
             run.set_tags(lease_tags())
     else:
         exp_id = experiment_id(client, cfg.tracking, cfg.env.name)
-        tags = run_tags(cfg, stage, info, content_key) | (lease_tags() if resumable else {})
+        tags = run_tags(cfg, stage, info, content_key) | (lease_tags() if resumable or leased else {})
         params = flatten(cfg)
         if prerequisite is None:
             parent = sweep_parent_id(info)
@@ -376,7 +403,8 @@ def start_run(cfg, stage: str, content_key: str | None = None, resume_run_id: st
     try:
         if stage == "finetune" and cfg.style.get("kind") == "demo" and cfg.style.get("demo"):
             log_dataset_input(cfg.style.demo, "demo", run)  # the one demonstration the target is inferred from
-        with timed(stage, run.run_id) as own:
+        beating = heartbeat(run, cfg.tracking.lease_timeout_s / 3) if leased else contextlib.nullcontext()
+        with beating, timed(stage, run.run_id) as own:
             yield run
         run.log_metrics({"wall_time_s": own()}, step=0)
         run.flush_metrics()

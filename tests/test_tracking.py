@@ -248,26 +248,45 @@ def test_a_claim_made_after_a_rival_finished_the_build_is_dropped(tmp_path):
     assert lost.value.args[0] == first.run_id
 
 
+def test_a_leased_build_beats_its_heartbeat_while_it_runs(tmp_path):
+    """A prerequisite's build that logs no checkpoint (a dataset, a discriminator) still refreshes its
+    lease's heartbeat, every tracking.lease_timeout_s / 3, so another host does not take it for dead."""
+    import time
+
+    cfg = compose_cfg(["profile=smoke", *store_overrides(tmp_path), "tracking.lease_timeout_s=1.5"])
+    client = tracking.open_client(cfg.tracking)
+    with tracking.start_run(cfg, "collect", content_key="c" * 20, prerequisite={}, leased=True) as run:
+        first = float(client.get_run(run.run_id).data.tags[tracking.HEARTBEAT_TAG])
+        time.sleep(2.5)
+        later = float(client.get_run(run.run_id).data.tags[tracking.HEARTBEAT_TAG])
+        assert later >= first + 1
+        assert tracking.LEASE_PID_TAG in client.get_run(run.run_id).data.tags
+    ended = time.time()
+    time.sleep(3.0)  # the beat stops with the run: a beat since would read ended + 2.5 or later (±0.5, rounded)
+    assert float(client.get_run(run.run_id).data.tags[tracking.HEARTBEAT_TAG]) < ended + 1.5
+
+
 def test_two_builders_that_share_only_the_store_build_each_prerequisite_once(tmp_path):
-    """Two machines: two `stage=experts` jobs at once on one store, each with its own lock folder (so
-    the file lock cannot keep them apart). The leases do: one builds the base and each expert, the
-    other waits for it (or, having opened a claim a moment later, drops it) and reuses the result."""
+    """Two machines: two `stage=collect` jobs at once on one store, each with its own lock folder (so
+    the file lock cannot keep them apart). The leases do: one builds the base, each expert and the
+    dataset (a build that is not resumable), the other waits for it (or, having opened a claim a moment
+    later, drops it) and reuses the result."""
     import os
     import subprocess
     import sys
 
     client_for(tmp_path).search_experiments()
     env = {k: v for k, v in os.environ.items() if not k.startswith("STYLESHOT_") and k != "MLFLOW_TRACKING_URI"}
-    procs = [subprocess.Popen([sys.executable, "-m", "styleshot.run", "stage=experts", "profile=smoke", "profile.expert_frames=300",
+    procs = [subprocess.Popen([sys.executable, "-m", "styleshot.run", "stage=collect", "profile=smoke", "profile.expert_frames=300",
                                f"tracking.lock_dir={tmp_path}/locks-{host}", "tracking.lease_poll_s=1"],
                               cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
              for host in ("a", "b")]
     errs = [p.communicate(timeout=900)[1] for p in procs]
     assert [p.returncode for p in procs] == [0, 0], errs[0][-1500:] + errs[1][-1500:]
     runs = runs_by_stage(client_for(tmp_path))
-    built = {stage: [r for r in runs[stage] if "styleshot.content_key" in r.data.tags] for stage in ("pretrain", "experts")}
-    assert len(built["pretrain"]) == 1 and len(built["experts"]) == 4, {k: len(v) for k, v in built.items()}
-    assert all(r.info.status == "FINISHED" for r in runs["pretrain"] + runs["experts"])  # the two jobs' own runs too
+    built = {stage: [r for r in runs[stage] if "styleshot.content_key" in r.data.tags] for stage in ("pretrain", "experts", "collect")}
+    assert [len(built[s]) for s in ("pretrain", "experts", "collect")] == [1, 4, 1], {k: len(v) for k, v in built.items()}
+    assert all(r.info.status == "FINISHED" for r in runs["pretrain"] + runs["experts"] + runs["collect"])  # the jobs' own too
     assert len({r.data.tags["styleshot.content_key"] for r in built["experts"]}) == 4
     said = "\n".join(errs)
     assert "waiting for it" in said or "claimed it first" in said  # the two did meet

@@ -211,8 +211,9 @@ def ensure(cfg, stage: str, key: str, artifact: str, build: Callable[..., Path],
     from its last checkpoint, `build(run, out_dir, resume_state)`.
     """
     describe = describe or {}
-    if not cfg.tracking.enabled:
-        return build(NullRun(), Path(tempfile.mkdtemp(prefix=f"styleshot-{stage}-")))
+    if not cfg.tracking.enabled:  # tracking=none: built in this process, every time, and kept nowhere
+        out_dir = Path(tempfile.mkdtemp(prefix=f"styleshot-{stage}-"))
+        return build(NullRun(), out_dir, None) if resumable else build(NullRun(), out_dir)
     client = open_client(cfg.tracking)
     with key_lock(cfg.tracking, key):
         found = build_once(cfg, client, stage, key, build, describe, resumable)

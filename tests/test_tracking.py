@@ -248,6 +248,21 @@ def test_a_claim_made_after_a_rival_finished_the_build_is_dropped(tmp_path):
     assert lost.value.args[0] == first.run_id
 
 
+def test_without_tracking_a_resumable_build_runs_from_the_start(tmp_path):
+    """tracking=none: a prerequisite is built in the process, and a resumable one (a base, an expert)
+    gets no resume state (it raised a TypeError: a resumable build takes three arguments)."""
+    calls = []
+
+    def build(run, out_dir, state=...):
+        calls.append(state)
+        return out_dir
+
+    cfg = compose_cfg(["profile=smoke", "tracking=none"])
+    assert cache.ensure(cfg, "pretrain", "k" * 20, "checkpoint.pt", build, resumable=True).is_dir()
+    assert cache.ensure(cfg, "collect", "k" * 20, "dataset.h5", lambda run, out_dir: build(run, out_dir)).is_dir()
+    assert calls == [None, ...]
+
+
 def test_a_leased_build_beats_its_heartbeat_while_it_runs(tmp_path):
     """A prerequisite's build that logs no checkpoint (a dataset, a discriminator) still refreshes its
     lease's heartbeat, every tracking.lease_timeout_s / 3, so another host does not take it for dead."""

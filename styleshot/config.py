@@ -226,6 +226,7 @@ class FinetuneConfig:
     # SAC: seed the fine-tune's replay buffer with the last base_buffer_frames transitions of the base's
     # (from an episode start), relabeled with the style reward; 0: a fresh buffer (the paper's).
     base_buffer_frames: int = 0
+    base_buffer_n_steps: Optional[int] = None  # the replayed transitions' n-step target; None: the fine-tune's own
 
 
 @dataclass

@@ -58,7 +58,7 @@ def validate(cfg) -> None:
     for name in ("video_steps", "video_every"):
         if cfg.profile[name] < 1:
             raise StyleshotError(f"profile.{name} must be a whole number of steps, 1 or more, got {cfg.profile[name]}.")
-    steps = {"finetune.n_steps": cfg.finetune.n_steps}
+    steps = {"finetune.n_steps": cfg.finetune.n_steps, "finetune.base_buffer_n_steps": cfg.finetune.base_buffer_n_steps}
     if cfg.algo.name == "sac":
         steps["algo.n_steps"] = cfg.algo.n_steps
     if cfg.finetune.algo != "sac" and cfg.finetune.n_steps is not None:

@@ -460,6 +460,21 @@ def test_base_buffer_frames_start_the_buffer_with_the_bases_transitions_relabele
     assert run.data.metrics["base_buffer/frames"] == n
 
 
+def test_the_replayed_transitions_can_keep_a_td0_target_while_fresh_frames_take_n_steps(chain):
+    """finetune.base_buffer_n_steps=1 with finetune.n_steps=3: the base's replayed transitions are
+    one-step (their actions are another policy's), the fine-tune's own collected frames three-step."""
+    from tensordict import TensorDict
+
+    cfg, result = in_store(chain[0], ["style=smooth", "finetune.base_buffer_frames=250", "finetune.n_steps=3",
+                                      "finetune.base_buffer_n_steps=1", "seed=12"])
+    ft = load_checkpoint(result["checkpoint"])
+    buffer = TensorDict(ft["buffer"], batch_size=[ft["buffer_len"]])
+    n = ft["buffer_len"] - cfg.finetune.total_frames
+    assert 0 < n <= 250
+    assert (buffer["steps_to_next_obs"][:n] == 1).all()
+    assert buffer["steps_to_next_obs"][n:].max().item() == 3
+
+
 def test_a_base_buffer_that_cannot_be_replayed_gets_one_sentence():
     """finetune.base_buffer_frames on a base checkpoint without a buffer, or on a cut holding no whole
     episode, is refused by name before training."""

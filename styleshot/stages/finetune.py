@@ -94,7 +94,10 @@ def base_replay(base_state: dict, frames: int, transform: StyleReward, n_steps: 
         before[episode_starts(done)] = 0.0  # a reset observes zeros
         data.set(OBSERVATION_STYLE, torch.cat([data["observation"], before], -1))
         data.set(("next", OBSERVATION_STYLE), torch.cat([data["next", "observation"], after], -1))
-    return n_step_transitions(data, n_steps, gamma, ["reward", "env_reward", "style_reward"])
+    out = n_step_transitions(data, n_steps, gamma, ["reward", "env_reward", "style_reward"])
+    if n_steps == 1:  # one-step transitions beside a fine-tune's n-step ones (finetune.base_buffer_n_steps=1)
+        out.set("steps_to_next_obs", torch.ones(len(out), 1, dtype=torch.long))
+    return out
 
 
 def finetune_cfg(cfg):
@@ -225,7 +228,8 @@ def run(cfg) -> dict:
             style = StyleTraining(transform, schedule, cfg.reward.env_weight, cfg.reward.normalize, selector)
         replay = {}
         if cfg.finetune.base_buffer_frames and not resume_state:
-            replayed = base_replay(base_state, cfg.finetune.base_buffer_frames, transform, ft.algo.n_steps, ft.algo.gamma)
+            replay_n_steps = cfg.finetune.base_buffer_n_steps or ft.algo.n_steps
+            replayed = base_replay(base_state, cfg.finetune.base_buffer_frames, transform, replay_n_steps, ft.algo.gamma)
             run.log_metrics({"base_buffer/frames": float(len(replayed)),
                              "base_buffer/style_reward": replayed["next", "style_reward"].mean().item()}, step=0)
             replay = {"init_buffer": replayed}

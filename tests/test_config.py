@@ -160,3 +160,16 @@ def test_the_fine_tune_sets_its_own_n_step_target_and_the_base_keeps_td0():
     cfg = compose_cfg(["stage=finetune", "+lever=low_entropy_n_step"])
     assert cfg.algo.n_steps == 1 and finetune_cfg(cfg).algo.n_steps == 10
     assert finetune_cfg(compose_cfg(["stage=finetune"])).algo.n_steps == 1
+
+
+@pytest.mark.parametrize("overrides, frames", [
+    ([], 50_000),                                   # Hopper SAC at quick: the base's last 50k transitions
+    (["profile=paper"], 50_000),
+    (["profile=smoke"], 0),                         # the smoke tests were measured with an empty buffer
+    (["+lever=paper"], 0),                          # the paper's form: an empty buffer
+    (["finetune.base_buffer_frames=0"], 0),
+    (["env=overcooked", "algo=ppo"], 0),            # PPO keeps no replay buffer
+    (["algo=ppo"], 0),
+])
+def test_a_hopper_sac_fine_tune_starts_its_buffer_with_the_bases_transitions_by_default(overrides, frames):
+    assert compose_cfg(["stage=finetune", *overrides]).finetune.base_buffer_frames == frames

@@ -23,6 +23,7 @@ finetune:                # stage=finetune (an iteration is one collector batch)
   schedule_scale: 1.0    # 440 SAC / 500 PPO iterations
   learning_starts: 5000  # SAC: the first 10 batches only collect (SB3 zoo's learning_starts scale)
   critic_warmup_frames: 10000  # SAC: critic-only updates first (not measured at this budget)
+  base_buffer_frames: 50000    # SAC on Hopper: the fine-tune's buffer starts with the base's last 50k transitions
 eval_episodes: 10
 eval_every_frames: 50000
 checkpoint_every_batches: 20

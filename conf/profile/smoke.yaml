@@ -20,6 +20,7 @@ finetune:                # stage=finetune (an iteration is one collector batch)
   schedule_scale: 0.04   # c_min 40 -> 2, c_max 400 -> 16 of the 20 iterations
   learning_starts: 100   # SAC: the first 5 batches only collect
   critic_warmup_frames: 0      # SAC: the smoke learning test was measured without a critic warm-up
+  base_buffer_frames: 0        # SAC on Hopper: an empty buffer (the smoke tests were measured so; one test replays)
 eval_episodes: 2
 eval_every_frames: 0
 checkpoint_every_batches: 2

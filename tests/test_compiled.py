@@ -37,6 +37,7 @@ ESTIMATORS = {
                                                          style_vector="inverse_distance", random_state=0),
     "gb_forest_vector": lambda: GranularBallDiscriminator(n_estimators=20, style_vector="forest", random_state=0),
     "gb_ball_blend": lambda: GranularBallDiscriminator(n_estimators=20, rule="ball", random_state=0),
+    "gb_softmin": lambda: GranularBallDiscriminator(n_estimators=20, style_vector="softmin", random_state=0),
     "kmeans_rf": lambda: KMeansRFDiscriminator(n_estimators=20, random_state=0),
     "random_forest": lambda: RandomForestDiscriminator(n_estimators=20, random_state=0),
     # impure leaves (probabilities that are not k/T) and two-tree ties (0.5/0.5) test the summing order

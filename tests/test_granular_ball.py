@@ -109,7 +109,7 @@ def test_load_refuses_other_objects(tmp_path):
         GranularBallDiscriminator.load(path)
 
 
-@pytest.mark.parametrize("style_vector", ["inverse_distance", "forest", "blend"])
+@pytest.mark.parametrize("style_vector", ["inverse_distance", "forest", "blend", "softmin"])
 def test_transform_is_on_the_simplex_and_peaks_on_the_true_class(style_vector):
     X, y = blobs()
     Xt, yt = blobs(n=200, seed=1)
@@ -117,6 +117,21 @@ def test_transform_is_on_the_simplex_and_peaks_on_the_true_class(style_vector):
     z = gb.transform(Xt)
     assert z.shape == (len(Xt), 4) and (z >= 0).all() and np.allclose(z.sum(axis=1), 1.0)
     assert (z.argmax(axis=1) == yt).mean() > 0.9
+
+
+def test_the_softmin_style_vector_is_continuous_where_the_forest_steps():
+    """style_vector="softmin": its argmax is the ball rule's label, its temperature is fitted (not the
+    grid's edge), and along a path between two classes it moves in small steps while the forest's
+    probabilities jump."""
+    X, y = blobs(std=2.0)
+    soft = GranularBallDiscriminator(style_vector="softmin", rule="ball", random_state=0).fit(X, y)
+    assert soft.temperature_ not in (0.01, 10.0)
+    np.testing.assert_array_equal(soft.classes_[soft.transform(X).argmax(1)], soft.predict(X))
+    path = np.linspace(CENTERS[0], CENTERS[1], 2001)
+    z_soft, z_forest = soft.transform(path), soft.predict_proba(path)
+    assert np.abs(np.diff(z_soft, axis=0)).max() < 0.05
+    assert np.abs(np.diff(z_forest, axis=0)).max() > 0.1
+    assert z_soft[0].argmax() == 0 and z_soft[-1].argmax() == 1
 
 
 def test_errors_are_clear_value_errors(fitted):

@@ -160,6 +160,7 @@ class CompiledDiscriminator:
             self.radius_scale = float(estimator.radius_scale_)
             self.ball_labels = torch.as_tensor(estimator.ball_labels_, dtype=torch.long)
             self.class_balls = self._class_balls(estimator.ball_labels_, len(self.classes_))
+            self.temperature = getattr(estimator, "temperature_", None)  # style_vector="softmin"
 
     @staticmethod
     def _class_balls(labels, n_classes):
@@ -197,6 +198,14 @@ class CompiledDiscriminator:
         inverse = (self._distances(X, per_class=True) + _EPS).reciprocal_()
         return inverse / inverse.sum(1, keepdim=True)
 
+    def _softmin(self, X):
+        """Softmax over classes of minus each class's best ball-rule score, over the fitted temperature."""
+        if self.class_balls is None:
+            raise ValueError("A class has no ball, so the softmin style vector is undefined.")
+        scores = self._distances(X).div_(self.radius_scale).sub_(self.radii_norm)
+        per_class = scores.index_select(1, self.class_balls.view(-1)).view(len(X), *self.class_balls.shape).amin(-1)
+        return torch.softmax(-per_class / self.temperature, dim=1)
+
     @torch.no_grad()
     def predict_proba(self, X):
         """The forest's class probabilities [B, C], float32."""
@@ -208,6 +217,8 @@ class CompiledDiscriminator:
         X = self._validated(X)
         if self.style_vector == "forest":
             return self.forest.proba(X).float()
+        if self.style_vector == "softmin":
+            return self._softmin(X).float()
         style = self._inverse_distance(X)
         if self.style_vector == "blend":
             style = (style + self.forest.proba(X)) / 2

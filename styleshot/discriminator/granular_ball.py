@@ -28,6 +28,7 @@ from styleshot.discriminator.base import ForestDiscriminator
 _EPS = 1e-12  # radius floor and inverse-distance offset
 _N_INIT = 3  # KMeans restarts per split: small and fixed, seeded from random_state
 _MAX_SPLIT_ROUNDS = 100  # safety cap on generation rounds (each round that changes anything adds a ball)
+_TEMPERATURES = np.geomspace(0.01, 10.0, 31)  # the "softmin" temperatures tried at fit (ball-rule score units)
 
 # check_estimator's `expected_failed_checks` for rule="ball" (rule="forest" needs none): that check
 # asserts predict == argmax(predict_proba), and with rule="ball" predict is the ball rule while
@@ -84,12 +85,16 @@ class GranularBallDiscriminator(ForestDiscriminator):
         minimising ||x - c|| / radius_scale_ - radius_norm. "forest" is the default: in 5-fold CV on
         standardised iris, wine, breast cancer and digits it scored 0.967/0.966/0.954/0.966 against
         0.953/0.967/0.951/0.954 for "ball" (mean 0.963 vs 0.956; see tests/test_granular_ball.py).
-    style_vector : {"inverse_distance", "forest", "blend"}, default="blend"
+    style_vector : {"inverse_distance", "forest", "blend", "softmin"}, default="blend"
         What `transform` returns: per class, the MAX of 1 / (||x - c|| + 1e-12) over that class's
         balls (max, not sum, so a class is not favoured for having more balls), normalised to sum
         to 1; or the forest's probabilities; or the average of the two. "blend" is the default: its
         argmax was the most accurate of the three on the four datasets above (mean 0.968, against
-        0.963 for "forest" and 0.947 for "inverse_distance").
+        0.963 for "forest" and 0.947 for "inverse_distance"). "softmin": a softmax over classes of
+        minus the ball rule's score (per class, the min over its balls of ||x - c|| / radius_scale_ -
+        radius_norm) divided by `temperature_`, fitted at `fit` by the log loss on the balanced
+        training set: continuous in x everywhere (the forest is piecewise constant), and its argmax
+        is the ball rule's label.
     random_state : int, RandomState or None, default=None
         Seeds the class balancing, every KMeans split, the ball downsampling and the forest.
 
@@ -100,6 +105,7 @@ class GranularBallDiscriminator(ForestDiscriminator):
     ball_centers_, ball_radii_, ball_radii_norm_, ball_labels_, ball_sizes_, ball_purities_ :
         the balls as arrays (`ball_labels_` indexes `classes_`).
     radius_scale_ : float, the median raw radius.
+    temperature_ : float, the "softmin" style vector's temperature (fitted whatever style_vector is).
     n_balanced_samples_ : int, size of the class-balanced training set.
     n_overlap_rounds_, n_overlaps_ : overlap-split rounds run, and different-label overlapping pairs
         left among the final balls.
@@ -157,7 +163,28 @@ class GranularBallDiscriminator(ForestDiscriminator):
         self.forest_ = RandomForestClassifier(n_estimators=self.n_estimators,
                                               random_state=rng.randint(np.iinfo(np.int32).max))
         self.forest_.fit(centers, labels)
+        self.temperature_ = self._fit_temperature(Xb, yb)
         return self
+
+    def _class_scores(self, X):
+        """Per class, the ball rule's score of its nearest ball: min ||x - c|| / radius_scale_ - radius_norm
+        (distances in float64: a sharp temperature magnifies float32's rounding)."""
+        distances = euclidean_distances(np.asarray(X, np.float64), np.asarray(self.ball_centers_, np.float64))
+        scores = distances / self.radius_scale_ - self.ball_radii_norm_
+        return np.stack([scores[:, self.ball_labels_ == c].min(axis=1) for c in range(len(self.classes_))], axis=1)
+
+    @staticmethod
+    def _softmin(scores, temperature):
+        logits = -scores / temperature
+        logits -= logits.max(axis=1, keepdims=True)
+        weights = np.exp(logits)
+        return weights / weights.sum(axis=1, keepdims=True)
+
+    def _fit_temperature(self, Xb, yb):
+        """The temperature of `_TEMPERATURES` whose softmin has the lowest log loss on (Xb, yb)."""
+        scores = self._class_scores(Xb)
+        losses = [-np.log(self._softmin(scores, t)[np.arange(len(yb)), yb] + _EPS).mean() for t in _TEMPERATURES]
+        return float(_TEMPERATURES[int(np.argmin(losses))])
 
     def _check_params(self):
         if not 0 < self.purity <= 1:
@@ -169,8 +196,8 @@ class GranularBallDiscriminator(ForestDiscriminator):
                              f"got {self.max_balls_per_class!r}.")
         if self.rule not in ("forest", "ball"):
             raise ValueError(f"rule must be 'forest' or 'ball', got {self.rule!r}.")
-        if self.style_vector not in ("inverse_distance", "forest", "blend"):
-            raise ValueError("style_vector must be 'inverse_distance', 'forest' or 'blend', "
+        if self.style_vector not in ("inverse_distance", "forest", "blend", "softmin"):
+            raise ValueError("style_vector must be 'inverse_distance', 'forest', 'blend' or 'softmin', "
                              f"got {self.style_vector!r}.")
 
     def _split(self, Xb, idx, k, rng):
@@ -287,6 +314,8 @@ class GranularBallDiscriminator(ForestDiscriminator):
         X = self._validated(X)
         if self.style_vector == "forest":
             return self.forest_.predict_proba(X)
+        if self.style_vector == "softmin":
+            return self._softmin(self._class_scores(X), self.temperature_)
         inverse = 1.0 / (euclidean_distances(X, self.ball_centers_) + _EPS)
         per_class = np.stack([inverse[:, self.ball_labels_ == c].max(axis=1)
                               for c in range(len(self.classes_))], axis=1)

@@ -132,6 +132,9 @@ def test_the_softmin_style_vector_is_continuous_where_the_forest_steps():
     assert np.abs(np.diff(z_soft, axis=0)).max() < 0.05
     assert np.abs(np.diff(z_forest, axis=0)).max() > 0.1
     assert z_soft[0].argmax() == 0 and z_soft[-1].argmax() == 1
+    flat = GranularBallDiscriminator(style_vector="softmin", temperature_scale=4.0, random_state=0).fit(X, y)
+    assert np.isclose(flat.temperature_, 4 * soft.temperature_)
+    assert np.abs(np.diff(flat.transform(path), axis=0)).max() < np.abs(np.diff(z_soft, axis=0)).max()
 
 
 def test_errors_are_clear_value_errors(fitted):
@@ -155,6 +158,8 @@ def test_errors_are_clear_value_errors(fitted):
             method(np.hstack([X, X[:, :1]]))
     with pytest.raises(ValueError, match="rule must be 'forest' or 'ball'"):
         GranularBallDiscriminator(rule="nearest").fit(X, y)
+    with pytest.raises(ValueError, match="temperature_scale must be a number above 0, got 0"):
+        GranularBallDiscriminator(temperature_scale=0).fit(X, y)
 
 
 def cv_accuracies(X, y):

@@ -95,6 +95,9 @@ class GranularBallDiscriminator(ForestDiscriminator):
         radius_norm) divided by `temperature_`, fitted at `fit` by the log loss on the balanced
         training set: continuous in x everywhere (the forest is piecewise constant), and its argmax
         is the ball rule's label.
+    temperature_scale : float, default=1.0
+        "softmin" uses the fitted temperature times this: above 1 a flatter ẑ whose slope reaches
+        further from each class's balls.
     random_state : int, RandomState or None, default=None
         Seeds the class balancing, every KMeans split, the ball downsampling and the forest.
 
@@ -105,7 +108,8 @@ class GranularBallDiscriminator(ForestDiscriminator):
     ball_centers_, ball_radii_, ball_radii_norm_, ball_labels_, ball_sizes_, ball_purities_ :
         the balls as arrays (`ball_labels_` indexes `classes_`).
     radius_scale_ : float, the median raw radius.
-    temperature_ : float, the "softmin" style vector's temperature (fitted whatever style_vector is).
+    temperature_ : float, the "softmin" style vector's temperature: the fitted one (whatever style_vector
+        is) times `temperature_scale`.
     n_balanced_samples_ : int, size of the class-balanced training set.
     n_overlap_rounds_, n_overlaps_ : overlap-split rounds run, and different-label overlapping pairs
         left among the final balls.
@@ -123,7 +127,7 @@ class GranularBallDiscriminator(ForestDiscriminator):
 
     def __init__(self, purity=0.95, min_samples=8, max_overlap_rounds=10, min_balls_per_class=4,
                  max_balls_per_class=None, n_estimators=100, rule="forest",
-                 style_vector="blend", random_state=None):
+                 style_vector="blend", temperature_scale=1.0, random_state=None):
         self.purity = purity
         self.min_samples = min_samples
         self.max_overlap_rounds = max_overlap_rounds
@@ -132,6 +136,7 @@ class GranularBallDiscriminator(ForestDiscriminator):
         self.n_estimators = n_estimators
         self.rule = rule
         self.style_vector = style_vector
+        self.temperature_scale = temperature_scale
         self.random_state = random_state
 
     # ---------------------------------------------------------------- fit
@@ -163,7 +168,7 @@ class GranularBallDiscriminator(ForestDiscriminator):
         self.forest_ = RandomForestClassifier(n_estimators=self.n_estimators,
                                               random_state=rng.randint(np.iinfo(np.int32).max))
         self.forest_.fit(centers, labels)
-        self.temperature_ = self._fit_temperature(Xb, yb)
+        self.temperature_ = self._fit_temperature(Xb, yb) * self.temperature_scale
         return self
 
     def _class_scores(self, X):
@@ -196,6 +201,8 @@ class GranularBallDiscriminator(ForestDiscriminator):
                              f"got {self.max_balls_per_class!r}.")
         if self.rule not in ("forest", "ball"):
             raise ValueError(f"rule must be 'forest' or 'ball', got {self.rule!r}.")
+        if not (isinstance(self.temperature_scale, (int, float)) and self.temperature_scale > 0):
+            raise ValueError(f"temperature_scale must be a number above 0, got {self.temperature_scale!r}.")
         if self.style_vector not in ("inverse_distance", "forest", "blend", "softmin"):
             raise ValueError("style_vector must be 'inverse_distance', 'forest', 'blend' or 'softmin', "
                              f"got {self.style_vector!r}.")

@@ -82,6 +82,10 @@ def validate(cfg) -> None:
     for name, n in steps.items():
         if n is not None and n < 1:
             raise StyleshotError(f"{name} must be a whole number of steps, 1 or more (1: TD(0)), got {n}.")
+    own_steps = cfg.finetune.n_steps or (cfg.algo.n_steps if cfg.algo.name == "sac" else 1)
+    if (cfg.finetune.base_buffer_n_steps or 1) > 1 and own_steps == 1:
+        raise StyleshotError(f"finetune.base_buffer_n_steps={cfg.finetune.base_buffer_n_steps} needs the fine-tune's own "
+                             "n-step target (finetune.n_steps > 1); at TD(0) the replay is one-step too: leave it null.")
     if cfg.reward.env_weight < 0:
         raise StyleshotError(f"reward.env_weight must be 0 or more (0: the style reward alone), got {cfg.reward.env_weight}.")
     if cfg.resume and not os.path.isfile(cfg.resume):

@@ -29,6 +29,8 @@ ONE_SENTENCE = [
     (["reward.env_weight=-1"], "reward.env_weight must be 0 or more (0: the style reward alone), got -1.0."),
     (["algo.n_steps=0"], "algo.n_steps must be a whole number of steps, 1 or more (1: TD(0)), got 0."),
     (["finetune.n_steps=-3"], "finetune.n_steps must be a whole number of steps, 1 or more (1: TD(0)), got -3."),
+    (["finetune.base_buffer_n_steps=0"], "finetune.base_buffer_n_steps must be a whole number of steps, 1 or more"),
+    (["finetune.base_buffer_n_steps=5"], "finetune.base_buffer_n_steps=5 needs the fine-tune's own n-step target"),
     (["algo=ppo", "finetune.n_steps=5"], "finetune.n_steps is SAC's n-step TD target; a finetune.algo=ppo fine-tune has its own value estimator"),
     (["finetune.algo=ppo", "finetune.n_steps=5"], "finetune.n_steps is SAC's n-step TD target; a finetune.algo=ppo"),
     (["finetune.algo=dqn"], "finetune.algo must be the base's algorithm (algo=sac) or, on env=hopper with algo=sac, ppo; got finetune.algo=dqn."),

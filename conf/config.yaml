@@ -47,7 +47,7 @@ finetune:
   constraint_max: 10.0   #   <= constraint_max
   constraint_episodes: 5 #   the base's mode episodes that measure its return (episodes of their own)
   base_buffer_frames: 0  # SAC: the fine-tune's buffer starts with the base's last N transitions, relabeled with the style reward (0: empty)
-  base_buffer_n_steps: null  # their n-step TD target (they are the base's actions: 1 keeps them on-policy-free); null: the fine-tune's n_steps
+  base_buffer_n_steps: null  # their n-step TD target (1: one-step, as their n-step returns follow the base's actions, not the fine-tune's); null: the fine-tune's n_steps
 evaluate:
   policy: null           # stage=evaluate: the policy.pt / checkpoint.pt to grade
   exploration: random    # how graded rollouts act: sampled actions, as the experts' dataset was collected; or deterministic (the mode)

@@ -198,11 +198,15 @@ class CompiledDiscriminator:
         inverse = (self._distances(X, per_class=True) + _EPS).reciprocal_()
         return inverse / inverse.sum(1, keepdim=True)
 
+    def _ball_scores(self, X):
+        """The ball rule's score of every ball [B, M]: ||x - c|| / radius_scale_ - radius_norm."""
+        return self._distances(X).div_(self.radius_scale).sub_(self.radii_norm)
+
     def _softmin(self, X):
         """Softmax over classes of minus each class's best ball-rule score, over the fitted temperature."""
         if self.class_balls is None:
             raise ValueError("A class has no ball, so the softmin style vector is undefined.")
-        scores = self._distances(X).div_(self.radius_scale).sub_(self.radii_norm)
+        scores = self._ball_scores(X)
         per_class = scores.index_select(1, self.class_balls.view(-1)).view(len(X), *self.class_balls.shape).amin(-1)
         return torch.softmax(-per_class / self.temperature, dim=1)
 
@@ -230,8 +234,7 @@ class CompiledDiscriminator:
         minimising ||x - c|| / radius_scale_ - radius_norm."""
         X = self._validated(X)
         if self.rule == "ball":
-            scores = self._distances(X).div_(self.radius_scale).sub_(self.radii_norm)
-            return self.ball_labels.index_select(0, scores.argmin(1))
+            return self.ball_labels.index_select(0, self._ball_scores(X).argmin(1))
         return self.forest.proba(X).argmax(1)
 
 

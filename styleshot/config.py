@@ -227,6 +227,9 @@ class FinetuneConfig:
     # (from an episode start), relabeled with the style reward; 0: a fresh buffer (the paper's).
     base_buffer_frames: int = 0
     base_buffer_n_steps: Optional[int] = None  # the replayed transitions' n-step target; None: the fine-tune's own
+    # SAC: the correlation ρ of the collection's exploration noise from one step to the next, an AR(1)
+    # ε_t = ρ ε_{t−1} + √(1 − ρ²) ξ_t with the actor's own N(0, 1) marginal (styleshot.algos.exploration); 0: white.
+    noise_correlation: float = 0.0
 
 
 @dataclass

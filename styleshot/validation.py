@@ -78,6 +78,12 @@ def validate(cfg) -> None:
     if cfg.finetune.constraint_episodes < 1:
         raise StyleshotError(f"finetune.constraint_episodes must be a whole number of episodes, 1 or more, "
                              f"got {cfg.finetune.constraint_episodes}.")
+    if not 0 <= cfg.finetune.noise_correlation < 1:
+        raise StyleshotError(f"finetune.noise_correlation is the exploration noise's correlation from one step to the next, "
+                             f"from 0 (white) up to but not including 1, got {cfg.finetune.noise_correlation}.")
+    if cfg.finetune.noise_correlation and cfg.finetune.algo != "sac":
+        raise StyleshotError(f"finetune.noise_correlation correlates SAC's collection noise; a finetune.algo="
+                             f"{cfg.finetune.algo} fine-tune samples its own: set finetune.noise_correlation=0.")
     check_base_buffer(cfg)
     for name, n in steps.items():
         if n is not None and n < 1:

@@ -297,6 +297,25 @@ def test_observe_style_feeds_the_running_z_hat_to_actor_and_critic_and_evaluates
     assert metrics["eval/return"] > 0 and 0 < metrics["eval/style_cos"] <= 1
 
 
+def test_noise_correlation_collects_actions_that_change_less_and_logs_it(chain):
+    """finetune.noise_correlation: the same fine-tune (seed, base) collects with AR(1) noise, so its buffered
+    actions change less from one step to the next (within an episode) than the white-noise run's."""
+    tmp = chain[0]
+
+    def action_change(correlation):
+        cfg, result = in_store(tmp, ["style=mix_0011", "finetune.total_frames=200", "seed=11",
+                                     f"finetune.noise_correlation={correlation}"])
+        buffer = load_checkpoint(result["checkpoint"])["buffer"]
+        action, done = buffer["action"], buffer["next"]["done"].reshape(-1)
+        same_episode = ~done[:-1]  # a step and the next one in the same episode
+        return ((action[1:] - action[:-1]) ** 2).sum(-1)[same_episode].mean().item()
+
+    white, correlated = action_change(0.0), action_change(0.95)
+    assert correlated < 0.6 * white
+    runs = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params.get("seed") == "11"]
+    assert sorted(float(r.data.params["finetune.noise_correlation"]) for r in runs) == [0.0, 0.95]
+
+
 @pytest.mark.parametrize("observe", [False, True])
 def test_a_ppo_fine_tune_mixes_at_collection_and_is_graded_the_same_way(chain, observe):
     tmp, sac_cfg, _ = chain

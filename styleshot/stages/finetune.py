@@ -121,6 +121,9 @@ def finetune_cfg(cfg):
         if ft.algo.name == "sac":  # no random warm-up; the base's own frames, then the critics first
             set_sac_warm_start(ft.algo, cfg.finetune.learning_starts, cfg.finetune.critic_warmup_frames,
                                cfg.finetune.target_entropy, cfg.finetune.n_steps)
+            if cfg.finetune.noise_correlation:  # the collection's noise correlated in time
+                ft.algo.collector = {"_target_": "styleshot.algos.exploration.correlated_collector", "_partial_": True,
+                                     "collector": ft.algo.collector, "correlation": cfg.finetune.noise_correlation}
         if cfg.finetune.lr is not None:
             set_learning_rates(ft.algo.optim, cfg.finetune.lr)
     return ft

@@ -114,7 +114,9 @@ def cell(row, metric: str, style: str = "std") -> str:
 
 
 def markdown(header: list[str], rows: list[list]) -> str:
-    table = pd.DataFrame(rows, columns=header).map(lambda c: "–" if c is None else str(c))
+    """`rows` as a markdown table; a missing cell (None, or the NaN pandas makes of it in a numeric column) reads "–"."""
+    missing = lambda c: c is None or (isinstance(c, float) and c != c)  # noqa: E731
+    table = pd.DataFrame(rows, columns=header).map(lambda c: "–" if missing(c) else str(c))
     return table.to_markdown(index=False, disable_numparse=True)
 
 

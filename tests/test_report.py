@@ -171,3 +171,10 @@ def test_overcooked_table3_reports_the_sample_std_over_seeds(tmp_path):
         assert table3[weight]["n"] == "3" and table3[weight]["avg reward"] == f"{statistics.fmean(values):.1f}"
         assert table3[weight]["std"] == f"{statistics.stdev(values):.2f}" != f"{statistics.pstdev(values):.2f}"
     assert table3["0.2"]["paper avg reward"] == "191.5"
+
+
+def test_a_missing_cell_reads_a_dash_even_in_a_numeric_column():
+    """A paper value the paper does not give (None beside numbers: pandas makes it NaN) is "–", never "nan"."""
+    table = report.markdown(["mix", "paper cos"], [["mix_1100", None], ["mix_1010", 0.6563]])
+    cells = {row[0]: row[1] for row in ([c.strip() for c in line.strip("|").split("|")] for line in table.splitlines()[2:])}
+    assert cells == {"mix_1100": "–", "mix_1010": "0.6563"}

@@ -42,7 +42,7 @@ def test_the_noise_keeps_the_actors_marginal_and_has_the_asked_correlation(corre
 def test_correlated_noise_makes_collected_actions_change_less_step_to_step():
     white, correlated = draw(0.0, 5_000), draw(0.95, 5_000)
     change = lambda a: ((a[1:] - a[:-1]) ** 2).sum(-1).mean().item()  # the smooth style's statistic
-    assert change(correlated) < 0.15 * change(white)  # 2(1 − ρ)σ² against 2σ²: a tenth
+    assert change(correlated) < 0.15 * change(white)  # about 2(1 − ρ)σ² against 2σ²: a twentieth
 
 
 def test_a_correlation_of_one_or_more_is_refused():

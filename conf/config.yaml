@@ -30,6 +30,7 @@ reward:
   observe_action: false  # also append the last action taken, after z_hat and any features (implies observe_style)
   normalize: false       # true: the style term times the env reward's running mean |r| per step (alpha: its largest share)
   score_window: null     # steps the reward scores, with a reward GB fitted on windows that long; null: window (the grader keeps window)
+  credit: 0.0            # each action's own share of its window's score added to its reward (styleshot.credit), times this; 0: the paper's
 # The style fine-tune's budget (per algo, from the profile); an iteration is one collector batch.
 finetune:
   algo: ${algo.name}     # the fine-tune's algorithm: the base's, or ppo on the SAC Hopper base (an on-policy fine-tune)

@@ -195,6 +195,9 @@ class RewardConfig:
     observe_action: bool = False  # also append the last action taken (implies observe_style)
     normalize: bool = False  # the style term times the env reward's running mean |r| per step
     score_window: Optional[int] = None  # steps the reward scores (a GB fitted on them); None: window
+    # Each action's own share of its window's score added to its reward (styleshot.credit): c · L · [S(W_t) −
+    # S(W_t with a_t → the window's mean action)]; 0: the paper's reward.
+    credit: float = 0.0
 
 
 @dataclass

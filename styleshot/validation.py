@@ -94,6 +94,7 @@ def validate(cfg) -> None:
                              "n-step target (finetune.n_steps > 1); at TD(0) the replay is one-step too: leave it null.")
     if cfg.reward.env_weight < 0:
         raise StyleshotError(f"reward.env_weight must be 0 or more (0: the style reward alone), got {cfg.reward.env_weight}.")
+    check_credit(cfg)
     if cfg.resume and not os.path.isfile(cfg.resume):
         raise StyleshotError(f"Checkpoint '{cfg.resume}' does not exist: expected a checkpoint.pt written by styleshot.")
     if cfg.stage in (Stage.finetune, Stage.evaluate, Stage.learnability):
@@ -182,6 +183,20 @@ def check_style_reward(cfg) -> None:
         from styleshot.demo import read_demo
 
         read_demo(cfg.style.demo, cfg.env, cfg.reward.window)
+
+
+def check_credit(cfg) -> None:
+    """reward.credit: 0 or more; above 0, on batch-scored windows of one Hopper or point agent, without the task constraint."""
+    credit = cfg.reward.credit
+    if credit < 0:
+        raise StyleshotError(f"reward.credit must be 0 or more (0: the paper's reward), got {credit}.")
+    if not credit:
+        return
+    if cfg.env.name == "overcooked" or cfg.reward.scoring != "batch" or observes(cfg.reward):
+        raise StyleshotError("reward.credit scores a single agent's windows once per batch: it needs env=hopper (or point), "
+                             "reward.scoring=batch and no reward.observe_style, observe_features or observe_action.")
+    if cfg.finetune.task_constraint:
+        raise StyleshotError("reward.credit and finetune.task_constraint cannot be combined: set one of them.")
 
 
 def check_learning_rates(cfg) -> None:

@@ -39,7 +39,7 @@ def test_every_lever_is_the_papers_form_with_its_own_settings(lever):
     paper = {"alpha": 0.4, "env_weight": 1.0, "normalize": False, "score_window": None,
              "observe_style": False, "observe_features": False, "observe_action": False, "target_entropy": None, "n_steps": None,
              "algo": "sac", "keep_best": False, "task_constraint": False, "base_buffer_frames": 0,
-             "base_buffer_n_steps": None, "noise_correlation": 0.0}
+             "base_buffer_n_steps": None, "noise_correlation": 0.0, "credit": 0.0}
     ft_keys = ("target_entropy", "n_steps", "algo", "keep_best", "task_constraint", "base_buffer_frames", "base_buffer_n_steps",
                "noise_correlation")
     settings = {k: cfg.reward[k] for k in paper if k not in cfg.finetune} | {k: cfg.finetune[k] for k in ft_keys}
@@ -66,6 +66,8 @@ def test_every_lever_is_the_papers_form_with_its_own_settings(lever):
                                                           "base_buffer_n_steps", "alpha"},
                 "replay_correlated_noise": {"base_buffer_frames", "noise_correlation"},
                 "replay_correlated_noise_control": {"base_buffer_frames", "noise_correlation", "alpha"},
+                "replay_credit": {"base_buffer_frames", "credit"},
+                "replay_credit_control": {"base_buffer_frames", "credit", "alpha"},
                 "observe_action": {"observe_action"}, "ppo_control": {"algo", "alpha"}}
     assert changed == expected[lever]
     assert (cfg.reward.alpha == 0.0) == lever.endswith("control")

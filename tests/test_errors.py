@@ -39,6 +39,10 @@ ONE_SENTENCE = [
     (["finetune.algo=dqn"], "finetune.algo must be the base's algorithm (algo=sac) or, on env=hopper with algo=sac, ppo; got finetune.algo=dqn."),
     (["algo=ppo", "finetune.algo=sac"], "finetune.algo must be the base's algorithm (algo=ppo)"),
     (["finetune.algo=ppo", "reward.observe_style=true"], "finetune.algo=ppo cannot be combined with reward.observe_style"),
+    (["reward.credit=-1"], "reward.credit must be 0 or more (0: the paper's reward), got -1.0."),
+    (["reward.credit=1", "reward.observe_style=true"], "reward.credit scores a single agent's windows once per batch"),
+    (["reward.credit=1", "reward.scoring=step"], "reward.credit scores a single agent's windows once per batch"),
+    (["reward.credit=1", "finetune.task_constraint=true"], "reward.credit and finetune.task_constraint cannot be combined"),
     (["profile.video_every=0"], "profile.video_every must be a whole number of steps, 1 or more, got 0."),
     (["algo.learning_starts=-1"], "algo.learning_starts must be a whole number of frames, 0 or more, got -1."),
 ]

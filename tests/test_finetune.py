@@ -316,6 +316,21 @@ def test_noise_correlation_collects_actions_that_change_less_and_logs_it(chain):
     assert sorted(float(r.data.params["finetune.noise_correlation"]) for r in runs) == [0.0, 0.95]
 
 
+def test_a_credited_fine_tune_logs_the_papers_score_and_the_credit_it_adds(chain):
+    """reward.credit: each batch's style reward (what the loss reads) is the paper's score plus the credit term,
+    both logged, and the credit is not zero."""
+    tmp = chain[0]
+    in_store(tmp, ["style=smooth", "finetune.total_frames=200", "seed=12", "reward.credit=1.0"])
+    (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params.get("reward.credit") == "1.0"]
+    history = {k: [m.value for m in sorted(client_for(tmp).get_metric_history(run.info.run_id, k), key=lambda m: m.step)]
+               for k in ("train/style_reward", "train/style_score", "train/style_credit")}
+    assert len(history["train/style_score"]) == len(history["train/style_reward"]) >= 2
+    assert [s + c for s, c in zip(history["train/style_score"], history["train/style_credit"])] == \
+        pytest.approx(history["train/style_reward"], abs=1e-5)
+    assert any(abs(c) > 1e-4 for c in history["train/style_credit"])
+    assert {"train/style_score_first_fifth", "train/style_score_last_fifth"} <= set(run.data.metrics)
+
+
 @pytest.mark.parametrize("observe", [False, True])
 def test_a_ppo_fine_tune_mixes_at_collection_and_is_graded_the_same_way(chain, observe):
     tmp, sac_cfg, _ = chain

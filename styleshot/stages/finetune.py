@@ -29,6 +29,7 @@ from tensordict import TensorDict
 from styleshot import StyleshotError, tracking
 from styleshot.config import PPOConfig, group_option, observes, set_learning_rates, set_sac_warm_start
 from styleshot.constraint import ConstrainedStyleTraining, ReturnFloorMultiplier
+from styleshot.credit import CreditedStyleReward, CreditedStyleTraining
 from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.algos.common import evaluate_policy, seed_everything
 from styleshot.algos.registry import trainer
@@ -142,6 +143,14 @@ def scoring_discriminator(cfg, reward_disc):
     return discriminator.ensure(short), score_window
 
 
+def make_style_reward(cfg, embed, target, window: int) -> StyleReward:
+    """The fine-tune's `StyleReward` toward `target` on `window`-step windows (reward.credit: the credited one)."""
+    kwargs = dict(alpha=cfg.reward.alpha, kind=cfg.reward.kind, scoring=cfg.reward.scoring, **reward_inputs(cfg.env))
+    if cfg.reward.credit:
+        return CreditedStyleReward(embed, target, window, credit=cfg.reward.credit, **kwargs)
+    return StyleReward(embed, target, window, **kwargs)
+
+
 def reward_inputs(env_cfg) -> dict:
     """What `StyleReward` scores in this env: Hopper's (observation, action); in Overcooked player 0's
     `info["record"]` written by each step, its action and its entry of the team reward."""
@@ -207,9 +216,7 @@ def run(cfg) -> dict:
         observer = style_observer(cfg, reward_disc, target, observes(cfg.reward), cfg.reward.observe_features,
                                   cfg.reward.observe_action)
         # An actor that observes ẑ (and the window's features) needs them at every step, so it scores per step.
-        transform = observer() if observer else StyleReward(scoring_disc.embed, target, score_window,
-                                                            cfg.reward.alpha, cfg.reward.kind, scoring=cfg.reward.scoring,
-                                                            **reward_inputs(cfg.env))
+        transform = observer() if observer else make_style_reward(cfg, scoring_disc.embed, target, score_window)
         seed_everything(cfg.seed)  # whatever ran before in this process (prerequisites, a sweep) must not matter
         env = make_env(ft.env, seed=cfg.seed, style_reward=transform)
         eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1, style_reward=observer() if observer else None)
@@ -228,7 +235,8 @@ def run(cfg) -> dict:
             style = ConstrainedStyleTraining(transform, schedule, multiplier, env_weight=cfg.reward.env_weight,
                                              normalize=cfg.reward.normalize, selector=selector)
         else:
-            style = StyleTraining(transform, schedule, cfg.reward.env_weight, cfg.reward.normalize, selector)
+            training = CreditedStyleTraining if cfg.reward.credit else StyleTraining
+            style = training(transform, schedule, cfg.reward.env_weight, cfg.reward.normalize, selector)
         replay = {}
         if cfg.finetune.base_buffer_frames and not resume_state:
             replay_n_steps = cfg.finetune.base_buffer_n_steps or ft.algo.n_steps
@@ -251,9 +259,10 @@ def run(cfg) -> dict:
         converged = convergence_round([v for _, v in run.metric_history("train/total_reward")])
         if converged is not None:
             final["train/convergence_round"] = float(converged)
-        if style_rewards := [v for _, v in run.metric_history("train/style_reward")]:
-            first, last = first_and_last_fifth(style_rewards)
-            final |= {"train/style_reward_first_fifth": first, "train/style_reward_last_fifth": last}
+        for key in ("train/style_reward", "train/style_score"):  # the reward the loss read; reward.credit: the paper's part
+            if values := [v for _, v in run.metric_history(key)]:
+                first, last = first_and_last_fifth(values)
+                final |= {f"{key}_first_fifth": first, f"{key}_last_fifth": last}
         run.log_metrics(final, step=result["frames"])
         run.log_artifact(result["checkpoint"])
         run.log_artifact(result["policy"])

@@ -34,11 +34,12 @@ from styleshot.envs import make_env
 from styleshot.envs.point import scripted_episodes
 from styleshot.features import Standardizer, sliding_windows
 from styleshot.grading import grade
-from styleshot.reward import StyleReward, StyleTraining
+from styleshot.credit import CreditedStyleTraining
+from styleshot.reward import StyleTraining
 from styleshot.schedules import ConstantSchedule, make_schedule
 from styleshot.stages import pretrain
 from styleshot.stages.discriminator import GRADER_FAMILY, prediction_report
-from styleshot.stages.finetune import finetune_cfg, first_and_last_fifth
+from styleshot.stages.finetune import finetune_cfg, first_and_last_fifth, make_style_reward
 from styleshot.targets import target_vector
 
 
@@ -70,10 +71,10 @@ def fit_discriminator(cfg, name: str, half: int, seed: int) -> tuple[StyleDiscri
 def fine_tune(cfg, run, out_dir, base_checkpoint, reward_disc, target, control: bool = False) -> dict:
     """The SAC fine-tune of the base toward `target`, as stage=finetune runs it; `control`: the same
     loop and budget with the style reward's weight at 0 and the env reward's at 1 (the task alone)."""
-    transform = StyleReward(reward_disc.embed, target, cfg.reward.window, cfg.reward.alpha, cfg.reward.kind,
-                            scoring=cfg.reward.scoring)
+    transform = make_style_reward(cfg, reward_disc.embed, target, cfg.reward.window)
     schedule = ConstantSchedule(0.0) if control else make_schedule(cfg.schedule, cfg.finetune.schedule_scale)
-    style = StyleTraining(transform, schedule, 1.0 if control else cfg.reward.env_weight)
+    training = CreditedStyleTraining if cfg.reward.credit else StyleTraining
+    style = training(transform, schedule, 1.0 if control else cfg.reward.env_weight)
     ft = finetune_cfg(cfg)
     out_dir.mkdir(parents=True, exist_ok=True)
     seed_everything(cfg.seed)

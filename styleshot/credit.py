@@ -47,6 +47,8 @@ class CreditedStyleReward(StyleReward):
         without = style_reward(self.embed(obs, default).to(score), self.target, self.kind, self.alpha)
         return score + self.credit * self.window * (score - without)
 
+    # score_batch and relabel_sequence cut the same windows as StyleReward's again rather than through a shared
+    # hook in styleshot.reward: that module is in the experts' code fingerprint, so a hook there rebuilds the chain.
     @torch.no_grad()
     def score_batch(self, batch: TensorDictBase) -> TensorDictBase:
         carry = self._carry  # the previous batch's last L − 1 steps, before the paper's scoring moves it on
@@ -81,6 +83,11 @@ class CreditedStyleReward(StyleReward):
             rows = part[:, None] + offsets
             reward[part] = self.credited(obs[rows], act[rows], reward[part])
         return reward.unsqueeze(-1), None
+
+
+def style_training(transform: StyleReward) -> type[StyleTraining]:
+    """The `StyleTraining` that goes with `transform`: the credited one logs its two parts."""
+    return CreditedStyleTraining if isinstance(transform, CreditedStyleReward) else StyleTraining
 
 
 class CreditedStyleTraining(StyleTraining):

@@ -29,14 +29,14 @@ from tensordict import TensorDict
 from styleshot import StyleshotError, tracking
 from styleshot.config import PPOConfig, group_option, observes, set_learning_rates, set_sac_warm_start
 from styleshot.constraint import ConstrainedStyleTraining, ReturnFloorMultiplier
-from styleshot.credit import CreditedStyleReward, CreditedStyleTraining
+from styleshot.credit import CreditedStyleReward, style_training
 from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.algos.common import evaluate_policy, seed_everything
 from styleshot.algos.registry import trainer
 from styleshot.algos.sac import n_step_transitions
 from styleshot.envs import make_env, max_episode_steps
 from styleshot.grading import TaskFloorSelector, grade, load_policy, log_rollout_video, style_observer
-from styleshot.reward import OBSERVATION_STYLE, StyleReward, StyleTraining, episode_starts
+from styleshot.reward import OBSERVATION_STYLE, StyleReward, episode_starts
 from styleshot.schedules import make_schedule
 from styleshot.stages import discriminator, pretrain
 from styleshot.targets import target_vector
@@ -235,8 +235,7 @@ def run(cfg) -> dict:
             style = ConstrainedStyleTraining(transform, schedule, multiplier, env_weight=cfg.reward.env_weight,
                                              normalize=cfg.reward.normalize, selector=selector)
         else:
-            training = CreditedStyleTraining if cfg.reward.credit else StyleTraining
-            style = training(transform, schedule, cfg.reward.env_weight, cfg.reward.normalize, selector)
+            style = style_training(transform)(transform, schedule, cfg.reward.env_weight, cfg.reward.normalize, selector)
         replay = {}
         if cfg.finetune.base_buffer_frames and not resume_state:
             replay_n_steps = cfg.finetune.base_buffer_n_steps or ft.algo.n_steps

@@ -34,8 +34,7 @@ from styleshot.envs import make_env
 from styleshot.envs.point import scripted_episodes
 from styleshot.features import Standardizer, sliding_windows
 from styleshot.grading import grade
-from styleshot.credit import CreditedStyleTraining
-from styleshot.reward import StyleTraining
+from styleshot.credit import style_training
 from styleshot.schedules import ConstantSchedule, make_schedule
 from styleshot.stages import pretrain
 from styleshot.stages.discriminator import GRADER_FAMILY, prediction_report
@@ -73,8 +72,7 @@ def fine_tune(cfg, run, out_dir, base_checkpoint, reward_disc, target, control: 
     loop and budget with the style reward's weight at 0 and the env reward's at 1 (the task alone)."""
     transform = make_style_reward(cfg, reward_disc.embed, target, cfg.reward.window)
     schedule = ConstantSchedule(0.0) if control else make_schedule(cfg.schedule, cfg.finetune.schedule_scale)
-    training = CreditedStyleTraining if cfg.reward.credit else StyleTraining
-    style = training(transform, schedule, 1.0 if control else cfg.reward.env_weight)
+    style = style_training(transform)(transform, schedule, 1.0 if control else cfg.reward.env_weight)
     ft = finetune_cfg(cfg)
     out_dir.mkdir(parents=True, exist_ok=True)
     seed_everything(cfg.seed)

@@ -8,6 +8,7 @@ defaults:
   - schedule: linear
   - profile: quick
   - tracking: mlflow
+  - baseline: null     # stage=baseline's policy: baseline=bc
   - _self_
   - optional env_algo: ${env}_${algo}   # settings of one algo on one env (env_algo/overcooked_ppo.yaml)
   - optional experiment: null

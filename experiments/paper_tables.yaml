@@ -27,3 +27,6 @@ table5:   # Hopper single-style policies: style -> [mean reward, std]
   energy: [3106.96, 29.05]
   posture: [2809.44, 404.78]
   speed: [1053.02, 78.33]
+fig7:     # Hopper fine-tunes toward two interpolated vectors (§4.4, Fig. 7): style.vector -> cumulative reward
+  "[0.2, 0.3, 0.8, 0.3]": 3237
+  "[0.2, 0.4, 0.5, 0.6]": 3222

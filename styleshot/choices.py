@@ -3,6 +3,9 @@
 from enum import StrEnum
 
 
+# The stages as first built. The schema's `stage` choices are `styleshot.config.Stage`, these and the ones added
+# since (this module's source is in the base's, the experts' and the discriminators' code keys: a member added
+# here would rebuild them).
 class Stage(StrEnum):
     pretrain = "pretrain"
     experts = "experts"

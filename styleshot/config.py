@@ -14,7 +14,14 @@ from typing import Any, Dict, List, Optional
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, OmegaConf
 
-from styleshot.choices import Exploration, RewardKind, Scoring, Stage, StyleKind
+from enum import StrEnum
+
+from styleshot import choices
+from styleshot.choices import Exploration, RewardKind, Scoring, StyleKind
+
+# The `stage` choices: `styleshot.choices.Stage` and the stages added since (see there why they live here).
+Stage = StrEnum("Stage", {**{m.name: m.value for m in choices.Stage},
+                          "baseline": "baseline"})  # a policy to compare with: baseline=bc (behaviour cloning)
 
 HOPPER_STYLES = ["smooth", "energy", "posture", "speed"]
 OVERCOOKED_STYLES = ["selfish", "cooperative", "enjoyable", "efficient"]
@@ -156,6 +163,8 @@ class ProfileConfig:
     trajectories_per_style: int = 50  # stage=collect: expert rollouts per style in the dataset
     # stage=finetune: {sac: {total_frames, frames_per_batch}, ppo: {...}, schedule_scale}
     finetune: Dict[str, Any] = field(default_factory=dict)
+    # stage=baseline: {bc: {epochs, min_updates}}
+    baseline: Dict[str, Any] = field(default_factory=dict)
     eval_episodes: int = 5
     eval_every_frames: int = 0  # 0: evaluate only at the end
     checkpoint_every_batches: int = 10
@@ -236,6 +245,17 @@ class FinetuneConfig:
 
 
 @dataclass
+class BCConfig:
+    """`baseline=bc`: behaviour cloning of the style's expert trajectories (or of one demo) with BCLoss."""
+    name: str = "bc"
+    from_scratch: bool = False  # false: start from the base policy's weights
+    epochs: int = MISSING       # passes over the pairs (the profile's)
+    batch_size: int = 256
+    lr: float = 3e-4
+    min_updates: int = 0        # at least this many gradient steps (one demo's few pairs take more epochs)
+
+
+@dataclass
 class EvaluateConfig:
     policy: Optional[str] = None
     exploration: Exploration = Exploration.random
@@ -262,6 +282,7 @@ class Config:
     reward: RewardConfig = field(default_factory=RewardConfig)
     finetune: FinetuneConfig = field(default_factory=FinetuneConfig)
     evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)
+    baseline: Any = None  # stage=baseline's policy: baseline=bc
     resume: Optional[str] = None  # path to a training checkpoint (.pt) to resume
     device: str = "cpu"
     threads: int = 1  # torch intra-op threads; 0 keeps torch's default
@@ -291,6 +312,7 @@ def register_configs() -> None:
     cs.store(group="schema/schedule", name="linear", node=LinearScheduleConfig)
     cs.store(group="schema/schedule", name="constant", node=ConstantScheduleConfig)
     cs.store(group="schema/profile", name="profile", node=ProfileConfig)
+    cs.store(group="schema/baseline", name="bc", node=BCConfig)
     cs.store(group="schema/tracking", name="tracking", node=TrackingConfig)
 
 

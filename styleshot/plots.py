@@ -76,7 +76,7 @@ def style_vector_png(vectors: dict[str, np.ndarray], styles: list[str], path: Pa
     return save_figure(fig, path)
 
 
-def return_bars_png(rows: list[dict], path: Path, title: str) -> Path:
+def return_bars_png(rows: list[dict], path: Path, title: str, ylabel: str = "average episode return") -> Path:
     """Figs. 4/5: per target style, mean ± std episode return over seeds of each method.
 
     `rows`: [{"label": style, "Original RL": [returns], "Fine-tune RL": [returns]}, ...]."""
@@ -88,7 +88,7 @@ def return_bars_png(rows: list[dict], path: Path, title: str) -> Path:
         stds = [np.std(r[method], ddof=1) if len(r[method]) > 1 else 0.0 for r in rows]  # as the tables
         ax.bar(np.arange(len(rows)) + (k - (len(methods) - 1) / 2) * width, means, width, yerr=stds, capsize=3, label=method)
     ax.set_xticks(range(len(rows)), [r["label"] for r in rows], rotation=20)
-    ax.set_ylabel("average episode return")
+    ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.legend(fontsize=8)
     return save_figure(fig, path)

@@ -15,7 +15,7 @@ from pathlib import Path
 import pandas as pd
 
 from styleshot import StyleshotError
-from styleshot.stats import t_half_width
+from styleshot.stats import paired_t_interval, t_half_width
 
 SEED_PARAMS = ("seed", "pipeline.seed", "discriminator.fit_seed")  # the fit seed is the job seed: not a group
 DEFAULT_METRICS = ("eval/return", "eval/return_std", "train/episode_return", "eval/style_cos", "eval/style_mse",
@@ -179,11 +179,14 @@ def finetune_table(frame: pd.DataFrame) -> str:
     metrics = ["eval/return", "eval/base/return", "eval/style_cos", "eval/base/style_cos", "gain/style_cos",
                "eval/style_mse", "eval/top1_accuracy", "eval/top2_accuracy",
                "eval/deterministic/return", "eval/deterministic/style_cos", "eval/base/deterministic/style_cos"]
-    t2, t5 = paper("table2"), paper("table5")
+    t2, t5, f7 = paper("table2"), paper("table5"), paper("fig7")
     rows = []
     for _, row in aggregate(done, by, metrics).iterrows():
         name = row["style.name"] if "style.name" in by else done["params.style.name"].iloc[0]
+        vector = row["style.vector"] if "style.vector" in by else done.get("params.style.vector", pd.Series([None])).iloc[0]
         p2, p5 = t2.get(name, [None] * 4), t5.get(name, [None] * 2)
+        if name == "vector" and vector in f7:  # Fig. 7's interpolated vectors: a return without a std
+            p5 = [f7[vector], "–"]
         acc = cell(row, "eval/top1_accuracy") if row["eval/top1_accuracy n"] else cell(row, "eval/top2_accuracy")
         rows.append([*(row[k] for k in by), row["seeds"], row["n"], *(cell(row, m) for m in metrics[:4]),
                      cell(row, "gain/style_cos", "ci"), cell(row, "eval/style_mse"), acc, p2[1], p2[0],
@@ -210,6 +213,51 @@ def style_reward_table(frame: pd.DataFrame) -> str:
                      f"{cell(row, metrics[6])} → {cell(row, metrics[7])}"])
     header = [*by, "n", "return", "base return", "cos", "base cos", "top-1/top-2 acc", "style_r per step, first → last fifth"]
     return "### Does the style reward climb? (the steering-reward diagnostic)\n\n" + markdown(header, rows) + "\n"
+
+
+METHODS = {"Original RL": "eval/base", "BC": "eval", "Fine-tune RL": "eval"}  # Fig. 4's methods: where each reads
+
+
+def method_runs(done: pd.DataFrame) -> dict:
+    """Fig. 4's methods among a sweep's finished runs: {"BC": its baseline=bc runs, "Fine-tune RL": the
+    fine-tunes, "Original RL": the fine-tunes again (their `eval/base/*` is the base's grade)}."""
+    stage = done["tags.styleshot.stage"]
+    return {"Original RL": done[stage.eq("finetune")], "BC": done[stage.eq("baseline")], "Fine-tune RL": done[stage.eq("finetune")]}
+
+
+def baseline_table(frame: pd.DataFrame) -> str:
+    """Fig. 4 as a table: per target style, Original RL, BC and the fine-tune (return sampled and mode,
+    cos, top-1 accuracy; mean ± std over seeds), then the fine-tune's paired gains over each (the
+    t-interval of the per-seed differences, paired on seed), beside the paper's Table 5 return."""
+    done = finished_finetunes(frame)
+    runs = method_runs(done)
+    metrics = ["return", "deterministic/return", "style_cos", "deterministic/style_cos", "top1_accuracy"]
+    t5, rows, gains = paper("table5"), [], []
+    for style in done["params.style.name"].drop_duplicates():
+        per = {}
+        for method, prefix in METHODS.items():
+            mine = runs[method][runs[method]["params.style.name"].eq(style)]
+            mine = mine.assign(**{f"metrics.m/{m}": mine.get(f"metrics.{prefix}/{m}") for m in metrics})
+            per[method] = mine.set_index("params.seed")
+            paper_return = f"{t5[style][0]} ± {t5[style][1]}" if method == "Fine-tune RL" and style in t5 else None
+            if mine.empty:
+                rows.append([style, method, 0, *(["–"] * len(metrics)), paper_return])
+                continue
+            row = aggregate(mine, [], [f"m/{m}" for m in metrics]).iloc[0]
+            rows.append([style, method, row["n"], *(cell(row, f"m/{m}") for m in metrics), paper_return])
+        for rival in ("BC", "Original RL"):
+            pair = per["Fine-tune RL"].join(per[rival], how="inner", rsuffix=" rival")
+            line = [style, f"Fine-tune RL − {rival}"]
+            for m in ("style_cos", "return", "deterministic/return"):
+                mean, low, high, n = paired_t_interval(pair[f"metrics.m/{m}"], pair[f"metrics.m/{m} rival"])
+                line.append(f"{mean:+.4g} [{low:+.4g}, {high:+.4g}] (n={n})" if n > 1 else
+                            (f"{mean:+.4g} [–, –] (n={n})" if n else "–"))
+            gains.append(line)
+    header = ["style", "method", "n", "return", "return (mode)", "cos", "cos (mode)", "top-1 acc", "paper return (Table 5)"]
+    gain_header = ["style", "paired difference", "cos [95% t-CI]", "return [95% t-CI]", "return, mode [95% t-CI]"]
+    return ("### Fig. 4: BC and Original RL beside the fine-tune (the grader; sampled actions unless marked mode)\n\n"
+            + markdown(header, rows) + "\n\nThe fine-tune's gains, paired on seed:\n\n"
+            + markdown(gain_header, gains) + "\n")
 
 
 def team_tables(frame: pd.DataFrame) -> str:
@@ -292,21 +340,59 @@ def return_bars(frame: pd.DataFrame, path: Path) -> Path | None:
     return return_bars_png(rows, path, "episode return, mean ± std over seeds")
 
 
-def log_report_figure(client, parent, frame: pd.DataFrame, out: str | None) -> Path | None:
-    """The return bar chart of a fine-tune sweep: beside `--out` (its stem + `_returns.png`) and
-    logged to the sweep's parent run as `report/returns.png`."""
+def method_bars(frame: pd.DataFrame, path: Path, metric: str, ylabel: str) -> Path | None:
+    """Fig. 4's grouped bars: per target style, `metric` (e.g. `return`, `style_cos`) of Original RL,
+    BC and the fine-tune over seeds, as a PNG at `path` (None without finished runs)."""
+    from styleshot.plots import return_bars_png
+
+    done = finished_finetunes(frame)
+    if done.empty:
+        return None
+    runs = method_runs(done)
+    rows = [{"label": style, **{method: runs[method].loc[runs[method]["params.style.name"].eq(style),
+                                                         f"metrics.{prefix}/{metric}"].dropna().tolist()
+                                for method, prefix in METHODS.items()}}
+            for style in done["params.style.name"].drop_duplicates()]
+    return return_bars_png(rows, path, f"{ylabel}, mean ± std over seeds", ylabel)
+
+
+def report_folder(out: str | None) -> Path:
+    """Where a report's figures go: beside `--out`, else a fresh temporary folder."""
     import tempfile
 
     folder = Path(out).parent if out else Path(tempfile.mkdtemp(prefix="styleshot-report-"))
     folder.mkdir(parents=True, exist_ok=True)
-    path = return_bars(frame, folder / (f"{Path(out).stem}_returns.png" if out else "returns.png"))
-    if path is None:
-        return None
+    return folder
+
+
+def log_figure(client, parent, path: Path, name: str) -> None:
+    """`path` logged to the sweep's parent run as `report/<name>`."""
+    import tempfile
+
     with tempfile.TemporaryDirectory(prefix="styleshot-report-") as tmp:
-        staged = Path(tmp) / "returns.png"
+        staged = Path(tmp) / name
         staged.write_bytes(path.read_bytes())
         client.log_artifact(parent.info.run_id, str(staged), "report")
+
+
+def log_report_figure(client, parent, frame: pd.DataFrame, out: str | None) -> Path | None:
+    """The return bar chart of a fine-tune sweep: beside `--out` (its stem + `_returns.png`) and
+    logged to the sweep's parent run as `report/returns.png`."""
+    path = return_bars(frame, report_folder(out) / (f"{Path(out).stem}_returns.png" if out else "returns.png"))
+    if path is not None:
+        log_figure(client, parent, path, "returns.png")
     return path
+
+
+def log_method_figures(client, parent, frame: pd.DataFrame, out: str | None) -> list[Path]:
+    """Fig. 4's two bar charts (return, cos) of a sweep of fine-tunes and baselines: beside `--out` (its
+    stem + `_returns.png` / `_cos.png`) and logged to the parent run as `report/returns.png` / `report/cos.png`."""
+    folder, stem, paths = report_folder(out), Path(out).stem + "_" if out else "", []
+    for metric, ylabel, name in (("return", "average episode return", "returns.png"), ("style_cos", "cos(ẑ, target)", "cos.png")):
+        if (path := method_bars(frame, folder / f"{stem}{name}", metric, ylabel)) is not None:
+            log_figure(client, parent, path, name)
+            paths.append(path)
+    return paths
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -332,17 +418,21 @@ def main(argv: list[str] | None = None) -> int:
     stages = set(frame["tags.styleshot.stage"])
     if stages == {"discriminator"}:
         text += "\n" + table1(frame)
-    figure = None
-    if stages == {"finetune"}:
+    figures = []
+    if stages == {"finetune", "baseline"}:
+        text += "\n" + baseline_table(frame)
+        figures = log_method_figures(client, parents[0], frame, args.out)
+    if stages in ({"finetune"}, {"baseline"}):
         text += "\n" + finetune_table(frame)
+    if stages == {"finetune"}:
         if frame.reindex(columns=["metrics.train/style_reward_last_fifth"]).notna().any().any():
             text += "\n" + style_reward_table(frame)
         if frame["params.env.name"].eq("overcooked").any():
             text += "\n" + team_tables(frame)
-        figure = log_report_figure(client, parents[0], frame, args.out)
+        figures = [path] if (path := log_report_figure(client, parents[0], frame, args.out)) else []
     print(text)
-    if figure is not None:
-        print(f"wrote {figure} (also logged to run {parents[0].info.run_id} as report/returns.png)")
+    for figure in figures:
+        print(f"wrote {figure} (also logged to run {parents[0].info.run_id} as report/{figure.name.rpartition('_')[2]})")
     if args.out:
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)

@@ -10,8 +10,8 @@ from __future__ import annotations
 import os
 
 from styleshot import StyleshotError
-from styleshot.choices import Stage, StyleKind
-from styleshot.config import learning_rate_keys, observes
+from styleshot.choices import StyleKind
+from styleshot.config import Stage, learning_rate_keys, observes
 
 OVERCOOKED_STAGES = (Stage.pretrain, Stage.collect, Stage.discriminator, Stage.finetune, Stage.evaluate)
 
@@ -31,6 +31,8 @@ def validate(cfg) -> None:
         check_settings(cfg.env.layout, cfg.env.horizon, cfg.env.observation)
     if cfg.style.kind in (StyleKind.mix, StyleKind.named, StyleKind.vector):
         resolve_target(cfg.style, cfg.env.styles)
+    if cfg.style.kind == StyleKind.random and not (cfg.style.index is not None and 0 <= cfg.style.index < cfg.style.count):
+        raise StyleshotError(f"style.index must lie in [0, {cfg.style.count}), got {cfg.style.index}.")
     if cfg.env.name == "overcooked":
         if cfg.stage not in OVERCOOKED_STAGES:
             raise StyleshotError(f"env=overcooked has no stage={cfg.stage}: it runs stage="
@@ -97,14 +99,33 @@ def validate(cfg) -> None:
     check_credit(cfg)
     if cfg.resume and not os.path.isfile(cfg.resume):
         raise StyleshotError(f"Checkpoint '{cfg.resume}' does not exist: expected a checkpoint.pt written by styleshot.")
-    if cfg.stage in (Stage.finetune, Stage.evaluate, Stage.learnability):
+    if cfg.stage in (Stage.finetune, Stage.evaluate, Stage.learnability, Stage.baseline):
         check_style_reward(cfg)
         check_grader(cfg)
+    if cfg.stage == Stage.baseline:
+        check_baseline(cfg)
     if cfg.stage == Stage.evaluate:
         if not cfg.evaluate.policy:
             raise StyleshotError("stage=evaluate needs evaluate.policy=PATH, a policy.pt or checkpoint.pt written by styleshot.")
         if not os.path.isfile(cfg.evaluate.policy):
             raise StyleshotError(f"Checkpoint '{cfg.evaluate.policy}' does not exist: expected a .pt file written by styleshot.")
+
+
+def check_baseline(cfg) -> None:
+    """stage=baseline: a baseline chosen, with a budget, and a target it can be built for."""
+    if cfg.baseline is None:
+        raise StyleshotError("stage=baseline needs the policy to build: baseline=bc (behaviour cloning).")
+    from styleshot.stages.baseline import cloned_style
+
+    cloned_style(cfg)  # a style with demonstrations to clone
+    budget = {"baseline.epochs": cfg.baseline.epochs, "baseline.batch_size": cfg.baseline.batch_size}
+    for name, value in budget.items():
+        if value < 1:
+            raise StyleshotError(f"{name} must be a whole number, 1 or more, got {value}.")
+    if cfg.baseline.min_updates < 0:
+        raise StyleshotError(f"baseline.min_updates must be a whole number of updates, 0 or more, got {cfg.baseline.min_updates}.")
+    if not cfg.baseline.lr > 0:
+        raise StyleshotError(f"baseline.lr must be a number above 0, got {cfg.baseline.lr}.")
 
 
 def check_base_buffer(cfg) -> None:

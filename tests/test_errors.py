@@ -45,6 +45,17 @@ ONE_SENTENCE = [
     (["reward.credit=1", "finetune.task_constraint=true"], "reward.credit and finetune.task_constraint cannot be combined"),
     (["profile.video_every=0"], "profile.video_every must be a whole number of steps, 1 or more, got 0."),
     (["algo.learning_starts=-1"], "algo.learning_starts must be a whole number of frames, 0 or more, got -1."),
+    (["stage=baseline"], "stage=baseline needs the policy to build: baseline=bc (behaviour cloning)."),
+    (["stage=baseline", "baseline=bc", "style=mix_0011"], "baseline=bc clones demonstrations, and style=mix_0011 has none: "
+     "use style=demo style.demo=PATH or one of the experts' styles (smooth, energy, posture, speed)."),
+    (["stage=baseline", "baseline=bc", "style=vector", "style.vector=[1,0,0,1]"],
+     "baseline=bc clones demonstrations, and style=vector has none"),
+    (["stage=baseline", "baseline=bc", "style=smooth", "baseline.epochs=0"], "baseline.epochs must be a whole number, 1 or more, got 0."),
+    (["stage=baseline", "baseline=bc", "style=smooth", "baseline.min_updates=-1"], "baseline.min_updates must be a whole number of updates"),
+    (["stage=baseline", "baseline=bc", "style=smooth", "baseline.lr=0"], "baseline.lr must be a number above 0, got 0.0."),
+    (["env=overcooked", "algo=ppo", "stage=baseline", "baseline=bc"], "env=overcooked has no stage=baseline"),
+    (["stage=finetune", "style=random", "style.index=200"], "style.index must lie in [0, 200), got 200."),
+    (["stage=finetune", "style=random", "style.index=-1"], "style.index must lie in [0, 200), got -1."),
 ]
 
 

@@ -85,8 +85,8 @@ def test_aggregate_of_one_run_has_zero_std_and_no_interval_and_counts_missing_me
     assert report.cell(row, "b") == "2 ± 0 (n=1)" and report.cell(row, "absent") == "–"
 
 
-def log_runs(client, exp, parent, params: dict, metrics: dict):
-    run = client.create_run(exp, tags={"mlflow.parentRunId": parent.info.run_id, "styleshot.stage": "finetune"})
+def log_runs(client, exp, parent, params: dict, metrics: dict, stage: str = "finetune"):
+    run = client.create_run(exp, tags={"mlflow.parentRunId": parent.info.run_id, "styleshot.stage": stage})
     for name, value in params.items():
         client.log_param(run.info.run_id, name, value)
     for name, value in metrics.items():
@@ -178,3 +178,58 @@ def test_a_missing_cell_reads_a_dash_even_in_a_numeric_column():
     table = report.markdown(["mix", "paper cos"], [["mix_1100", None], ["mix_1010", 0.6563]])
     cells = {row[0]: row[1] for row in ([c.strip() for c in line.strip("|").split("|")] for line in table.splitlines()[2:])}
     assert cells == {"mix_1100": "–", "mix_1010": "0.6563"}
+
+
+def test_fig4_sets_bc_and_original_rl_beside_the_fine_tune_with_paired_gains_across_two_sweeps(tmp_path):
+    """A fine-tune sweep and a BC sweep, joined by `sweep=ID,ID`: per style, each method's mean ± std, and the
+    fine-tune's gains over BC and over the base as the t-interval of the per-seed differences."""
+    from mlflow.tracking import MlflowClient
+
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    client = MlflowClient(tracking_uri=uri)
+    exp = client.create_experiment("t", artifact_location=str(tmp_path / "artifacts"))
+    ft_parent, bc_parent = (client.create_run(exp, tags={"styleshot.sweep": "true"}) for _ in range(2))
+    seeds = ["42", "56", "73"]
+    ft = {"eval/style_cos": [0.70, 0.75, 0.72], "eval/base/style_cos": [0.50, 0.55, 0.40],
+          "eval/return": [3000.0, 3100.0, 2900.0], "eval/base/return": [1200.0, 1500.0, 1300.0]}
+    bc = {"eval/style_cos": [0.95, 0.97, 0.99], "eval/return": [2000.0, 2500.0, 2100.0]}
+    for k, seed in enumerate(seeds):
+        params = {"env.name": "hopper", "seed": seed, "style.name": "smooth"}
+        log_runs(client, exp, ft_parent, params, {m: v[k] for m, v in ft.items()})
+        log_runs(client, exp, bc_parent, params | {"baseline.name": "bc"}, {m: v[k] for m, v in bc.items()}, "baseline")
+    for parent in (ft_parent, bc_parent):
+        client.set_terminated(parent.info.run_id)
+    out = tmp_path / "fig4.md"
+    assert report.main([f"tracking.uri={uri}", f"sweep={ft_parent.info.run_id},{bc_parent.info.run_id}", "--out", str(out)]) == 0
+    section = out.read_text().split("### Fig. 4")[1]
+    rows = {tuple(c[:2]): c for c in (cells(line) for line in section.splitlines() if line.startswith("| smooth"))}
+    assert rows["smooth", "BC"][3] == f"{statistics.fmean(bc['eval/return']):.4g} ± {statistics.stdev(bc['eval/return']):.2g}"
+    assert rows["smooth", "Original RL"][5] == f"{statistics.fmean(ft['eval/base/style_cos']):.4g} ± " \
+                                               f"{statistics.stdev(ft['eval/base/style_cos']):.2g}"
+    assert rows["smooth", "Fine-tune RL"][-1] == "1248.3 ± 431.85"
+    for rival, key in (("BC", "eval/style_cos"), ("Original RL", "eval/base/style_cos")):
+        rival_values = bc[key] if rival == "BC" else ft[key]
+        mean, low, high, n = paired_t_interval(ft["eval/style_cos"], rival_values)
+        assert rows["smooth", f"Fine-tune RL − {rival}"][2] == f"{mean:+.4g} [{low:+.4g}, {high:+.4g}] (n=3)"
+    assert low > 0 and paired_t_interval(ft["eval/style_cos"], bc["eval/style_cos"])[2] < 0  # above the base, below BC
+    assert {f.path for f in client.list_artifacts(ft_parent.info.run_id, "report")} == {"report/returns.png", "report/cos.png"}
+    assert (tmp_path / "fig4_cos.png").stat().st_size > 5_000
+
+
+def test_fig7s_interpolated_vectors_are_rows_beside_the_papers_returns(tmp_path):
+    from mlflow.tracking import MlflowClient
+
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    client = MlflowClient(tracking_uri=uri)
+    exp = client.create_experiment("t", artifact_location=str(tmp_path / "artifacts"))
+    parent = client.create_run(exp, tags={"styleshot.sweep": "true"})
+    for vector in ([0.2, 0.3, 0.8, 0.3], [0.2, 0.4, 0.5, 0.6]):
+        for seed in ("42", "56"):
+            log_runs(client, exp, parent, {"env.name": "hopper", "seed": seed, "style.name": "vector", "style.vector": vector},
+                     {"eval/return": 3000.0, "eval/base/return": 1300.0, "eval/style_cos": 0.8, "eval/base/style_cos": 0.6})
+    client.set_terminated(parent.info.run_id)
+    out = tmp_path / "fig7.md"
+    assert report.main([f"tracking.uri={uri}", f"sweep={parent.info.run_id}", "--out", str(out)]) == 0
+    finetune = table_rows(out.read_text(), "### Fine-tunes beside the Original-RL control")
+    assert finetune["[0.2, 0.3, 0.8, 0.3]"]["paper return"] == "3237 ± –"
+    assert finetune["[0.2, 0.4, 0.5, 0.6]"]["paper return"] == "3222 ± –"

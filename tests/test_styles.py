@@ -59,3 +59,18 @@ def test_other_envs_style_name_is_a_clear_error():
 def test_bad_vectors_are_clear_errors(vec, msg):
     with pytest.raises(StyleshotError, match=msg):
         target("style=vector", f"style.vector={vec}")
+
+
+def test_the_unseen_random_vectors_are_fixed_by_index_and_distinct_and_non_negative_unit_vectors():
+    """style=random (§4.4's unseen vectors): the same index (and pipeline seed) gives the same vector, another
+    index another; every one has non-negative entries and unit L2 norm, like every target (§3.1)."""
+    from styleshot.targets import target_vector
+
+    def vector(*overrides):
+        return target_vector(compose_cfg(["style=random", *overrides]), None)[0]
+
+    vectors = np.array([vector(f"style.index={i}") for i in range(20)])
+    assert np.array_equal(vectors[3], vector("style.index=3"))
+    assert len({tuple(v) for v in vectors}) == 20
+    assert (vectors >= 0).all() and np.allclose(np.linalg.norm(vectors, axis=1), 1.0)
+    assert not np.array_equal(vectors[3], vector("style.index=3", "pipeline.seed=56"))

@@ -24,6 +24,8 @@ finetune:                # stage=finetune (an iteration is one collector batch)
   learning_starts: 5000  # SAC: the first 10 batches only collect (SB3 zoo's learning_starts scale)
   critic_warmup_frames: 10000  # SAC: critic-only updates first (not measured at this budget)
   base_buffer_frames: 50000    # SAC on Hopper: the fine-tune's buffer starts with the base's last 50k transitions
+baseline:                # stage=baseline: behaviour cloning's passes over the expert pairs (one demo: min_updates steps)
+  bc: {epochs: 50, min_updates: 5000}
 eval_episodes: 10
 eval_every_frames: 50000
 checkpoint_every_batches: 20

@@ -25,6 +25,8 @@ finetune:                # stage=finetune (an iteration is one collector batch)
   learning_starts: 1000  # SAC: no update on a near-empty buffer (its first 20 batches only collect)
   critic_warmup_frames: 2000   # SAC: then the critics learn the style reward before the actor moves
   base_buffer_frames: 50000    # SAC on Hopper: the fine-tune's buffer starts with the base's last 50k transitions
+baseline:                # stage=baseline: behaviour cloning's passes over the expert pairs (one demo: min_updates steps)
+  bc: {epochs: 20, min_updates: 2000}
 eval_episodes: 10
 eval_every_frames: 5000
 checkpoint_every_batches: 100   # every 10k frames of a SAC base (the buffer travels with it)

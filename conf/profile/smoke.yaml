@@ -21,6 +21,8 @@ finetune:                # stage=finetune (an iteration is one collector batch)
   learning_starts: 100   # SAC: the first 5 batches only collect
   critic_warmup_frames: 0      # SAC: the smoke learning test was measured without a critic warm-up
   base_buffer_frames: 0        # SAC on Hopper: an empty buffer (the smoke tests were measured so; one test replays)
+baseline:                # stage=baseline: behaviour cloning's passes (one demo: min_updates steps)
+  bc: {epochs: 10, min_updates: 20}
 eval_episodes: 2
 eval_every_frames: 0
 checkpoint_every_batches: 2

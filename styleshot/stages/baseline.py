@@ -1,0 +1,111 @@
+"""Stage `baseline`: the policies a style fine-tune is compared with, graded exactly as a fine-tune is.
+
+`stage=baseline baseline=bc style=smooth` clones the smooth expert's trajectories of the dataset's
+train split (the split the reward discriminator was fitted on; the val split's pairs measure the
+clone's held-out action distance), with TorchRL's `BCLoss`, starting from the base policy's weights
+(`baseline.from_scratch=true`: fresh ones). `style=demo style.demo=PATH` clones that ONE
+demonstration: one-shot BC, the rival of the one-shot style reward. The clone is graded like a
+fine-tune: the same grader (`eval/*`, sampled actions; `eval/deterministic/*`, the mode), the reward
+discriminator's view (`eval/reward_disc/*`) and the base policy as the Original-RL control
+(`eval/base/*`), on the same episodes' seed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from styleshot import StyleshotError, tracking
+from styleshot.algos.bc import action_distance, action_nll, train_bc
+from styleshot.algos.checkpoint import atomic_torch_save, policy_state
+from styleshot.algos.common import seed_everything
+from styleshot.algos.registry import load_actor
+from styleshot.algos.sac import make_sac_actor
+from styleshot.data import read_dataset, split_indices
+from styleshot.demo import read_demo
+from styleshot.envs import make_env
+from styleshot.grading import grade, load_policy, log_rollout_video
+from styleshot.stages import collect, discriminator, pretrain
+from styleshot.stages.finetune import summary_table
+from styleshot.targets import target_vector
+
+
+def cloned_style(cfg) -> str | None:
+    """The expert style whose trajectories `baseline=bc` clones; None for `style=demo` (the demo itself)."""
+    if cfg.style.kind == "demo":
+        return None
+    if cfg.style.kind == "named":
+        return cfg.style.name
+    if cfg.style.kind == "mix" and cfg.style.name.removeprefix("mix_").count("1") == 1:
+        return cfg.env.styles[cfg.style.name.removeprefix("mix_").index("1")]
+    raise StyleshotError(f"baseline=bc clones demonstrations, and style={cfg.style.name} has none: use style=demo "
+                         f"style.demo=PATH or one of the experts' styles ({', '.join(cfg.env.styles)}).")
+
+
+def expert_pairs(cfg, style: str, split: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """(observations [N, D], actions [N, A]) of every step of `style`'s trajectories in `split` of the
+    expert dataset (its train / val / test split by `pipeline.seed`, as the discriminator stage cuts it)."""
+    data = read_dataset(collect.ensure(pretrain.prerequisite_cfg(cfg)), env=cfg.env.name, styles=list(cfg.env.styles))
+    index = list(cfg.env.styles).index(style)
+    chosen = [i for i in split_indices(data.labels, seed=cfg.pipeline.seed)[split] if data.labels[i] == index]
+    obs = np.concatenate([data.trajectories[i].observations for i in chosen])
+    act = np.concatenate([data.trajectories[i].actions for i in chosen])
+    return torch.as_tensor(obs, dtype=torch.float32), torch.as_tensor(act, dtype=torch.float32)
+
+
+def bc_data(cfg) -> tuple[torch.Tensor, torch.Tensor, dict, tuple | None]:
+    """The pairs BC fits, what to log about them, and held-out pairs (None for one demo)."""
+    style = cloned_style(cfg)
+    if style is None:
+        obs, act = read_demo(cfg.style.demo, cfg.env, cfg.reward.window)
+        return torch.from_numpy(obs), torch.from_numpy(act), {"bc/demonstrations": 1.0}, None
+    obs, act = expert_pairs(cfg, style, "train")
+    return obs, act, {}, expert_pairs(cfg, style, "val")
+
+
+def run_bc(cfg, run, base_policy, action_spec) -> tuple:
+    """Clone the data of `bc_data` (from the base's weights unless `baseline.from_scratch`); log the fit."""
+    obs, act, info, heldout = bc_data(cfg)
+    seed_everything(cfg.seed)
+    if cfg.baseline.from_scratch:
+        actor = make_sac_actor(obs.shape[-1], action_spec, cfg.algo.hidden_sizes)
+    else:
+        actor = load_actor(base_policy, action_spec, cfg.algo.name)
+    before = {"bc/action_distance_before": action_distance(actor, obs, act)}
+    if heldout is not None:
+        before |= {"bc/val_action_distance_before": action_distance(actor, *heldout),
+                   "bc/val_nll_before": action_nll(actor, *heldout, action_spec)}
+    fit = train_bc(actor, obs, act, action_spec, epochs=cfg.baseline.epochs, batch_size=cfg.baseline.batch_size,
+                   lr=cfg.baseline.lr, min_updates=cfg.baseline.min_updates, seed=cfg.seed, tracker=run)
+    metrics = info | before | {"bc/pairs": float(len(obs)), "bc/updates": float(fit["updates"]),
+                               "bc/epochs": float(fit["epochs"]), "bc/loss_first_epoch": fit["loss_first_epoch"],
+                               "bc/loss_last_epoch": fit["loss_last_epoch"],
+                               "bc/action_distance": action_distance(actor, obs, act)}
+    if heldout is not None:
+        metrics |= {"bc/val_action_distance": action_distance(actor, *heldout), "bc/val_nll": action_nll(actor, *heldout, action_spec)}
+    return actor, metrics, obs.shape[-1], act.shape[-1]
+
+
+def run(cfg) -> dict:
+    """The `stage=baseline` job: build `cfg.baseline`'s policy toward the style target and grade it."""
+    reward_disc = discriminator.ensure(cfg)
+    target, target_info = target_vector(cfg, reward_disc)
+    graders = {"": discriminator.ensure_grader(cfg), "reward_disc": reward_disc}
+    base_policy = pretrain.ensure(cfg, "policy.pt")
+    env = make_env(cfg.env, seed=cfg.seed, num_envs=1)
+    action_spec = env.action_spec_unbatched
+    env.close()
+    with tracking.start_run(cfg, "baseline") as run:
+        run.log_metrics({f"target/{s}": float(v) for s, v in zip(cfg.env.styles, target)} | target_info, step=0)
+        actor, fit, obs_dim, act_dim = run_bc(cfg, run, base_policy, action_spec)
+        policy = atomic_torch_save(policy_state(actor, cfg.algo, obs_dim, act_dim), pretrain.output_dir() / "policy.pt")
+        seed = cfg.seed + 10_000  # the fine-tune's graded episodes
+        final = fit | grade(actor, cfg, graders, target, seed, "eval")
+        final |= grade(load_policy(base_policy, cfg, action_spec), cfg, graders, target, seed, "eval/base")
+        log_rollout_video(run, actor, cfg, graders[""], seed)
+        run.log_metrics(final, step=int(fit["bc/updates"]))
+        run.log_artifact(policy)
+    print(f"baseline {cfg.baseline.name}: {int(fit['bc/pairs'])} pairs, {int(fit['bc/updates'])} updates, "
+          f"loss {fit['bc/loss_first_epoch']:.3f} → {fit['bc/loss_last_epoch']:.3f}\n"
+          + summary_table(final, target, list(cfg.env.styles)).replace("fine-tune", cfg.baseline.name))
+    return {"actor": actor, "final": final, "target": target, "policy": policy}

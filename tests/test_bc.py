@@ -1,0 +1,137 @@
+"""stage=baseline baseline=bc at smoke, on the session's chain store: BCLoss fits, the clone is graded like a
+fine-tune, one-shot BC clones one demo, and the Fig. 4 recipe is one `-m` away from its report."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import SMOKE, client_for, compose_cfg, run_cli, runs_by_stage, store_overrides
+from styleshot.algos.bc import action_distance, action_nll, inside_bounds, train_bc
+from styleshot.algos.registry import load_actor
+from styleshot.data import Trajectory, write_dataset
+from styleshot.envs import make_env
+from styleshot.run import dispatch
+from styleshot.stages import experts, pretrain
+from styleshot.stages.baseline import expert_pairs
+
+STYLES = ["smooth", "energy", "posture", "speed"]
+
+
+def in_store(tmp, overrides):
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp)
+        mp.setenv("STYLESHOT_LAUNCH_DIR", str(tmp))
+        cfg = compose_cfg(["stage=baseline", "baseline=bc", *SMOKE, *store_overrides(tmp), *overrides])
+        return cfg, dispatch(cfg)
+
+
+def test_bc_loss_falls_and_the_clone_acts_like_the_held_out_expert(chain):
+    """On the smoke chain's smooth expert: BCLoss (the NLL) falls, and on the val split's trajectories, which
+    it never saw, the clone's mode moves toward the expert's actions and toward the expert policy's own mode."""
+    tmp, cfg, _ = chain
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp)
+        cfg = compose_cfg(["stage=baseline", "baseline=bc", *SMOKE, *store_overrides(tmp)])
+        obs, act = expert_pairs(cfg, "smooth", "train")
+        val = expert_pairs(cfg, "smooth", "val")
+        expert = load_actor(experts.ensure(cfg, "smooth"), spec_of(cfg), "sac")
+        spec = spec_of(cfg)
+        actor = load_actor(pretrain.ensure(cfg, "policy.pt"), spec, "sac")
+    assert len(obs) == 14 * cfg.profile.max_episode_steps  # 14 of the 20 smooth trajectories are train
+    expert_mode = mode(expert, val[0])
+    before = action_distance(actor, *val), (mode(actor, val[0]) - expert_mode).norm(dim=-1).mean(), action_nll(actor, *val, spec)
+    fit = train_bc(actor, obs, act, spec, epochs=30, batch_size=64, lr=1e-3, min_updates=0, seed=0)
+    assert fit["updates"] == 30 * -(-len(obs) // 64) and fit["epochs"] == 30
+    assert fit["loss_last_epoch"] < fit["loss_first_epoch"] - 0.5
+    after = action_distance(actor, *val), (mode(actor, val[0]) - expert_mode).norm(dim=-1).mean(), action_nll(actor, *val, spec)
+    # measured: 0.62 -> 0.31 to the expert's sampled actions, 0.63 -> 0.04 to its mode, NLL 1.91 -> -0.88
+    assert after[0] < 0.7 * before[0] and after[1] < 0.3 * before[1] and after[2] < before[2] - 1, (before, after)
+
+
+def spec_of(cfg):
+    env = make_env(cfg.env, seed=0, num_envs=1)
+    spec = env.action_spec_unbatched
+    env.close()
+    return spec
+
+
+def mode(actor, observations):
+    from tensordict import TensorDict
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        return actor(TensorDict({"observation": observations}, [len(observations)]))["action"]
+
+
+def test_actions_on_the_bounds_are_moved_inside_them():
+    from torchrl.data import Bounded
+
+    spec = Bounded(-torch.ones(3), torch.ones(3), (3,))
+    moved = inside_bounds(torch.tensor([[1.0, -1.0, 0.5]]), spec)
+    assert (moved.abs() < 1).all() and moved[0, 2] == 0.5
+
+
+def test_stage_baseline_clones_a_style_and_grades_it_like_a_fine_tune(chain):
+    tmp = chain[0]
+    cfg, result = in_store(tmp, ["style=smooth"])
+    (run,) = [r for r in runs_by_stage(client_for(tmp))["baseline"] if r.data.params.get("style.name") == "smooth"]
+    m = run.data.metrics
+    for prefix in ("eval", "eval/deterministic", "eval/base", "eval/base/deterministic", "eval/reward_disc"):
+        assert {f"{prefix}/style_cos", f"{prefix}/top1_accuracy"} <= set(m), prefix
+    assert {"eval/return", "eval/base/return", "eval/deterministic/return"} <= set(m)
+    assert m["bc/val_nll"] < m["bc/val_nll_before"] and m["bc/val_action_distance"] < m["bc/val_action_distance_before"]
+    assert m["bc/loss_last_epoch"] < m["bc/loss_first_epoch"]
+    assert m["bc/updates"] == cfg.baseline.epochs * -(-int(m["bc/pairs"]) // cfg.baseline.batch_size)
+    assert run.data.params["baseline.name"] == "bc" and run.data.tags["styleshot.stage"] == "baseline"
+    artifacts = {f.path for f in client_for(tmp).list_artifacts(run.info.run_id)}
+    assert {"policy.pt", "media"} <= artifacts
+    assert np.isclose(sum(m[f"target/{s}"] ** 2 for s in STYLES), 1.0)
+    # The logged policy is the clone: stage=evaluate grades it to the same numbers on the same episodes.
+    ecfg = compose_cfg(["stage=evaluate", *SMOKE, *store_overrides(tmp), "style=smooth",
+                        f"evaluate.policy={result['policy']}"])
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp)
+        graded = dispatch(ecfg)
+    assert graded["eval/return"] == pytest.approx(m["eval/return"])
+    assert graded["eval/style_cos"] == pytest.approx(m["eval/style_cos"])
+
+
+def test_one_shot_bc_clones_the_one_demonstration(chain, tmp_path):
+    tmp = chain[0]
+    rng = np.random.default_rng(0)
+    steps = 60
+    demo = tmp_path / "demo.h5"
+    write_dataset(demo, [Trajectory(observations=rng.normal(size=(steps, 11)).astype(np.float32),
+                                    actions=np.tanh(rng.normal(size=(steps, 3))).astype(np.float32),
+                                    rewards=np.zeros(steps, np.float32), terminated=np.zeros(steps, bool),
+                                    truncated=np.eye(1, steps, steps - 1, dtype=bool)[0], style="demo")],
+                  env="hopper", styles=["demo"], config_key="test")
+    cfg, result = in_store(tmp, ["style=demo", f"style.demo={demo}", "baseline.min_updates=50"])
+    (run,) = [r for r in runs_by_stage(client_for(tmp))["baseline"] if r.data.params.get("style.name") == "demo"]
+    m = run.data.metrics
+    assert (m["bc/demonstrations"], m["bc/pairs"]) == (1.0, steps)
+    assert m["bc/updates"] >= 50 and m["bc/updates"] == m["bc/epochs"] * 1  # 60 pairs: one batch an epoch
+    assert m["bc/action_distance"] < m["bc/action_distance_before"]
+    assert "demo/confidence" in m and "eval/style_cos" in m
+
+
+def test_the_fig4_recipe_runs_both_methods_and_reports_the_paired_gains(chain):
+    """`experiment=fig4_baselines -m` at smoke, cut to one style and two seeds: a fine-tune and a clone per
+    seed, and the report's Fig. 4 table with Original RL, BC and the fine-tune and their paired gains."""
+    tmp = chain[0]
+    out = run_cli(["experiment=fig4_baselines", *SMOKE, *store_overrides(tmp), "-m", "style=posture", "seed=42,56",
+                   "profile.video=false", "profile.eval_episodes=1"], cwd=tmp)
+    assert out.returncode == 0, out.stderr[-3000:]
+    md = tmp / "fig4.md"
+    rep = run_cli(["sweep=last", f"tracking.uri=sqlite:///{tmp}/mlruns/mlflow.db", "--out", str(md)], cwd=tmp,
+                  module="styleshot.report")
+    assert rep.returncode == 0, rep.stderr[-3000:]
+    text = md.read_text()
+    section = text.split("### Fig. 4")[1]
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in section.splitlines() if line.startswith("| posture")]
+    assert [r[1] for r in rows] == ["Original RL", "BC", "Fine-tune RL", "Fine-tune RL − BC", "Fine-tune RL − Original RL"]
+    assert all(r[2] == "2" for r in rows[:3]) and all("(n=2)" in r[2] for r in rows[3:])
+    assert rows[2][-1] == "2809.44 ± 404.78"  # the paper's Table 5 posture return
+    assert (tmp / "fig4_returns.png").stat().st_size > 5_000 and (tmp / "fig4_cos.png").stat().st_size > 5_000

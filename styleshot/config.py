@@ -21,7 +21,7 @@ from styleshot.choices import Exploration, RewardKind, Scoring, StyleKind
 
 # The `stage` choices: `styleshot.choices.Stage` and the stages added since (see there why they live here).
 Stage = StrEnum("Stage", {**{m.name: m.value for m in choices.Stage},
-                          "baseline": "baseline"})  # a policy to compare with: baseline=bc (behaviour cloning)
+                          "baseline": "baseline"})  # a policy to compare with: baseline=bc (behaviour cloning) or gail
 
 HOPPER_STYLES = ["smooth", "energy", "posture", "speed"]
 OVERCOOKED_STYLES = ["selfish", "cooperative", "enjoyable", "efficient"]
@@ -256,6 +256,18 @@ class BCConfig:
 
 
 @dataclass
+class GAILConfig:
+    """`baseline=gail`: a SAC fine-tune of the base on GAIL's reward α · D(s, a), D fitted to the style's expert pairs."""
+    name: str = "gail"
+    hidden_sizes: List[int] = field(default_factory=lambda: [256, 256])
+    lr: float = 3e-4
+    updates_per_batch: int = 2   # D's steps on each collected batch (against as many expert pairs)
+    warmup_updates: int = 500    # D's steps on the replayed base transitions before the fine-tune's first batch
+    batch_size: int = 256        # the warm-up's minibatch
+    grad_penalty: float = 10.0   # GAILLoss's gradient penalty λ; 0: none
+
+
+@dataclass
 class EvaluateConfig:
     policy: Optional[str] = None
     exploration: Exploration = Exploration.random
@@ -282,7 +294,7 @@ class Config:
     reward: RewardConfig = field(default_factory=RewardConfig)
     finetune: FinetuneConfig = field(default_factory=FinetuneConfig)
     evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)
-    baseline: Any = None  # stage=baseline's policy: baseline=bc
+    baseline: Any = None  # stage=baseline's policy: baseline=bc or gail
     resume: Optional[str] = None  # path to a training checkpoint (.pt) to resume
     device: str = "cpu"
     threads: int = 1  # torch intra-op threads; 0 keeps torch's default
@@ -313,6 +325,7 @@ def register_configs() -> None:
     cs.store(group="schema/schedule", name="constant", node=ConstantScheduleConfig)
     cs.store(group="schema/profile", name="profile", node=ProfileConfig)
     cs.store(group="schema/baseline", name="bc", node=BCConfig)
+    cs.store(group="schema/baseline", name="gail", node=GAILConfig)
     cs.store(group="schema/tracking", name="tracking", node=TrackingConfig)
 
 

@@ -132,6 +132,16 @@ def record(policy_path, out, env_cfg, seed: int = 0, style: str | None = None, a
     return write_dataset(out, [traj], env_cfg.name, [label], config_key=f"demo:{Path(policy_path).name}")
 
 
+def expert_policy(cfg, style: str) -> Path:
+    """The policy.pt of `cfg`'s chain expert of `style` (Hopper), reused by content key or built."""
+    if cfg.env.name != "hopper" or style not in cfg.env.styles:
+        raise StyleshotError(f"--expert names a Hopper expert: one of {', '.join(cfg.env.styles)} with env=hopper, "
+                             f"got --expert {style} with env={cfg.env.name}.")
+    from styleshot.stages import experts, pretrain
+
+    return experts.ensure(pretrain.prerequisite_cfg(cfg), style)
+
+
 def show(path, out, env_cfg, every: int = 2, strip=None) -> Path:
     """Replay a demo file into an animated GIF at `out`, and a strip of 6 frames as a PNG at `strip`
     when given: Hopper's observations set MuJoCo's state; an Overcooked demo's records are drawn on
@@ -156,7 +166,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m styleshot.demo", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     rec = sub.add_parser("record", help="write a one-trajectory demo from a policy checkpoint")
-    rec.add_argument("--policy", required=True, help="a policy.pt (or checkpoint.pt) written by styleshot")
+    who = rec.add_mutually_exclusive_group(required=True)
+    who.add_argument("--policy", help="a policy.pt (or checkpoint.pt) written by styleshot")
+    who.add_argument("--expert", help="the chain's expert of this style (Hopper; built if missing, in tracking.uri's store)")
     rec.add_argument("--out", required=True, help="the demo file to write (.h5)")
     rec.add_argument("--style", help="the demo's label, if known")
     rec.add_argument("--seed", type=int, default=0)
@@ -176,11 +188,13 @@ def main(argv: list[str] | None = None) -> int:
     from styleshot.config import compose
 
     try:
-        cfg = compose(list(args.overrides))
+        # --expert reads the chain from the MLflow store (the default one, or tracking.uri=...)
+        cfg = compose((["tracking=mlflow"] if getattr(args, "expert", None) else []) + list(args.overrides))
         if args.command == "show":
             path = show(args.demo, args.out, cfg.env, args.every, args.strip)
         else:
-            path = record(args.policy, args.out, cfg.env, args.seed, args.style, exploration=args.exploration)
+            policy = args.policy or expert_policy(cfg, args.expert)
+            path = record(policy, args.out, cfg.env, args.seed, args.style or args.expert, exploration=args.exploration)
     except StyleshotError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -225,18 +225,25 @@ def method_runs(done: pd.DataFrame) -> dict:
     return {"Original RL": done[stage.eq("finetune")], "BC": done[stage.eq("baseline")], "Fine-tune RL": done[stage.eq("finetune")]}
 
 
+def target_labels(done: pd.DataFrame) -> pd.Series:
+    """Each run's target as Fig. 4's rows name it: the style's name; a demo's file stem ("smooth.h5 demo")."""
+    demo = done.get("params.style.demo", pd.Series("–", index=done.index)).astype(str)
+    return done["params.style.name"].where(done["params.style.name"].ne("demo"), demo.map(lambda p: f"{Path(p).name} demo"))
+
+
 def baseline_table(frame: pd.DataFrame) -> str:
     """Fig. 4 as a table: per target style, Original RL, BC and the fine-tune (return sampled and mode,
     cos, top-1 accuracy; mean ± std over seeds), then the fine-tune's paired gains over each (the
     t-interval of the per-seed differences, paired on seed), beside the paper's Table 5 return."""
     done = finished_finetunes(frame)
+    done = done.assign(target=target_labels(done))
     runs = method_runs(done)
     metrics = ["return", "deterministic/return", "style_cos", "deterministic/style_cos", "top1_accuracy"]
     t5, rows, gains = paper("table5"), [], []
-    for style in done["params.style.name"].drop_duplicates():
+    for style in done["target"].drop_duplicates():
         per = {}
         for method, prefix in METHODS.items():
-            mine = runs[method][runs[method]["params.style.name"].eq(style)]
+            mine = runs[method][runs[method]["target"].eq(style)]
             mine = mine.assign(**{f"metrics.m/{m}": mine.get(f"metrics.{prefix}/{m}") for m in metrics})
             per[method] = mine.set_index("params.seed")
             paper_return = f"{t5[style][0]} ± {t5[style][1]}" if method == "Fine-tune RL" and style in t5 else None
@@ -253,9 +260,9 @@ def baseline_table(frame: pd.DataFrame) -> str:
                 line.append(f"{mean:+.4g} [{low:+.4g}, {high:+.4g}] (n={n})" if n > 1 else
                             (f"{mean:+.4g} [–, –] (n={n})" if n else "–"))
             gains.append(line)
-    header = ["style", "method", "n", "return", "return (mode)", "cos", "cos (mode)", "top-1 acc", "paper return (Table 5)"]
-    gain_header = ["style", "paired difference", "cos [95% t-CI]", "return [95% t-CI]", "return, mode [95% t-CI]"]
-    return ("### Fig. 4: BC and Original RL beside the fine-tune (the grader; sampled actions unless marked mode)\n\n"
+    header = ["target", "method", "n", "return", "return (mode)", "cos", "cos (mode)", "top-1 acc", "paper return (Table 5)"]
+    gain_header = ["target", "paired difference", "cos [95% t-CI]", "return [95% t-CI]", "return, mode [95% t-CI]"]
+    return ("### Fig. 4 (and one-shot): BC and Original RL beside the fine-tune (the grader; sampled actions unless marked mode)\n\n"
             + markdown(header, rows) + "\n\nThe fine-tune's gains, paired on seed:\n\n"
             + markdown(gain_header, gains) + "\n")
 
@@ -348,11 +355,12 @@ def method_bars(frame: pd.DataFrame, path: Path, metric: str, ylabel: str) -> Pa
     done = finished_finetunes(frame)
     if done.empty:
         return None
+    done = done.assign(target=target_labels(done))
     runs = method_runs(done)
-    rows = [{"label": style, **{method: runs[method].loc[runs[method]["params.style.name"].eq(style),
+    rows = [{"label": style, **{method: runs[method].loc[runs[method]["target"].eq(style),
                                                          f"metrics.{prefix}/{metric}"].dropna().tolist()
                                 for method, prefix in METHODS.items()}}
-            for style in done["params.style.name"].drop_duplicates()]
+            for style in done["target"].drop_duplicates()]
     return return_bars_png(rows, path, f"{ylabel}, mean ± std over seeds", ylabel)
 
 

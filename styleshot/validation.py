@@ -114,16 +114,36 @@ def validate(cfg) -> None:
 def check_baseline(cfg) -> None:
     """stage=baseline: a baseline chosen, with a budget, and a target it can be built for."""
     if cfg.baseline is None:
-        raise StyleshotError("stage=baseline needs the policy to build: baseline=bc (behaviour cloning).")
+        raise StyleshotError("stage=baseline needs the policy to build: baseline=bc (behaviour cloning) or "
+                             "baseline=gail (adversarial imitation).")
     from styleshot.stages.baseline import cloned_style
 
-    cloned_style(cfg)  # a style with demonstrations to clone
+    cloned_style(cfg)  # a style with demonstrations to clone or imitate
+    if cfg.baseline.name == "gail":
+        check_gail(cfg)
+        return
     budget = {"baseline.epochs": cfg.baseline.epochs, "baseline.batch_size": cfg.baseline.batch_size}
     for name, value in budget.items():
         if value < 1:
             raise StyleshotError(f"{name} must be a whole number, 1 or more, got {value}.")
     if cfg.baseline.min_updates < 0:
         raise StyleshotError(f"baseline.min_updates must be a whole number of updates, 0 or more, got {cfg.baseline.min_updates}.")
+    if not cfg.baseline.lr > 0:
+        raise StyleshotError(f"baseline.lr must be a number above 0, got {cfg.baseline.lr}.")
+
+
+def check_gail(cfg) -> None:
+    """baseline=gail: a SAC fine-tune of the Hopper base whose reward transform is GAIL's alone."""
+    if cfg.finetune.algo != "sac" or observes(cfg.reward) or cfg.reward.credit:
+        raise StyleshotError("baseline=gail fine-tunes the base with SAC on GAIL's reward alone: it needs finetune.algo=sac, "
+                             "no reward.observe_style, observe_features or observe_action, and reward.credit=0.")
+    steps = {"baseline.updates_per_batch": cfg.baseline.updates_per_batch, "baseline.batch_size": cfg.baseline.batch_size}
+    for name, value in steps.items():
+        if value < 1:
+            raise StyleshotError(f"{name} must be a whole number, 1 or more, got {value}.")
+    if cfg.baseline.warmup_updates < 0 or cfg.baseline.grad_penalty < 0:
+        raise StyleshotError(f"baseline.warmup_updates and baseline.grad_penalty must be 0 or more, got "
+                             f"{cfg.baseline.warmup_updates} and {cfg.baseline.grad_penalty}.")
     if not cfg.baseline.lr > 0:
         raise StyleshotError(f"baseline.lr must be a number above 0, got {cfg.baseline.lr}.")
 

@@ -10,7 +10,7 @@ import torch
 from conftest import SMOKE, client_for, compose_cfg, run_cli, runs_by_stage, store_overrides
 from styleshot.algos.bc import action_distance, action_nll, inside_bounds, train_bc
 from styleshot.algos.registry import load_actor
-from styleshot.data import Trajectory, write_dataset
+from styleshot.data import read_dataset
 from styleshot.envs import make_env
 from styleshot.run import dispatch
 from styleshot.stages import experts, pretrain
@@ -98,23 +98,28 @@ def test_stage_baseline_clones_a_style_and_grades_it_like_a_fine_tune(chain):
     assert graded["eval/style_cos"] == pytest.approx(m["eval/style_cos"])
 
 
-def test_one_shot_bc_clones_the_one_demonstration(chain, tmp_path):
+def test_one_shot_bc_clones_the_one_demonstration_recorded_from_an_expert(chain, tmp_path):
     tmp = chain[0]
-    rng = np.random.default_rng(0)
-    steps = 60
-    demo = tmp_path / "demo.h5"
-    write_dataset(demo, [Trajectory(observations=rng.normal(size=(steps, 11)).astype(np.float32),
-                                    actions=np.tanh(rng.normal(size=(steps, 3))).astype(np.float32),
-                                    rewards=np.zeros(steps, np.float32), terminated=np.zeros(steps, bool),
-                                    truncated=np.eye(1, steps, steps - 1, dtype=bool)[0], style="demo")],
-                  env="hopper", styles=["demo"], config_key="test")
+    demo = tmp_path / "smooth.h5"
+    out = run_cli(["record", "--expert", "smooth", "--out", str(demo), "--seed", "1", *SMOKE, *store_overrides(tmp)],
+                  cwd=tmp_path, module="styleshot.demo")
+    assert out.returncode == 0, out.stderr[-2000:]
+    (trajectory,) = read_dataset(demo, env="hopper").trajectories
+    steps = len(trajectory)
+    assert trajectory.style == "smooth" and steps == 60  # smoke: 60-step episodes
     cfg, result = in_store(tmp, ["style=demo", f"style.demo={demo}", "baseline.min_updates=50"])
     (run,) = [r for r in runs_by_stage(client_for(tmp))["baseline"] if r.data.params.get("style.name") == "demo"]
     m = run.data.metrics
     assert (m["bc/demonstrations"], m["bc/pairs"]) == (1.0, steps)
-    assert m["bc/updates"] >= 50 and m["bc/updates"] == m["bc/epochs"] * 1  # 60 pairs: one batch an epoch
+    assert m["bc/updates"] == m["bc/epochs"] == 50  # 60 pairs: one minibatch a pass, passes until min_updates
     assert m["bc/action_distance"] < m["bc/action_distance_before"]
     assert "demo/confidence" in m and "eval/style_cos" in m
+    bad = run_cli(["record", "--expert", "selfish", "--out", str(tmp_path / "x.h5"), *SMOKE, *store_overrides(tmp)],
+                  cwd=tmp_path, module="styleshot.demo")
+    assert bad.returncode == 2 and bad.stderr.strip().splitlines() == [
+        "error: --expert names a Hopper expert: one of smooth, energy, posture, speed with env=hopper, got --expert "
+        "selfish with env=hopper."]
+    assert not (tmp_path / "x.h5").exists()
 
 
 def test_the_fig4_recipe_runs_both_methods_and_reports_the_paired_gains(chain):
@@ -135,3 +140,44 @@ def test_the_fig4_recipe_runs_both_methods_and_reports_the_paired_gains(chain):
     assert all(r[2] == "2" for r in rows[:3]) and all("(n=2)" in r[2] for r in rows[3:])
     assert rows[2][-1] == "2809.44 ± 404.78"  # the paper's Table 5 posture return
     assert (tmp / "fig4_returns.png").stat().st_size > 5_000 and (tmp / "fig4_cos.png").stat().st_size > 5_000
+
+
+def test_the_gail_discriminator_scores_expert_pairs_above_the_bases_after_a_smoke_fit(chain):
+    """GAILLoss's D, fitted as the fine-tune's warm-up fits it (expert train pairs against the base's own
+    transitions), pays the expert's held-out pairs more than fresh base pairs it never saw."""
+    from styleshot.gail import GAILReward
+    from styleshot.stages.collect import rollouts
+
+    tmp, cfg, _ = chain
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp)
+        cfg = compose_cfg(["stage=baseline", "baseline=gail", "style=smooth", *SMOKE, *store_overrides(tmp)])
+        obs, act = expert_pairs(cfg, "smooth", "train")
+        val = expert_pairs(cfg, "smooth", "val")
+        base = pretrain.ensure(cfg, "policy.pt")
+    pairs = lambda trajs: [torch.as_tensor(np.concatenate([getattr(t, k) for t in trajs])) for k in ("observations", "actions")]  # noqa: E731
+    base_fit, base_fresh = pairs(rollouts(base, cfg.env, 10, 1, "base")), pairs(rollouts(base, cfg.env, 5, 2, "base"))
+    gail = GAILReward(obs, act, [1.0, 0, 0, 0], alpha=0.4, hidden_sizes=[64, 64], lr=1e-3, updates_per_batch=1,
+                      warmup_updates=300, batch_size=128, grad_penalty=10.0, seed=0)
+    done = torch.zeros(len(base_fit[0]), dtype=torch.bool)
+    reward, observed = gail.relabel_sequence(*base_fit, done)
+    assert observed is None and reward.shape == (len(done), 1) and ((reward >= 0) & (reward <= 0.4)).all()
+    expert_p, base_p = gail.probability(*val).mean().item(), gail.probability(*base_fresh).mean().item()
+    assert expert_p > base_p + 0.2, (expert_p, base_p)
+
+
+def test_stage_baseline_gail_fine_tunes_on_alpha_times_d_and_is_graded_like_a_fine_tune(chain):
+    from torchrl.objectives import SACLoss
+
+    from conftest import recording_rewards
+
+    tmp = chain[0]
+    with recording_rewards(SACLoss) as consumed:
+        cfg, result = in_store(tmp, ["baseline=gail", "style=speed"])
+    (run,) = [r for r in runs_by_stage(client_for(tmp))["baseline"] if r.data.params.get("baseline.name") == "gail"]
+    m = run.data.metrics
+    assert {"eval/style_cos", "eval/base/style_cos", "eval/deterministic/return", "train/style_reward"} <= set(m)
+    style = torch.cat([td["next", "style_reward"].flatten() for td in consumed])
+    assert len(consumed) > 0 and ((style >= 0) & (style <= cfg.reward.alpha)).all() and style.std() > 0
+    history = [h.value for h in client_for(tmp).get_metric_history(run.info.run_id, "train/style_reward")]
+    assert len(history) == cfg.finetune.total_frames // cfg.finetune.frames_per_batch

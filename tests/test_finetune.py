@@ -75,6 +75,27 @@ def test_the_sac_loss_consumes_env_plus_the_current_weight_times_style(mix_0011)
     assert len(set(expected)) > 5  # the weight moved while the loss trained
 
 
+def test_env_weight_zero_trains_on_the_weighted_style_term_alone(chain):
+    """reward.env_weight=0 (the diagnostic's style-alone form): every transition the SAC loss reads has
+    reward = s_w(c) · style_reward exactly, whatever the env paid."""
+    from torchrl.objectives import SACLoss
+
+    from styleshot.schedules import make_schedule
+
+    with recording_rewards(SACLoss) as consumed:
+        cfg, _ = in_store(chain[0], ["style=smooth", "reward.env_weight=0", "finetune.total_frames=200"])
+    schedule = make_schedule(cfg.schedule, cfg.finetune.schedule_scale)
+    per_batch = cfg.finetune.frames_per_batch
+    first = -(-cfg.finetune.learning_starts // per_batch)
+    expected = [schedule(c) for c in range(first, cfg.finetune.total_frames // per_batch + 1) for _ in range(per_batch)]
+    assert len(consumed) == len(expected)
+    for td, weight in zip(consumed, expected):
+        nxt = td["next"]
+        assert torch.allclose(nxt["reward"], weight * nxt["style_reward"], atol=1e-6)
+        assert (nxt["env_reward"] != 0).any()  # the env did pay: it is left out
+    assert any((td["next", "style_reward"] > 0).any() for td in consumed)
+
+
 def test_the_buffer_keeps_both_rewards_unweighted(mix_0011):
     _, _, result, _, _ = mix_0011
     state = load_checkpoint(result["checkpoint"], "sac")

@@ -233,3 +233,29 @@ def test_fig7s_interpolated_vectors_are_rows_beside_the_papers_returns(tmp_path)
     finetune = table_rows(out.read_text(), "### Fine-tunes beside the Original-RL control")
     assert finetune["[0.2, 0.3, 0.8, 0.3]"]["paper return"] == "3237 ± –"
     assert finetune["[0.2, 0.4, 0.5, 0.6]"]["paper return"] == "3222 ± –"
+
+
+def test_one_shot_rows_are_one_per_demo_file(tmp_path):
+    """`oneshot_baselines`: every run's style.name is "demo"; the Fig. 4 table keeps a row per demo file."""
+    from mlflow.tracking import MlflowClient
+
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    client = MlflowClient(tracking_uri=uri)
+    exp = client.create_experiment("t", artifact_location=str(tmp_path / "artifacts"))
+    parent = client.create_run(exp, tags={"styleshot.sweep": "true"})
+    cos = {("demos/smooth.h5", "finetune"): 0.3, ("demos/smooth.h5", "baseline"): 0.9,
+           ("demos/energy.h5", "finetune"): 0.6, ("demos/energy.h5", "baseline"): 0.5}
+    for (demo, stage), value in cos.items():
+        for seed in ("42", "56"):
+            log_runs(client, exp, parent, {"env.name": "hopper", "seed": seed, "style.name": "demo", "style.demo": demo,
+                                           "stage": stage},
+                     {"eval/return": 3000.0, "eval/base/return": 1300.0, "eval/style_cos": value + int(seed) / 1000,
+                      "eval/base/style_cos": 0.2}, stage)
+    client.set_terminated(parent.info.run_id)
+    out = tmp_path / "oneshot.md"
+    assert report.main([f"tracking.uri={uri}", f"sweep={parent.info.run_id}", "--out", str(out)]) == 0
+    section = out.read_text().split("### Fig. 4")[1]
+    rows = {tuple(c[:2]): c for c in (cells(line) for line in section.splitlines() if ".h5 demo" in line)}
+    assert {target for target, _ in rows} == {"smooth.h5 demo", "energy.h5 demo"}
+    assert rows["smooth.h5 demo", "BC"][5].startswith("0.949 ± ")
+    assert rows["energy.h5 demo", "Fine-tune RL − BC"][2].startswith("+0.1 [")  # paired on seed: exactly +0.1

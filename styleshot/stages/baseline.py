@@ -8,6 +8,10 @@ demonstration: one-shot BC, the rival of the one-shot style reward. The clone is
 fine-tune: the same grader (`eval/*`, sampled actions; `eval/deterministic/*`, the mode), the reward
 discriminator's view (`eval/reward_disc/*`) and the base policy as the Original-RL control
 (`eval/base/*`), on the same episodes' seed.
+
+`baseline=gail` runs the fine-tune itself (`stages.finetune.run`: SAC from the base, the same budget,
+schedule and replayed base transitions) with GAIL's reward α · D(s, a) (`styleshot.gail`) in the style
+reward's place, D fitted to the same pairs BC clones.
 """
 
 from __future__ import annotations
@@ -25,20 +29,21 @@ from styleshot.data import read_dataset, split_indices
 from styleshot.demo import read_demo
 from styleshot.envs import make_env
 from styleshot.grading import grade, load_policy, log_rollout_video
-from styleshot.stages import collect, discriminator, pretrain
+from styleshot.stages import collect, discriminator, finetune, pretrain
 from styleshot.stages.finetune import summary_table
 from styleshot.targets import target_vector
 
 
 def cloned_style(cfg) -> str | None:
-    """The expert style whose trajectories `baseline=bc` clones; None for `style=demo` (the demo itself)."""
+    """The expert style whose trajectories the baseline learns from (BC clones, GAIL imitates); None for
+    `style=demo` (the demo itself)."""
     if cfg.style.kind == "demo":
         return None
     if cfg.style.kind == "named":
         return cfg.style.name
     if cfg.style.kind == "mix" and cfg.style.name.removeprefix("mix_").count("1") == 1:
         return cfg.env.styles[cfg.style.name.removeprefix("mix_").index("1")]
-    raise StyleshotError(f"baseline=bc clones demonstrations, and style={cfg.style.name} has none: use style=demo "
+    raise StyleshotError(f"baseline={cfg.baseline.name} learns from demonstrations, and style={cfg.style.name} has none: use style=demo "
                          f"style.demo=PATH or one of the experts' styles ({', '.join(cfg.env.styles)}).")
 
 
@@ -86,8 +91,22 @@ def run_bc(cfg, run, base_policy, action_spec) -> tuple:
     return actor, metrics, obs.shape[-1], act.shape[-1]
 
 
+def gail_reward(cfg):
+    """`finetune.run`'s reward maker for baseline=gail: GAIL's transform on the pairs BC would clone."""
+    from styleshot.gail import GAILReward
+
+    obs, act, _, _ = bc_data(cfg)
+    b = cfg.baseline
+    return lambda cfg, target: GAILReward(obs, act, target, alpha=cfg.reward.alpha, hidden_sizes=b.hidden_sizes, lr=b.lr,
+                                          updates_per_batch=b.updates_per_batch, warmup_updates=b.warmup_updates,
+                                          batch_size=b.batch_size, grad_penalty=b.grad_penalty, seed=cfg.seed)
+
+
 def run(cfg) -> dict:
-    """The `stage=baseline` job: build `cfg.baseline`'s policy toward the style target and grade it."""
+    """The `stage=baseline` job: build `cfg.baseline`'s policy toward the style target and grade it
+    (baseline=gail: the fine-tune's own job with GAIL's reward in the style reward's place)."""
+    if cfg.baseline.name == "gail":
+        return finetune.run(cfg, make_reward=gail_reward(cfg), stage="baseline")
     reward_disc = discriminator.ensure(cfg)
     target, target_info = target_vector(cfg, reward_disc)
     graders = {"": discriminator.ensure_grader(cfg), "reward_disc": reward_disc}

@@ -200,8 +200,10 @@ def log_plots(run, final: dict, target: np.ndarray, cfg) -> None:
                                               f"ẑ (evaluation discriminator), style {name}"), "plots")
 
 
-def run(cfg) -> dict:
-    """The `stage=finetune` job (the default): fine-tune the base policy toward the style target."""
+def run(cfg, make_reward=None, stage: str = "finetune") -> dict:
+    """The `stage=finetune` job (the default): fine-tune the base policy toward the style target.
+    `make_reward(cfg, target)` replaces the style reward's transform (`baseline=gail`: GAIL's), the run
+    logged as `stage`; everything else, the grading included, is the fine-tune's."""
     schedule = make_schedule(cfg.schedule, cfg.finetune.schedule_scale)
     reward_disc = discriminator.ensure(cfg)
     target, target_info = target_vector(cfg, reward_disc)  # a demo's target: ẑ of reward.window-step windows
@@ -211,12 +213,15 @@ def run(cfg) -> dict:
     base_state = load_checkpoint(base_ckpt, cfg.algo.name)
     ft = finetune_cfg(cfg)
     resume_state = load_checkpoint(cfg.resume, ft.algo.name) if cfg.resume else None
-    with tracking.start_run(cfg, "finetune", resume_run_id=resume_state.get("run_id") if resume_state else None) as run:
+    with tracking.start_run(cfg, stage, resume_run_id=resume_state.get("run_id") if resume_state else None) as run:
         run.log_metrics({f"target/{s}": float(v) for s, v in zip(cfg.env.styles, target)} | target_info, step=0)
         observer = style_observer(cfg, reward_disc, target, observes(cfg.reward), cfg.reward.observe_features,
                                   cfg.reward.observe_action)
         # An actor that observes ẑ (and the window's features) needs them at every step, so it scores per step.
-        transform = observer() if observer else make_style_reward(cfg, scoring_disc.embed, target, score_window)
+        if make_reward is not None:
+            transform = make_reward(cfg, target)
+        else:
+            transform = observer() if observer else make_style_reward(cfg, scoring_disc.embed, target, score_window)
         seed_everything(cfg.seed)  # whatever ran before in this process (prerequisites, a sweep) must not matter
         env = make_env(ft.env, seed=cfg.seed, style_reward=transform)
         eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1, style_reward=observer() if observer else None)
@@ -266,7 +271,7 @@ def run(cfg) -> dict:
         run.log_artifact(result["checkpoint"])
         run.log_artifact(result["policy"])
         log_plots(run, final, target, cfg)
-    print(f"finetune: {result['frames']} frames toward {np.round(target, 3).tolist()}\n"
+    print(f"{stage}: {result['frames']} frames toward {np.round(target, 3).tolist()}\n"
           + summary_table(final, target, list(cfg.env.styles)))
     return {**result, "final": final, "target": target}
 

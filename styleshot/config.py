@@ -163,7 +163,7 @@ class ProfileConfig:
     trajectories_per_style: int = 50  # stage=collect: expert rollouts per style in the dataset
     # stage=finetune: {sac: {total_frames, frames_per_batch}, ppo: {...}, schedule_scale}
     finetune: Dict[str, Any] = field(default_factory=dict)
-    # stage=baseline: {bc: {epochs, min_updates}}
+    # stage=baseline: {bc: {epochs, min_updates}, multitask: {total_frames}}
     baseline: Dict[str, Any] = field(default_factory=dict)
     eval_episodes: int = 5
     eval_every_frames: int = 0  # 0: evaluate only at the end
@@ -268,6 +268,14 @@ class GAILConfig:
 
 
 @dataclass
+class MultitaskConfig:
+    """`baseline=multitask`: one SAC policy on [observation, z] for every target (stages.multitask), graded zero-shot."""
+    name: str = "multitask"
+    total_frames: int = MISSING   # its training frames (the profile's)
+    named_share: float = 0.5      # episodes whose target is a named one (a single style or a pair); the rest Dirichlet(1)
+
+
+@dataclass
 class EvaluateConfig:
     policy: Optional[str] = None
     exploration: Exploration = Exploration.random
@@ -294,7 +302,7 @@ class Config:
     reward: RewardConfig = field(default_factory=RewardConfig)
     finetune: FinetuneConfig = field(default_factory=FinetuneConfig)
     evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)
-    baseline: Any = None  # stage=baseline's policy: baseline=bc or gail
+    baseline: Any = None  # stage=baseline's policy: baseline=bc, gail or multitask
     resume: Optional[str] = None  # path to a training checkpoint (.pt) to resume
     device: str = "cpu"
     threads: int = 1  # torch intra-op threads; 0 keeps torch's default
@@ -326,6 +334,7 @@ def register_configs() -> None:
     cs.store(group="schema/profile", name="profile", node=ProfileConfig)
     cs.store(group="schema/baseline", name="bc", node=BCConfig)
     cs.store(group="schema/baseline", name="gail", node=GAILConfig)
+    cs.store(group="schema/baseline", name="multitask", node=MultitaskConfig)
     cs.store(group="schema/tracking", name="tracking", node=TrackingConfig)
 
 

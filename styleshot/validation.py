@@ -114,8 +114,11 @@ def validate(cfg) -> None:
 def check_baseline(cfg) -> None:
     """stage=baseline: a baseline chosen, with a budget, and a target it can be built for."""
     if cfg.baseline is None:
-        raise StyleshotError("stage=baseline needs the policy to build: baseline=bc (behaviour cloning) or "
-                             "baseline=gail (adversarial imitation).")
+        raise StyleshotError("stage=baseline needs the policy to build: baseline=bc (behaviour cloning), "
+                             "baseline=gail (adversarial imitation) or baseline=multitask (one policy for every target).")
+    if cfg.baseline.name == "multitask":
+        check_multitask(cfg)
+        return
     from styleshot.stages.baseline import cloned_style
 
     cloned_style(cfg)  # a style with demonstrations to clone or imitate
@@ -130,6 +133,19 @@ def check_baseline(cfg) -> None:
         raise StyleshotError(f"baseline.min_updates must be a whole number of updates, 0 or more, got {cfg.baseline.min_updates}.")
     if not cfg.baseline.lr > 0:
         raise StyleshotError(f"baseline.lr must be a number above 0, got {cfg.baseline.lr}.")
+
+
+def check_multitask(cfg) -> None:
+    """baseline=multitask: a SAC policy on [observation, z] fine-tuned from the Hopper base on the paper's reward."""
+    if cfg.finetune.algo != "sac" or observes(cfg.reward) or cfg.reward.credit or cfg.reward.kind != "cos2" \
+            or cfg.reward.score_window not in (None, cfg.reward.window):
+        raise StyleshotError("baseline=multitask trains a SAC policy that reads [observation, z] on the paper's reward: it "
+                             "needs finetune.algo=sac, reward.kind=cos2, no reward.observe_*, reward.credit=0 and no "
+                             "reward.score_window.")
+    if cfg.baseline.total_frames < 1:
+        raise StyleshotError(f"baseline.total_frames must be a whole number of frames, 1 or more, got {cfg.baseline.total_frames}.")
+    if not 0 <= cfg.baseline.named_share <= 1:
+        raise StyleshotError(f"baseline.named_share is a share of the episodes, from 0 to 1, got {cfg.baseline.named_share}.")
 
 
 def check_gail(cfg) -> None:

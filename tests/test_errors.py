@@ -45,7 +45,9 @@ ONE_SENTENCE = [
     (["reward.credit=1", "finetune.task_constraint=true"], "reward.credit and finetune.task_constraint cannot be combined"),
     (["profile.video_every=0"], "profile.video_every must be a whole number of steps, 1 or more, got 0."),
     (["algo.learning_starts=-1"], "algo.learning_starts must be a whole number of frames, 0 or more, got -1."),
-    (["stage=baseline"], "stage=baseline needs the policy to build: baseline=bc (behaviour cloning) or baseline=gail"),
+    (["stage=baseline"], "stage=baseline needs the policy to build: baseline=bc (behaviour cloning), baseline=gail"),
+    (["stage=baseline", "baseline=multitask", "reward.credit=1"], "baseline=multitask trains a SAC policy that reads [observation, z]"),
+    (["stage=baseline", "baseline=multitask", "baseline.named_share=2"], "baseline.named_share is a share of the episodes, from 0 to 1, got 2.0."),
     (["stage=baseline", "baseline=bc", "style=mix_0011"], "baseline=bc learns from demonstrations, and style=mix_0011 has none: "
      "use style=demo style.demo=PATH or one of the experts' styles (smooth, energy, posture, speed)."),
     (["stage=baseline", "baseline=bc", "style=vector", "style.vector=[1,0,0,1]"],

@@ -26,6 +26,7 @@ finetune:                # stage=finetune (an iteration is one collector batch)
   base_buffer_frames: 50000    # SAC on Hopper: the fine-tune's buffer starts with the base's last 50k transitions
 baseline:                # stage=baseline: behaviour cloning's passes over the expert pairs (one demo: min_updates steps)
   bc: {epochs: 50, min_updates: 5000}
+  multitask: {total_frames: 300000}   # the multi-task policy's training frames
 eval_episodes: 10
 eval_every_frames: 50000
 checkpoint_every_batches: 20

@@ -27,6 +27,7 @@ finetune:                # stage=finetune (an iteration is one collector batch)
   base_buffer_frames: 50000    # SAC on Hopper: the fine-tune's buffer starts with the base's last 50k transitions
 baseline:                # stage=baseline: behaviour cloning's passes over the expert pairs (one demo: min_updates steps)
   bc: {epochs: 20, min_updates: 2000}
+  multitask: {total_frames: 66000}   # the multi-task policy's training frames
 eval_episodes: 10
 eval_every_frames: 5000
 checkpoint_every_batches: 100   # every 10k frames of a SAC base (the buffer travels with it)

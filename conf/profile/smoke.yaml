@@ -23,6 +23,7 @@ finetune:                # stage=finetune (an iteration is one collector batch)
   base_buffer_frames: 0        # SAC on Hopper: an empty buffer (the smoke tests were measured so; one test replays)
 baseline:                # stage=baseline: behaviour cloning's passes (one demo: min_updates steps)
   bc: {epochs: 10, min_updates: 20}
+  multitask: {total_frames: 400}   # the multi-task policy's training frames
 eval_episodes: 2
 eval_every_frames: 0
 checkpoint_every_batches: 2

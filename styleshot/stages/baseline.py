@@ -11,7 +11,8 @@ discriminator's view (`eval/reward_disc/*`) and the base policy as the Original-
 
 `baseline=gail` runs the fine-tune itself (`stages.finetune.run`: SAC from the base, the same budget,
 schedule and replayed base transitions) with GAIL's reward α · D(s, a) (`styleshot.gail`) in the style
-reward's place, D fitted to the same pairs BC clones.
+reward's place, D fitted to the same pairs BC clones. `baseline=multitask` grades the multi-task
+policy (`stages.multitask`, built once per pipeline) zero-shot, its z held at the target.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from styleshot.data import read_dataset, split_indices
 from styleshot.demo import read_demo
 from styleshot.envs import make_env
 from styleshot.grading import grade, load_policy, log_rollout_video
-from styleshot.stages import collect, discriminator, finetune, pretrain
+from styleshot.stages import collect, discriminator, finetune, multitask, pretrain
 from styleshot.stages.finetune import summary_table
 from styleshot.targets import target_vector
 
@@ -114,17 +115,24 @@ def run(cfg) -> dict:
     env = make_env(cfg.env, seed=cfg.seed, num_envs=1)
     action_spec = env.action_spec_unbatched
     env.close()
+    observer = None
+    if cfg.baseline.name == "multitask":  # zero-shot: z held at the target
+        policy = multitask.ensure(cfg)
+        actor, fit = load_policy(policy, cfg, action_spec), {}
+        observer = multitask.zero_shot_observer(cfg, reward_disc, target)
     with tracking.start_run(cfg, "baseline") as run:
         run.log_metrics({f"target/{s}": float(v) for s, v in zip(cfg.env.styles, target)} | target_info, step=0)
-        actor, fit, obs_dim, act_dim = run_bc(cfg, run, base_policy, action_spec)
-        policy = atomic_torch_save(policy_state(actor, cfg.algo, obs_dim, act_dim), pretrain.output_dir() / "policy.pt")
+        if cfg.baseline.name == "bc":
+            actor, fit, obs_dim, act_dim = run_bc(cfg, run, base_policy, action_spec)
+            policy = atomic_torch_save(policy_state(actor, cfg.algo, obs_dim, act_dim), pretrain.output_dir() / "policy.pt")
         seed = cfg.seed + 10_000  # the fine-tune's graded episodes
-        final = fit | grade(actor, cfg, graders, target, seed, "eval")
+        final = fit | grade(actor, cfg, graders, target, seed, "eval", observer)
         final |= grade(load_policy(base_policy, cfg, action_spec), cfg, graders, target, seed, "eval/base")
-        log_rollout_video(run, actor, cfg, graders[""], seed)
-        run.log_metrics(final, step=int(fit["bc/updates"]))
+        log_rollout_video(run, actor, cfg, graders[""], seed, observer)
+        run.log_metrics(final, step=int(fit.get("bc/updates", 0)))
         run.log_artifact(policy)
-    print(f"baseline {cfg.baseline.name}: {int(fit['bc/pairs'])} pairs, {int(fit['bc/updates'])} updates, "
-          f"loss {fit['bc/loss_first_epoch']:.3f} → {fit['bc/loss_last_epoch']:.3f}\n"
-          + summary_table(final, target, list(cfg.env.styles)).replace("fine-tune", cfg.baseline.name))
+    if fit:
+        print(f"baseline {cfg.baseline.name}: {int(fit['bc/pairs'])} pairs, {int(fit['bc/updates'])} updates, "
+              f"loss {fit['bc/loss_first_epoch']:.3f} → {fit['bc/loss_last_epoch']:.3f}")
+    print(summary_table(final, target, list(cfg.env.styles), cfg.baseline.name))
     return {"actor": actor, "final": final, "target": target, "policy": policy}

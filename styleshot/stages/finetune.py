@@ -272,7 +272,7 @@ def run(cfg, make_reward=None, stage: str = "finetune") -> dict:
         run.log_artifact(result["policy"])
         log_plots(run, final, target, cfg)
     print(f"{stage}: {result['frames']} frames toward {np.round(target, 3).tolist()}\n"
-          + summary_table(final, target, list(cfg.env.styles)))
+          + summary_table(final, target, list(cfg.env.styles), cfg.baseline.name if stage == "baseline" else "fine-tune"))
     return {**result, "final": final, "target": target}
 
 
@@ -281,21 +281,21 @@ def target_styles(target: np.ndarray, styles: list[str]) -> list[str]:
     return [s for s, v in zip(styles, target) if v > target.max() * 0.5]
 
 
-def summary_table(final: dict, target: np.ndarray, styles: list[str]) -> str:
+def summary_table(final: dict, target: np.ndarray, styles: list[str], name: str = "fine-tune") -> str:
     """Base and fine-tune side by side under the grader (sampled actions, and the mode), and whether
     the target's styles became the top of the fine-tune's mean ẑ."""
     wanted = target_styles(target, styles)
     acc = "top1_accuracy" if len(wanted) == 1 else "top2_accuracy"
     header = f"{'':24}{'return':>9}" + "".join(f"{s:>9}" for s in styles) + f"{'cos':>8}{acc.replace('_', ' '):>15}"
     lines = [header]
-    for label, prefix in (("base (sampled)", "eval/base"), ("fine-tune (sampled)", "eval"),
-                          ("base (mode)", "eval/base/deterministic"), ("fine-tune (mode)", "eval/deterministic")):
+    for label, prefix in (("base (sampled)", "eval/base"), (f"{name} (sampled)", "eval"),
+                          ("base (mode)", "eval/base/deterministic"), (f"{name} (mode)", "eval/deterministic")):
         get = lambda key: final.get(f"{prefix}/{key}", float("nan"))  # noqa: E731
         lines.append(f"{label:24}{get('return'):9.1f}" + "".join(f"{get(f'style_vector_{s}'):9.3f}" for s in styles)
                      + f"{get('style_cos'):8.3f}{get(acc):15.2f}")
     lines.append(f"{'target':24}{'':9}" + "".join(f"{v:9.3f}" for v in target / target.sum()))
     verdicts = []
-    for label, prefix in (("fine-tune", "eval"), ("base", "eval/base")):
+    for label, prefix in ((name, "eval"), ("base", "eval/base")):
         z = [final.get(f"{prefix}/style_vector_{s}", float("nan")) for s in styles]
         top = {styles[i] for i in np.argsort(z)[::-1][:len(wanted)]}
         verdicts.append(f"{label}: {'yes' if top == set(wanted) else 'no'}")

@@ -242,6 +242,9 @@ class FinetuneConfig:
     # SAC: the correlation ρ of the collection's exploration noise from one step to the next, an AR(1)
     # ε_t = ρ ε_{t−1} + √(1 − ρ²) ξ_t with the actor's own N(0, 1) marginal (styleshot.algos.exploration); 0: white.
     noise_correlation: float = 0.0
+    # The policy the fine-tune starts from: `base` (the base policy), or `multitask` (the multi-task policy
+    # π(a | s, z) of baseline=multitask, built if missing, its z held at the target: SAC on Hopper only).
+    init: str = "base"
 
 
 @dataclass

@@ -92,3 +92,16 @@ def return_bars_png(rows: list[dict], path: Path, title: str, ylabel: str = "ave
     ax.set_title(title)
     ax.legend(fontsize=8)
     return save_figure(fig, path)
+
+
+def scatter_png(x: list[float], y: list[float], path: Path, title: str, xlabel: str, ylabel: str) -> Path:
+    """Fig. 6: one point per target (x: the rival's value, y: the fine-tune's), with the diagonal y = x."""
+    fig, ax = plt.subplots(figsize=(4.6, 4.4))
+    ax.scatter(x, y, s=18, alpha=0.8)
+    low, high = min([*x, *y, 0.0]), max([*x, *y, 1.0])
+    ax.plot([low, high], [low, high], color="grey", lw=1, ls="--", label="y = x")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    return save_figure(fig, path)

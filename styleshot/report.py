@@ -15,7 +15,7 @@ from pathlib import Path
 import pandas as pd
 
 from styleshot import StyleshotError
-from styleshot.stats import paired_t_interval, t_half_width
+from styleshot.stats import paired_t_interval, t_half_width, t_interval
 
 SEED_PARAMS = ("seed", "pipeline.seed", "discriminator.fit_seed")  # the fit seed is the job seed: not a group
 DEFAULT_METRICS = ("eval/return", "eval/return_std", "train/episode_return", "eval/style_cos", "eval/style_mse",
@@ -215,20 +215,33 @@ def style_reward_table(frame: pd.DataFrame) -> str:
     return "### Does the style reward climb? (the steering-reward diagnostic)\n\n" + markdown(header, rows) + "\n"
 
 
-METHODS = {"Original RL": "eval/base", "BC": "eval", "Fine-tune RL": "eval"}  # Fig. 4's methods: where each reads
+BASELINES = {"bc": "BC", "multitask": "Multi-task", "gail": "GAIL"}  # stage=baseline's methods, as the tables name them
+
+
+def method_prefix(method: str) -> str:
+    """Where a method's grade is read: Original RL is the fine-tunes' `eval/base/*`, every other method its `eval/*`."""
+    return "eval/base" if method == "Original RL" else "eval"
 
 
 def method_runs(done: pd.DataFrame) -> dict:
-    """Fig. 4's methods among a sweep's finished runs: {"BC": its baseline=bc runs, "Fine-tune RL": the
-    fine-tunes, "Original RL": the fine-tunes again (their `eval/base/*` is the base's grade)}."""
+    """The methods among a sweep's finished runs, in the tables' order: {"Original RL": the fine-tunes (their
+    `eval/base/*` is the base's grade), then each baseline present by `baseline.name` ("BC", "Multi-task",
+    "GAIL"; a baseline run without the param is BC's), then "Fine-tune RL": the fine-tunes}."""
     stage = done["tags.styleshot.stage"]
-    return {"Original RL": done[stage.eq("finetune")], "BC": done[stage.eq("baseline")], "Fine-tune RL": done[stage.eq("finetune")]}
+    baselines = done[stage.eq("baseline")]
+    names = baselines.get("params.baseline.name", pd.Series("bc", index=baselines.index)).replace("–", "bc")
+    return {"Original RL": done[stage.eq("finetune")],
+            **{BASELINES.get(name, name): baselines[names.eq(name)] for name in names.drop_duplicates()},
+            "Fine-tune RL": done[stage.eq("finetune")]}
 
 
 def target_labels(done: pd.DataFrame) -> pd.Series:
-    """Each run's target as Fig. 4's rows name it: the style's name; a demo's file stem ("smooth.h5 demo")."""
-    demo = done.get("params.style.demo", pd.Series("–", index=done.index)).astype(str)
-    return done["params.style.name"].where(done["params.style.name"].ne("demo"), demo.map(lambda p: f"{Path(p).name} demo"))
+    """Each run's target as the comparison tables name it: the style's name; a demo's file stem ("smooth.h5
+    demo"); an unseen random vector's index ("random 3"); a written vector itself."""
+    get = lambda key: done.get(f"params.{key}", pd.Series("–", index=done.index)).astype(str)  # noqa: E731
+    name, demo, index, vector = get("style.name"), get("style.demo"), get("style.index"), get("style.vector")
+    return name.mask(name.eq("demo"), demo.map(lambda p: f"{Path(p).name} demo")).mask(
+        name.eq("random"), "random " + index).mask(name.eq("vector"), vector)
 
 
 def baseline_table(frame: pd.DataFrame) -> str:
@@ -238,12 +251,12 @@ def baseline_table(frame: pd.DataFrame) -> str:
     done = finished_finetunes(frame)
     done = done.assign(target=target_labels(done))
     runs = method_runs(done)
-    metrics = ["return", "deterministic/return", "style_cos", "deterministic/style_cos", "top1_accuracy"]
+    metrics = ["return", "deterministic/return", "style_cos", "deterministic/style_cos", "top1_accuracy", "style_mse"]
     t5, rows, gains = paper("table5"), [], []
     for style in done["target"].drop_duplicates():
         per = {}
-        for method, prefix in METHODS.items():
-            mine = runs[method][runs[method]["target"].eq(style)]
+        for method, method_done in runs.items():
+            prefix, mine = method_prefix(method), method_done[method_done["target"].eq(style)]
             mine = mine.assign(**{f"metrics.m/{m}": mine.get(f"metrics.{prefix}/{m}") for m in metrics})
             per[method] = mine.set_index("params.seed")
             paper_return = f"{t5[style][0]} ± {t5[style][1]}" if method == "Fine-tune RL" and style in t5 else None
@@ -252,7 +265,7 @@ def baseline_table(frame: pd.DataFrame) -> str:
                 continue
             row = aggregate(mine, [], [f"m/{m}" for m in metrics]).iloc[0]
             rows.append([style, method, row["n"], *(cell(row, f"m/{m}") for m in metrics), paper_return])
-        for rival in ("BC", "Original RL"):
+        for rival in [m for m in runs if m != "Fine-tune RL"][::-1]:
             pair = per["Fine-tune RL"].join(per[rival], how="inner", rsuffix=" rival")
             line = [style, f"Fine-tune RL − {rival}"]
             for m in ("style_cos", "return", "deterministic/return"):
@@ -260,11 +273,89 @@ def baseline_table(frame: pd.DataFrame) -> str:
                 line.append(f"{mean:+.4g} [{low:+.4g}, {high:+.4g}] (n={n})" if n > 1 else
                             (f"{mean:+.4g} [–, –] (n={n})" if n else "–"))
             gains.append(line)
-    header = ["target", "method", "n", "return", "return (mode)", "cos", "cos (mode)", "top-1 acc", "paper return (Table 5)"]
+    header = ["target", "method", "n", "return", "return (mode)", "cos", "cos (mode)", "top-1 acc", "MSE", "paper return (Table 5)"]
     gain_header = ["target", "paired difference", "cos [95% t-CI]", "return [95% t-CI]", "return, mode [95% t-CI]"]
-    return ("### Fig. 4 (and one-shot): BC and Original RL beside the fine-tune (the grader; sampled actions unless marked mode)\n\n"
+    return ("### Fig. 4 (and Fig. 5, one-shot): the baselines and Original RL beside the fine-tune (the grader; sampled "
+            "actions unless marked mode)\n\n"
             + markdown(header, rows) + "\n\nThe fine-tune's gains, paired on seed:\n\n"
             + markdown(gain_header, gains) + "\n")
+
+
+def multitask_rows(frame: pd.DataFrame) -> pd.DataFrame:
+    """Per target with fine-tunes and multi-task grades: each method's seed-mean cos (sampled and mode) and MSE,
+    and the number of seeds paired; one row per target, in first-seen order (empty without both methods)."""
+    done = finished_finetunes(frame)
+    done = done.assign(target=target_labels(done))
+    runs = method_runs(done)
+    if "Multi-task" not in runs or runs["Fine-tune RL"].empty:
+        return pd.DataFrame()
+    keys = {"cos": "style_cos", "mse": "style_mse", "mode_cos": "deterministic/style_cos"}
+    out = []
+    for target in runs["Fine-tune RL"]["target"].drop_duplicates():
+        ft, multi = (runs[m][runs[m]["target"].eq(target)].set_index("params.seed") for m in ("Fine-tune RL", "Multi-task"))
+        seeds = ft.index.intersection(multi.index)
+        if seeds.empty:
+            continue
+        row = {"target": target, "style.name": ft["params.style.name"].iloc[0], "n": len(seeds)}
+        for key, metric in keys.items():
+            row[f"ft {key}"] = ft.loc[seeds, f"metrics.eval/{metric}"].astype(float).mean()
+            row[f"multi {key}"] = multi.loc[seeds, f"metrics.eval/{metric}"].astype(float).mean()
+        out.append(row)
+    return pd.DataFrame(out)
+
+
+def multitask_table(frame: pd.DataFrame) -> str:
+    """Table 2 / Fig. 6: per target, the fine-tune against the multi-task policy graded zero-shot (seed means of
+    the seeds both have), who wins on cos (higher) and MSE (lower), beside the paper's Table 2 and its wins; then,
+    over the targets, each method's mean cos and MSE with the Student-t interval (n = targets), the paired
+    difference, and the share of targets the fine-tune wins."""
+    table = multitask_rows(frame)
+    if table.empty:
+        return ""
+    t2, yes = paper("table2"), lambda b: "yes" if b else "no"  # noqa: E731
+
+    def interval(values) -> str:
+        mean, low, high, n = t_interval(values)
+        return f"{mean:.4g} [{low:.4g}, {high:.4g}]" if n > 1 else f"{mean:.4g}"
+
+    rows = []
+    for _, r in table.iterrows():
+        p = t2.get(r["style.name"]) if r["style.name"] in t2 else None
+        rows.append([r["target"], r["n"], f"{r['ft cos']:.3f}", f"{r['multi cos']:.3f}", yes(r["ft cos"] > r["multi cos"]),
+                     f"{r['ft mse']:.4f}", f"{r['multi mse']:.4f}", yes(r["ft mse"] < r["multi mse"]),
+                     f"{r['ft mode_cos']:.3f} / {r['multi mode_cos']:.3f}",
+                     *(p if p else [None] * 4), *((yes(p[1] > p[3]), yes(p[0] < p[2])) if p else (None, None))])
+    header = ["target", "seeds", "fine-tune cos", "multi cos", "cos win", "fine-tune MSE", "multi MSE", "MSE win",
+              "cos, mode (fine-tune / multi)", "paper MSE", "paper cos", "paper multi MSE", "paper multi cos",
+              "paper cos win", "paper MSE win"]
+    summary = []
+    for label, key, better in (("cos", "cos", 1), ("MSE", "mse", -1), ("cos, mode", "mode_cos", 1)):
+        ft, multi = table[f"ft {key}"], table[f"multi {key}"]
+        mean, low, high, n = paired_t_interval(ft, multi)
+        wins = int(((ft - multi) * better > 0).sum())
+        summary.append([label, len(table), interval(ft), interval(multi),
+                        f"{mean:+.4g} [{low:+.4g}, {high:+.4g}]" if n > 1 else f"{mean:+.4g}",
+                        f"{wins} of {len(table)} ({100 * wins / len(table):.0f} %)"])
+    summary_header = ["metric", "targets", "fine-tune mean [95% t-CI]", "multi-task mean [95% t-CI]",
+                      "fine-tune − multi [95% t-CI]", "fine-tune wins"]
+    return ("### Table 2 / Fig. 6: the fine-tune against the multi-task policy zero-shot (the grader; seed means)\n\n"
+            + markdown(header, rows) + "\n\nOver the targets (each target's seed mean is one value):\n\n"
+            + markdown(summary_header, summary) + "\n")
+
+
+def log_scatter_figure(client, parent, frame: pd.DataFrame, out: str | None) -> Path | None:
+    """Fig. 6's scatter (a point per target: the multi-task policy's cos, the fine-tune's): beside `--out` (its
+    stem + `_scatter.png`) and logged to the parent run as `report/scatter.png`; None without both methods."""
+    from styleshot.plots import scatter_png
+
+    table = multitask_rows(frame)
+    if table.empty:
+        return None
+    path = scatter_png(table["multi cos"].tolist(), table["ft cos"].tolist(),
+                       report_folder(out) / (f"{Path(out).stem}_scatter.png" if out else "scatter.png"),
+                       f"cos(ẑ, target) over {len(table)} targets", "multi-task (zero-shot)", "fine-tune")
+    log_figure(client, parent, path, "scatter.png")
+    return path
 
 
 def team_tables(frame: pd.DataFrame) -> str:
@@ -357,9 +448,8 @@ def method_bars(frame: pd.DataFrame, path: Path, metric: str, ylabel: str) -> Pa
         return None
     done = done.assign(target=target_labels(done))
     runs = method_runs(done)
-    rows = [{"label": style, **{method: runs[method].loc[runs[method]["target"].eq(style),
-                                                         f"metrics.{prefix}/{metric}"].dropna().tolist()
-                                for method, prefix in METHODS.items()}}
+    rows = [{"label": style, **{method: mine.loc[mine["target"].eq(style), f"metrics.{method_prefix(method)}/{metric}"]
+                                .dropna().tolist() for method, mine in runs.items()}}
             for style in done["target"].drop_duplicates()]
     return return_bars_png(rows, path, f"{ylabel}, mean ± std over seeds", ylabel)
 
@@ -428,8 +518,9 @@ def main(argv: list[str] | None = None) -> int:
         text += "\n" + table1(frame)
     figures = []
     if stages == {"finetune", "baseline"}:
-        text += "\n" + baseline_table(frame)
+        text += "\n" + baseline_table(frame) + ("\n" + multi if (multi := multitask_table(frame)) else "")
         figures = log_method_figures(client, parents[0], frame, args.out)
+        figures += [path] if (path := log_scatter_figure(client, parents[0], frame, args.out)) else []
     if stages in ({"finetune"}, {"baseline"}):
         text += "\n" + finetune_table(frame)
     if stages == {"finetune"}:

@@ -97,6 +97,7 @@ def validate(cfg) -> None:
     if cfg.reward.env_weight < 0:
         raise StyleshotError(f"reward.env_weight must be 0 or more (0: the style reward alone), got {cfg.reward.env_weight}.")
     check_credit(cfg)
+    check_init(cfg)
     if cfg.resume and not os.path.isfile(cfg.resume):
         raise StyleshotError(f"Checkpoint '{cfg.resume}' does not exist: expected a checkpoint.pt written by styleshot.")
     if cfg.stage in (Stage.finetune, Stage.evaluate, Stage.learnability, Stage.baseline):
@@ -135,13 +136,33 @@ def check_baseline(cfg) -> None:
         raise StyleshotError(f"baseline.lr must be a number above 0, got {cfg.baseline.lr}.")
 
 
+def multitask_reward_ok(cfg) -> bool:
+    """The multi-task policy's setting: SAC on [observation, z] with the paper's reward (nothing else observed)."""
+    return cfg.algo.name == "sac" and cfg.finetune.algo == "sac" and not observes(cfg.reward) and not cfg.reward.credit \
+        and cfg.reward.kind == "cos2" and cfg.reward.score_window in (None, cfg.reward.window)
+
+
+def check_init(cfg) -> None:
+    """finetune.init: the base, or the multi-task policy with z held at the target (the paper's reward, SAC)."""
+    if cfg.finetune.init not in ("base", "multitask"):
+        raise StyleshotError(f"finetune.init is the policy a fine-tune starts from: base or multitask, got '{cfg.finetune.init}'.")
+    if cfg.finetune.init != "multitask":
+        return
+    if not multitask_reward_ok(cfg):
+        raise StyleshotError("finetune.init=multitask starts from a SAC policy that reads [observation, z] and was trained "
+                             "on the paper's reward: it needs algo=sac, finetune.algo=sac, reward.kind=cos2, no "
+                             "reward.observe_*, reward.credit=0 and no reward.score_window.")
+    if cfg.stage == Stage.baseline and cfg.baseline is not None and cfg.baseline.name == "gail":
+        raise StyleshotError("finetune.init=multitask starts the style reward's fine-tune; baseline=gail fine-tunes the "
+                             "base on GAIL's reward: set finetune.init=base.")
+
+
 def check_multitask(cfg) -> None:
     """baseline=multitask: a SAC policy on [observation, z] fine-tuned from the Hopper base on the paper's reward."""
-    if cfg.finetune.algo != "sac" or observes(cfg.reward) or cfg.reward.credit or cfg.reward.kind != "cos2" \
-            or cfg.reward.score_window not in (None, cfg.reward.window):
+    if not multitask_reward_ok(cfg):
         raise StyleshotError("baseline=multitask trains a SAC policy that reads [observation, z] on the paper's reward: it "
-                             "needs finetune.algo=sac, reward.kind=cos2, no reward.observe_*, reward.credit=0 and no "
-                             "reward.score_window.")
+                             "needs algo=sac, finetune.algo=sac, reward.kind=cos2, no reward.observe_*, reward.credit=0 "
+                             "and no reward.score_window.")
     if cfg.baseline.total_frames < 1:
         raise StyleshotError(f"baseline.total_frames must be a whole number of frames, 1 or more, got {cfg.baseline.total_frames}.")
     if not 0 <= cfg.baseline.named_share <= 1:

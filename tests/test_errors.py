@@ -48,6 +48,10 @@ ONE_SENTENCE = [
     (["stage=baseline"], "stage=baseline needs the policy to build: baseline=bc (behaviour cloning), baseline=gail"),
     (["stage=baseline", "baseline=multitask", "reward.credit=1"], "baseline=multitask trains a SAC policy that reads [observation, z]"),
     (["stage=baseline", "baseline=multitask", "baseline.named_share=2"], "baseline.named_share is a share of the episodes, from 0 to 1, got 2.0."),
+    (["finetune.init=scratch"], "finetune.init is the policy a fine-tune starts from: base or multitask, got 'scratch'."),
+    (["finetune.init=multitask", "reward.observe_style=true"], "finetune.init=multitask starts from a SAC policy that reads"),
+    (["stage=baseline", "baseline=gail", "style=smooth", "finetune.init=multitask"],
+     "finetune.init=multitask starts the style reward's fine-tune; baseline=gail fine-tunes the base on GAIL's reward"),
     (["stage=baseline", "baseline=bc", "style=mix_0011"], "baseline=bc learns from demonstrations, and style=mix_0011 has none: "
      "use style=demo style.demo=PATH or one of the experts' styles (smooth, energy, posture, speed)."),
     (["stage=baseline", "baseline=bc", "style=vector", "style.vector=[1,0,0,1]"],

@@ -109,3 +109,73 @@ def test_stage_baseline_multitask_builds_once_and_grades_zero_shot_toward_each_t
         m = run.data.metrics
         assert {"eval/style_cos", "eval/deterministic/style_cos", "eval/base/style_cos", "eval/reward_disc/style_cos"} <= set(m)
     assert "top2_accuracy" in " ".join(graded[0].data.metrics) or "top2_accuracy" in " ".join(graded[1].data.metrics)
+
+
+def test_a_smoke_fig6_unseen_with_two_vectors_gives_a_report_row_per_vector(chain):
+    """`experiment=fig6_unseen -m style.index=0,1` at smoke: two random vectors, each fine-tuned and graded on the
+    multi-task policy zero-shot (built once); the report's Table 2 / Fig. 6 section has a row per vector, the
+    share of wins over the two, and the scatter."""
+    from conftest import run_cli
+
+    tmp = chain[0]
+    out = run_cli(["experiment=fig6_unseen", *SMOKE, *store_overrides(tmp), "-m", "style.index=0,1",
+                   "profile.video=false", "profile.eval_episodes=1"], cwd=tmp)
+    assert out.returncode == 0, out.stderr[-3000:]
+    md = tmp / "fig6.md"
+    rep = run_cli(["sweep=last", f"tracking.uri=sqlite:///{tmp}/mlruns/mlflow.db", "--out", str(md)], cwd=tmp,
+                  module="styleshot.report")
+    assert rep.returncode == 0, rep.stderr[-3000:]
+    section = md.read_text().split("### Table 2 / Fig. 6")[1]
+    per_target, summary = section.split("Over the targets")
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in per_target.splitlines() if line.startswith("| random")]
+    assert sorted(r[0] for r in rows) == ["random 0", "random 1"] and all(r[1] == "1" for r in rows)
+    assert all(0 <= float(r[2]) <= 1 and 0 <= float(r[3]) <= 1 for r in rows)
+    cos = next(line for line in summary.splitlines() if line.startswith("| cos "))
+    assert cos.rstrip(" |").endswith(("0 of 2 (0 %)", "1 of 2 (50 %)", "2 of 2 (100 %)"))
+    assert (tmp / "fig6_scatter.png").stat().st_size > 5_000
+    assert len(runs_by_stage(client_for(tmp))["multitask"]) == 1  # built once for both vectors
+
+
+def test_a_fine_tune_from_the_multitask_policy_starts_as_it_with_z_at_the_target(smoke_cfg):
+    """`finetune.init=multitask`: with no update (one batch, inside learning_starts) the fine-tune's actor is the
+    multi-task policy's, reading [observation, the target]; and the multi-task policy is not the base."""
+    from tensordict import TensorDict
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from styleshot.algos.registry import load_actor
+    from styleshot.envs import make_env
+    from styleshot.stages import multitask, pretrain
+
+    tmp, _ = smoke_cfg
+    overrides = ["stage=finetune", "finetune.init=multitask", "style=mix_0011", "finetune.total_frames=20",
+                 "profile.video=false", "profile.eval_episodes=1", *SMOKE, *store_overrides(tmp)]
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp)
+        mp.setenv("STYLESHOT_LAUNCH_DIR", str(tmp))
+        cfg = compose_cfg(overrides)
+        result = dispatch(cfg)
+        policy, base = multitask.ensure(cfg), pretrain.ensure(cfg)
+    env = make_env(cfg.env, seed=0, num_envs=1)
+    spec = env.action_spec_unbatched
+    env.close()
+    multi_actor, base_actor = load_actor(policy, spec, "sac"), load_actor(base, spec, "sac")
+    obs, z = torch.randn(64, 11), torch.tensor([0.0, 0.0, 1.0, 1.0]) / 2 ** 0.5
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        conditioned = TensorDict({OBSERVATION_STYLE: torch.cat([obs, z.expand(64, -1)], -1)}, [64])
+        tuned, multi = result["actor"](conditioned.clone())["action"], multi_actor(conditioned.clone())["action"]
+        based = base_actor(TensorDict({"observation": obs}, [64]))["action"]
+    assert torch.allclose(tuned, multi, atol=1e-6)
+    assert (multi - based).abs().mean() > 1e-3  # the multi-task policy has learned away from the base
+    run = next(r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params.get("finetune.init") == "multitask")
+    assert "eval/style_cos" in run.data.metrics
+
+
+def test_a_multitask_policy_of_another_width_is_one_sentence():
+    from styleshot import StyleshotError
+    from styleshot.stages.multitask import check_input_width
+
+    state = lambda width: {"loss": {"actor_network_params.module.0.weight": torch.zeros(8, width)}}  # noqa: E731
+    check_input_width(state(15), state(11), STYLES)
+    with pytest.raises(StyleshotError, match=r"reads 13 inputs, but this fine-tune's observation and target give 15 "
+                                             r"\(11 \+ 4 styles\)"):
+        check_input_width(state(13), state(11), STYLES)

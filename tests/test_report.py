@@ -259,3 +259,44 @@ def test_one_shot_rows_are_one_per_demo_file(tmp_path):
     assert {target for target, _ in rows} == {"smooth.h5 demo", "energy.h5 demo"}
     assert rows["smooth.h5 demo", "BC"][5].startswith("0.949 ± ")
     assert rows["energy.h5 demo", "Fine-tune RL − BC"][2].startswith("+0.1 [")  # paired on seed: exactly +0.1
+
+
+def test_table2_sets_the_multitask_policy_beside_the_fine_tune_with_wins_and_the_papers_columns(tmp_path):
+    """Fine-tunes and zero-shot multi-task grades per target: per target the seed means and who wins (cos higher,
+    MSE lower), the paper's Table 2 row and its wins; over the targets the t-interval and the share of wins."""
+    from mlflow.tracking import MlflowClient
+
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    client = MlflowClient(tracking_uri=uri)
+    exp = client.create_experiment("t", artifact_location=str(tmp_path / "artifacts"))
+    parent = client.create_run(exp, tags={"styleshot.sweep": "true"})
+    # (fine-tune cos, multi cos) per target; MSE = 1 − cos here, so the MSE wins follow the cos wins
+    cos = {"mix_0011": (0.9, 0.6), "mix_0110": (0.4, 0.7), "mix_1010": (0.8, 0.5)}
+    for style, (ft, multi) in cos.items():
+        for seed in ("42", "56"):
+            shift = int(seed) / 10_000
+            common = {"env.name": "hopper", "seed": seed, "style.name": style}
+            log_runs(client, exp, parent, common | {"stage": "finetune"},
+                     {"eval/return": 3000.0, "eval/base/return": 1300.0, "eval/style_cos": ft + shift,
+                      "eval/style_mse": 1 - ft - shift, "eval/base/style_cos": 0.2, "eval/deterministic/style_cos": ft})
+            log_runs(client, exp, parent, common | {"stage": "baseline", "baseline.name": "multitask"},
+                     {"eval/return": 2900.0, "eval/style_cos": multi + shift, "eval/style_mse": 1 - multi - shift,
+                      "eval/deterministic/style_cos": multi}, "baseline")
+    client.set_terminated(parent.info.run_id)
+    out = tmp_path / "table2.md"
+    assert report.main([f"tracking.uri={uri}", f"sweep={parent.info.run_id}", "--out", str(out)]) == 0
+    text = out.read_text()
+    rows = table_rows(text.split("Over the targets")[0], "### Table 2 / Fig. 6")
+    assert set(rows) == set(cos)
+    assert rows["mix_0011"]["fine-tune cos"] == f"{0.9 + 0.0049:.3f}" and rows["mix_0011"]["multi cos"] == f"{0.6 + 0.0049:.3f}"
+    assert [rows[s]["cos win"] for s in cos] == ["yes", "no", "yes"] == [rows[s]["MSE win"] for s in cos]
+    assert (rows["mix_0011"]["paper cos"], rows["mix_0011"]["paper multi cos"]) == ("0.9113", "0.7663")
+    assert (rows["mix_0110"]["paper cos win"], rows["mix_0110"]["paper MSE win"]) == ("yes", "yes")
+    summary = text.split("Over the targets")[1]
+    lines = {c[0]: c for c in (cells(line) for line in summary.splitlines() if line.startswith("|"))}
+    assert lines["cos"][5] == "2 of 3 (67 %)" and lines["MSE"][5] == "2 of 3 (67 %)"
+    mean, low, high, n = paired_t_interval([0.9049, 0.4049, 0.8049], [0.6049, 0.7049, 0.5049])
+    assert lines["cos"][4] == f"{mean:+.4g} [{low:+.4g}, {high:+.4g}]" and n == 3
+    assert "Multi-task" in text.split("### Fig. 4")[1]  # the method table has the multi-task rows too
+    assert {f.path for f in client.list_artifacts(parent.info.run_id, "report")} >= {"report/scatter.png", "report/cos.png"}
+    assert (tmp_path / "table2_scatter.png").stat().st_size > 5_000

@@ -38,7 +38,7 @@ from styleshot.envs import make_env, max_episode_steps
 from styleshot.grading import TaskFloorSelector, grade, load_policy, log_rollout_video, style_observer
 from styleshot.reward import OBSERVATION_STYLE, StyleReward, episode_starts
 from styleshot.schedules import make_schedule
-from styleshot.stages import discriminator, pretrain
+from styleshot.stages import discriminator, multitask, pretrain
 from styleshot.targets import target_vector
 
 # finetune.keep_best's episodes are seeded seed + this (the final grade's: seed + 10,000), the same for every candidate.
@@ -217,6 +217,11 @@ def run(cfg, make_reward=None, stage: str = "finetune") -> dict:
         run.log_metrics({f"target/{s}": float(v) for s, v in zip(cfg.env.styles, target)} | target_info, step=0)
         observer = style_observer(cfg, reward_disc, target, observes(cfg.reward), cfg.reward.observe_features,
                                   cfg.reward.observe_action)
+        init_state = base_state
+        if cfg.finetune.init == "multitask":  # π(a | s, z) with z held at the target, paid as the fine-tune is
+            init_state = load_checkpoint(multitask.ensure(cfg, "checkpoint.pt"), "sac")
+            multitask.check_input_width(init_state, base_state, cfg.env.styles)
+            observer = multitask.zero_shot_observer(cfg, reward_disc, target)
         # An actor that observes ẑ (and the window's features) needs them at every step, so it scores per step.
         if make_reward is not None:
             transform = make_reward(cfg, target)
@@ -250,7 +255,7 @@ def run(cfg, make_reward=None, stage: str = "finetune") -> dict:
             replay = {"init_buffer": replayed}
         try:
             result = trainer(ft.algo.name)(ft, env, eval_env, run, pretrain.output_dir(), resume_state,
-                                            init_state=None if resume_state else base_state, style=style, **replay)
+                                            init_state=None if resume_state else init_state, style=style, **replay)
         finally:
             env.close()
             eval_env.close()

@@ -11,6 +11,7 @@ target for every graded episode.
 
 from __future__ import annotations
 
+import copy
 import itertools
 from pathlib import Path
 
@@ -19,10 +20,11 @@ import torch
 from omegaconf import OmegaConf, open_dict
 from tensordict import TensorDictBase
 
-from styleshot import cache
+from styleshot import StyleshotError, cache
 from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.algos.common import seed_everything
 from styleshot.algos.registry import trainer
+from styleshot.config import MultitaskConfig, group_option
 from styleshot.envs import make_env
 from styleshot.reward import OBSERVATION_STYLE, StyleReward, StyleTraining, episode_starts
 from styleshot.schedules import make_schedule
@@ -138,8 +140,8 @@ def content_key(cfg) -> str:
     return cache.content_key("multitask", sub, upstream, cfg.env.name, cfg.profile.name)
 
 
-def train(cfg, run, out_dir: Path) -> Path:
-    """Fine-tune the base into the multi-task policy; returns its policy.pt."""
+def train(cfg, run, out_dir: Path) -> dict:
+    """Fine-tune the base into the multi-task policy; returns {"policy": policy.pt, "checkpoint": checkpoint.pt}."""
     from styleshot.stages.finetune import base_replay
 
     reward_disc = discriminator.ensure(cfg)
@@ -164,14 +166,43 @@ def train(cfg, run, out_dir: Path) -> Path:
         eval_env.close()
     run.log_artifact(result["checkpoint"])
     run.log_artifact(result["policy"])
-    return result["policy"]
+    return {"policy": result["policy"], "checkpoint": result["checkpoint"]}
 
 
-def ensure(cfg) -> Path:
-    """The multi-task policy's policy.pt with `pipeline.seed`: reused by content key, trained if missing."""
-    pre = pretrain.prerequisite_cfg(cfg)
-    return cache.ensure(pre, "multitask", content_key(pre), "policy.pt", lambda run, out_dir: train(pre, run, out_dir),
-                        describe={"multitask.named_share": cfg.baseline.named_share})
+def with_multitask(cfg):
+    """`cfg` whose `baseline` holds the multi-task policy's settings: its own under baseline=multitask, else
+    conf/baseline/multitask.yaml at the profile's budget (a fine-tune with finetune.init=multitask)."""
+    if cfg.get("baseline") is not None and cfg.baseline.name == "multitask":
+        return cfg
+    out, option = copy.deepcopy(cfg), group_option("baseline", "multitask", MultitaskConfig)
+    option.total_frames = cfg.profile.baseline.multitask.total_frames
+    with open_dict(out):
+        out.baseline = option
+    return out
+
+
+def ensure(cfg, artifact: str = "policy.pt") -> Path:
+    """The multi-task policy's `artifact` (policy.pt or checkpoint.pt) with `pipeline.seed`: reused by content
+    key, trained if missing."""
+    pre = pretrain.prerequisite_cfg(with_multitask(cfg))
+    return cache.ensure(pre, "multitask", content_key(pre), artifact,
+                        lambda run, out_dir: train(pre, run, out_dir)[artifact.removesuffix(".pt")],
+                        describe={"multitask.named_share": pre.baseline.named_share})
+
+
+def actor_input_width(state: dict) -> int:
+    """The number of inputs the first layer of a SAC checkpoint's actor reads."""
+    weights = [v for k, v in state["loss"].items() if k.startswith("actor_network_params") and v.ndim == 2]
+    return int(weights[0].shape[-1])
+
+
+def check_input_width(state: dict, base_state: dict, styles) -> None:
+    """finetune.init=multitask: the multi-task checkpoint's actor must read [observation, z] of this base's env."""
+    width, obs_dim = actor_input_width(state), actor_input_width(base_state)
+    if width != obs_dim + len(styles):
+        raise StyleshotError(f"finetune.init=multitask starts from a multi-task policy that reads {width} inputs, but this "
+                             f"fine-tune's observation and target give {obs_dim + len(styles)} ({obs_dim} + {len(styles)} "
+                             "styles): rebuild it for this env (delete its run from the store) or set finetune.init=base.")
 
 
 def zero_shot_observer(cfg, reward_disc, target):

@@ -38,6 +38,18 @@ def run_cli(args: list[str], cwd: Path, module: str = "styleshot.run", timeout: 
                           capture_output=True, text=True, timeout=timeout)
 
 
+def run_recipe_and_report(experiment: str, sweep: list[str], tmp: Path, out_name: str) -> str:
+    """`python -m styleshot.run experiment=EXPERIMENT profile=smoke -m SWEEP` into the store at `tmp` (one graded
+    episode, no video), then `python -m styleshot.report sweep=last --out tmp/OUT_NAME`: the report's text."""
+    out = run_cli([f"experiment={experiment}", *SMOKE, *store_overrides(tmp), "-m", *sweep,
+                   "profile.video=false", "profile.eval_episodes=1"], cwd=tmp)
+    assert out.returncode == 0, out.stderr[-3000:]
+    rep = run_cli(["sweep=last", f"tracking.uri=sqlite:///{tmp}/mlruns/mlflow.db", "--out", str(tmp / out_name)], cwd=tmp,
+                  module="styleshot.report")
+    assert rep.returncode == 0, rep.stderr[-3000:]
+    return (tmp / out_name).read_text()
+
+
 def gif_frames(path) -> list:
     """The frames of a GIF file, as RGB arrays."""
     import numpy as np

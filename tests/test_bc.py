@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import SMOKE, client_for, compose_cfg, run_cli, runs_by_stage, store_overrides
+from conftest import SMOKE, client_for, compose_cfg, run_cli, run_recipe_and_report, runs_by_stage, store_overrides
 from styleshot.algos.bc import action_distance, action_nll, inside_bounds, train_bc
 from styleshot.algos.registry import load_actor
 from styleshot.data import read_dataset
@@ -126,14 +126,7 @@ def test_the_fig4_recipe_runs_both_methods_and_reports_the_paired_gains(chain):
     """`experiment=fig4_baselines -m` at smoke, cut to one style and two seeds: a fine-tune and a clone per
     seed, and the report's Fig. 4 table with Original RL, BC and the fine-tune and their paired gains."""
     tmp = chain[0]
-    out = run_cli(["experiment=fig4_baselines", *SMOKE, *store_overrides(tmp), "-m", "style=posture", "seed=42,56",
-                   "profile.video=false", "profile.eval_episodes=1"], cwd=tmp)
-    assert out.returncode == 0, out.stderr[-3000:]
-    md = tmp / "fig4.md"
-    rep = run_cli(["sweep=last", f"tracking.uri=sqlite:///{tmp}/mlruns/mlflow.db", "--out", str(md)], cwd=tmp,
-                  module="styleshot.report")
-    assert rep.returncode == 0, rep.stderr[-3000:]
-    text = md.read_text()
+    text = run_recipe_and_report("fig4_baselines", ["style=posture", "seed=42,56"], tmp, "fig4.md")
     section = text.split("### Fig. 4")[1]
     rows = [[c.strip() for c in line.strip("|").split("|")] for line in section.splitlines() if line.startswith("| posture")]
     assert [r[1] for r in rows] == ["Original RL", "BC", "Fine-tune RL", "Fine-tune RL − BC", "Fine-tune RL − Original RL"]

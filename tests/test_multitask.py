@@ -115,17 +115,10 @@ def test_a_smoke_fig6_unseen_with_two_vectors_gives_a_report_row_per_vector(chai
     """`experiment=fig6_unseen -m style.index=0,1` at smoke: two random vectors, each fine-tuned and graded on the
     multi-task policy zero-shot (built once); the report's Table 2 / Fig. 6 section has a row per vector, the
     share of wins over the two, and the scatter."""
-    from conftest import run_cli
+    from conftest import run_recipe_and_report
 
     tmp = chain[0]
-    out = run_cli(["experiment=fig6_unseen", *SMOKE, *store_overrides(tmp), "-m", "style.index=0,1",
-                   "profile.video=false", "profile.eval_episodes=1"], cwd=tmp)
-    assert out.returncode == 0, out.stderr[-3000:]
-    md = tmp / "fig6.md"
-    rep = run_cli(["sweep=last", f"tracking.uri=sqlite:///{tmp}/mlruns/mlflow.db", "--out", str(md)], cwd=tmp,
-                  module="styleshot.report")
-    assert rep.returncode == 0, rep.stderr[-3000:]
-    section = md.read_text().split("### Table 2 / Fig. 6")[1]
+    section = run_recipe_and_report("fig6_unseen", ["style.index=0,1"], tmp, "fig6.md").split("### Table 2 / Fig. 6")[1]
     per_target, summary = section.split("Over the targets")
     rows = [[c.strip() for c in line.strip("|").split("|")] for line in per_target.splitlines() if line.startswith("| random")]
     assert sorted(r[0] for r in rows) == ["random 0", "random 1"] and all(r[1] == "1" for r in rows)

@@ -276,10 +276,12 @@ def test_a_fine_tune_sweep_reports_the_gain_over_original_rl_beside_the_paper(ch
 
 def test_stage_evaluate_grades_a_checkpoint_like_the_fine_tune_does(mix_0011):
     tmp, _, result, run, _ = mix_0011
+    evaluated = lambda: len(runs_by_stage(client_for(tmp)).get("evaluate", []))  # noqa: E731 - other tests share the store
+    before = evaluated()
     cfg, metrics = in_store(tmp, ["stage=evaluate", f"evaluate.policy={result['policy']}", "style=mix_0011"])
     for key in ("eval/return", "eval/style_cos", "eval/top2_accuracy", "eval/reward_disc/style_cos"):
         assert metrics[key] == pytest.approx(run.data.metrics[key], abs=1e-6), key  # deterministic rollouts
-    assert len(runs_by_stage(client_for(tmp))["evaluate"]) == 1
+    assert evaluated() == before + 1  # one run, and no prerequisite rebuilt under the stage's name
 
 
 def test_a_fine_tune_logs_its_reward_curves_and_style_vector_plots(mix_0011):

@@ -29,6 +29,7 @@ from styleshot.envs import make_env
 from styleshot.reward import OBSERVATION_STYLE, StyleReward, StyleTraining, episode_starts
 from styleshot.schedules import make_schedule
 from styleshot.stages import discriminator, pretrain
+from styleshot.stages.finetune_setup import base_replay, finetune_cfg
 from styleshot.styles import normalise, single_style_vector
 
 
@@ -119,9 +120,7 @@ class ConditionedStyleReward(StyleReward):
 
 
 def multitask_cfg(cfg):
-    """The fine-tune's config (`stages.finetune.finetune_cfg`) at the multi-task policy's budget."""
-    from styleshot.stages.finetune import finetune_cfg
-
+    """The fine-tune's config (`stages.finetune_setup.finetune_cfg`) at the multi-task policy's budget."""
     ft = finetune_cfg(cfg)
     with open_dict(ft):
         ft.algo.total_frames = cfg.baseline.total_frames
@@ -142,8 +141,6 @@ def content_key(cfg) -> str:
 
 def train(cfg, run, out_dir: Path) -> dict:
     """Fine-tune the base into the multi-task policy; returns {"policy": policy.pt, "checkpoint": checkpoint.pt}."""
-    from styleshot.stages.finetune import base_replay
-
     reward_disc = discriminator.ensure(cfg)
     base_state = load_checkpoint(pretrain.ensure(cfg, "checkpoint.pt"), cfg.algo.name)
     ft = multitask_cfg(cfg)

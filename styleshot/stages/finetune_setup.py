@@ -1,0 +1,77 @@
+"""The fine-tune's set-up that the multi-task policy shares: its algo config (`finetune_cfg`) and the base's
+replayed transitions (`base_replay`). Here, below both `stages.finetune` and `stages.multitask`, so the
+imports run one way (finetune -> multitask -> finetune_setup)."""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+from omegaconf import open_dict
+from tensordict import TensorDict
+
+from styleshot import StyleshotError
+from styleshot.algos.sac import n_step_transitions
+from styleshot.config import PPOConfig, group_option, set_learning_rates, set_sac_warm_start
+from styleshot.reward import OBSERVATION_STYLE, StyleReward, episode_starts
+
+
+def base_replay(base_state: dict, frames: int, transform: StyleReward, n_steps: int, gamma: float) -> TensorDict:
+    """finetune.base_buffer_frames: the base's last `frames` transitions (collection order, one env),
+    from the first episode start among them, relabeled for the fine-tune: `env_reward` the env's reward,
+    `style_reward` scored by `transform` on the stored sequence (as collection writes it), as the
+    fine-tune's n-step transitions."""
+    length = int(base_state.get("buffer_len") or 0)
+    if not length:
+        raise StyleshotError("finetune.base_buffer_frames replays the base's replay buffer, but the base checkpoint "
+                             "holds none: set finetune.base_buffer_frames=0.")
+    data = TensorDict(base_state["buffer"], batch_size=[length])
+    if frames < length:  # a cut: from the first episode that starts inside it, so every window is whole
+        data = data[length - frames:]
+        ends = torch.nonzero(data["next", "done"].reshape(-1)).flatten()
+        data = data[int(ends[0]) + 1:] if len(ends) else data[:0]
+    if not len(data):
+        raise StyleshotError(f"finetune.base_buffer_frames={frames} holds no whole episode of the base's buffer: "
+                             "raise it.")
+    done = data["next", "done"].reshape(-1)
+    data.set(("next", "env_reward"), data["next", "reward"].clone())
+    style, after = transform.relabel_sequence(data["observation"], data["action"], done)
+    data.set(("next", "style_reward"), style)
+    if after is not None:  # reward.observe_*: what the networks read, before and after each step
+        before = torch.cat([after.new_zeros(1, after.shape[-1]), after[:-1]])
+        before[episode_starts(done)] = 0.0  # a reset observes zeros
+        data.set(OBSERVATION_STYLE, torch.cat([data["observation"], before], -1))
+        data.set(("next", OBSERVATION_STYLE), torch.cat([data["next", "observation"], after], -1))
+    out = n_step_transitions(data, n_steps, gamma, ["reward", "env_reward", "style_reward"])
+    if n_steps == 1:  # one-step transitions beside a fine-tune's n-step ones (finetune.base_buffer_n_steps=1)
+        out.set("steps_to_next_obs", torch.ones(len(out), 1, dtype=torch.long))
+    return out
+
+
+def finetune_cfg(cfg):
+    """`cfg` with the algo budget of `finetune` (no random warm-up) and its optional learning rate (and
+    `finetune.algo=ppo` on a SAC base: PPO's settings with the base actor's layers); a
+    team's fine-tune trains player 0's own weights (`share_params=false`), the partner's stay the base's,
+    on the delivery reward alone (the paper's R_env; the shaped rewards only taught the base team)."""
+    ft = copy.deepcopy(cfg)
+    with open_dict(ft):
+        if cfg.env.name == "overcooked":  # the task reward is the team's deliveries: no shaping to anneal
+            ft.algo.share_params = False
+            ft.algo.shaping_anneal_frames = None
+            ft.env.shaping_factor = 0.0
+        if cfg.finetune.algo != cfg.algo.name:  # PPO on the SAC base: the base actor's layers, a fresh critic
+            ft.algo = group_option("algo", cfg.finetune.algo, PPOConfig)
+            ft.algo.hidden_sizes = list(cfg.algo.hidden_sizes)
+            ft.algo.activation = "relu"
+            ft.algo.critic_warmup_frames = cfg.finetune.critic_warmup_frames
+        ft.algo.total_frames = cfg.finetune.total_frames
+        ft.algo.frames_per_batch = cfg.finetune.frames_per_batch
+        if ft.algo.name == "sac":  # no random warm-up; the base's own frames, then the critics first
+            set_sac_warm_start(ft.algo, cfg.finetune.learning_starts, cfg.finetune.critic_warmup_frames,
+                               cfg.finetune.target_entropy, cfg.finetune.n_steps)
+            if cfg.finetune.noise_correlation:  # the collection's noise correlated in time
+                ft.algo.collector = {"_target_": "styleshot.algos.exploration.correlated_collector", "_partial_": True,
+                                     "collector": ft.algo.collector, "correlation": cfg.finetune.noise_correlation}
+        if cfg.finetune.lr is not None:
+            set_learning_rates(ft.algo.optim, cfg.finetune.lr)
+    return ft

@@ -2,7 +2,7 @@
 
 The paper's style reward at step t is S(W_t), the score of the window of the last L steps. One action
 moves it by a 1/L share, in each of the L windows it belongs to, and that share is buried under the
-variation of the other L − 1 actions, which the critic cannot see (RESULTS.md, "What the style reward
+variation of the other L − 1 actions, which the critic cannot see (experiments/history.md, "What the style reward
 asks of one action": 0.004 per action against 0.75 between styles). A difference reward (Wolpert and
 Tumer's, the counterfactual baseline of COMA) isolates it: the same window with a_t replaced by a
 default action ā_t, here the mean of the window's other actions, is scored too, and

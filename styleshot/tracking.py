@@ -432,6 +432,13 @@ def _run_name(stage: str, info: dict, cfg) -> str:
 
 # ---------------------------------------------------------------- sweeps
 
+def sweep_run_name(stage: str, overrides: list[str]) -> str:
+    """A sweep parent's name: its stage, its recipe (an `experiment=` override), the second it started and a
+    random suffix, so that two sweeps started in the same second are told apart in the UI."""
+    recipe = [o.split("=", 1)[1] for o in overrides if o.startswith("experiment=")]
+    return "-".join(["sweep", stage, *recipe, time.strftime("%Y%m%d-%H%M%S"), os.urandom(2).hex()])
+
+
 class SweepCallback(Callback):
     """Creates a sweep's parent run before its jobs start and ends it when they are done."""
 
@@ -446,7 +453,7 @@ class SweepCallback(Callback):
         commit = git_commit()
         if commit:
             tags["mlflow.source.git.commit"] = commit
-        run = retry(lambda: client.create_run(exp_id, run_name=f"sweep-{config.stage}-{time.strftime('%Y%m%d-%H%M%S')}", tags=tags))
+        run = retry(lambda: client.create_run(exp_id, run_name=sweep_run_name(config.stage, overrides), tags=tags))
         run_id = run.info.run_id
         sweep_dir = Path(config.hydra.sweep.dir)
         sweep_dir.mkdir(parents=True, exist_ok=True)

@@ -6,6 +6,7 @@ import threading
 
 import pytest
 import torch
+from omegaconf import OmegaConf
 
 from conftest import SMOKE, all_runs, client_for, compose_cfg, run_cli, runs_by_stage, store_overrides
 from styleshot import StyleshotError, cache, tracking
@@ -367,3 +368,18 @@ def grader_run(tmp):
     (run,) = [r for r in all_runs(client_for(tmp)) if r.data.tags.get("styleshot.stage") == "discriminator"
               and r.data.params.get("discriminator.fit_on") == "heldout"]
     return run
+
+
+def test_two_sweeps_started_in_the_same_second_get_different_parent_names(tmp_path, monkeypatch):
+    monkeypatch.setenv("STYLESHOT_PARENT_RUN_ID", "")  # the callback sets it; restored after the test
+    cfg = compose_cfg([*SMOKE, *store_overrides(tmp_path)])
+    OmegaConf.set_struct(cfg, False)
+    cfg.hydra = {"overrides": {"task": ["experiment=fig6_unseen", "seed=1,2"]}, "sweep": {"dir": str(tmp_path / "sweep")}}
+    callback = tracking.SweepCallback()
+    monkeypatch.setattr(tracking.time, "strftime", lambda fmt, *a: "20261222-120000")  # one second for both
+    callback.on_multirun_start(cfg)
+    callback.on_multirun_start(cfg)
+    tracking.close_open_sweeps()
+    names = [r.info.run_name for r in all_runs(client_for(tmp_path))]
+    assert len(names) == 2 and names[0] != names[1], names
+    assert all(n.startswith(f"sweep-{cfg.stage}-fig6_unseen-20261222-120000-") for n in names), names

@@ -328,19 +328,23 @@ def multitask_table(frame: pd.DataFrame) -> str:
     header = ["target", "seeds", "fine-tune cos", "multi cos", "cos win", "fine-tune MSE", "multi MSE", "MSE win",
               "cos, mode (fine-tune / multi)", "paper MSE", "paper cos", "paper multi MSE", "paper multi cos",
               "paper cos win", "paper MSE win"]
-    summary = []
+    summary, ungraded = [], set()
     for label, key, better in (("cos", "cos", 1), ("MSE", "mse", -1), ("cos, mode", "mode_cos", 1)):
         ft, multi = table[f"ft {key}"], table[f"multi {key}"]
-        mean, low, high, n = paired_t_interval(ft, multi)
-        wins = int(((ft - multi) * better > 0).sum())
-        summary.append([label, len(table), interval(ft), interval(multi),
+        graded = ft.notna() & multi.notna()  # both means over the same targets, the ones both could be graded on
+        ungraded |= set(table.loc[~graded, "target"])
+        mean, low, high, n = paired_t_interval(ft[graded], multi[graded])
+        wins = int(((ft - multi) * better > 0).sum())  # an ungraded side wins nothing
+        summary.append([label, int(graded.sum()), interval(ft[graded]), interval(multi[graded]),
                         f"{mean:+.4g} [{low:+.4g}, {high:+.4g}]" if n > 1 else f"{mean:+.4g}",
                         f"{wins} of {len(table)} ({100 * wins / len(table):.0f} %)"])
     summary_header = ["metric", "targets", "fine-tune mean [95% t-CI]", "multi-task mean [95% t-CI]",
                       "fine-tune − multi [95% t-CI]", "fine-tune wins"]
+    note = ("" if not ungraded else f"\nNot graded on one side (no episode reached a style window), left out of the means "
+            f"and counted as no win: {', '.join(sorted(map(str, ungraded)))}.\n")
     return ("### Table 2 / Fig. 6: the fine-tune against the multi-task policy zero-shot (the grader; seed means)\n\n"
             + markdown(header, rows) + "\n\nOver the targets (each target's seed mean is one value):\n\n"
-            + markdown(summary_header, summary) + "\n")
+            + markdown(summary_header, summary) + "\n" + note)
 
 
 def log_scatter_figure(client, parent, frame: pd.DataFrame, out: str | None) -> Path | None:
@@ -349,11 +353,12 @@ def log_scatter_figure(client, parent, frame: pd.DataFrame, out: str | None) -> 
     from styleshot.plots import scatter_png
 
     table = multitask_rows(frame)
+    table = table[table["multi cos"].notna() & table["ft cos"].notna()]  # a point needs both grades
     if table.empty:
         return None
     path = scatter_png(table["multi cos"].tolist(), table["ft cos"].tolist(),
                        report_folder(out) / (f"{Path(out).stem}_scatter.png" if out else "scatter.png"),
-                       f"cos(ẑ, target) over {len(table)} targets", "multi-task (zero-shot)", "fine-tune")
+                       f"cos(ẑ, target) over {len(table)} graded targets", "multi-task (zero-shot)", "fine-tune")
     log_figure(client, parent, path, "scatter.png")
     return path
 

@@ -300,3 +300,32 @@ def test_table2_sets_the_multitask_policy_beside_the_fine_tune_with_wins_and_the
     assert "Multi-task" in text.split("### Fig. 4")[1]  # the method table has the multi-task rows too
     assert {f.path for f in client.list_artifacts(parent.info.run_id, "report")} >= {"report/scatter.png", "report/cos.png"}
     assert (tmp_path / "table2_scatter.png").stat().st_size > 5_000
+
+
+def test_the_multitask_summary_takes_both_means_over_the_targets_both_were_graded_on(tmp_path):
+    """A fine-tune whose episodes never reach a style window has no cos: it is left out of both means (not of one)
+    and named, and counted as no win."""
+    from mlflow.tracking import MlflowClient
+
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    client = MlflowClient(tracking_uri=uri)
+    exp = client.create_experiment("t", artifact_location=str(tmp_path / "artifacts"))
+    parent = client.create_run(exp, tags={"styleshot.sweep": "true"})
+    cos = {"mix_0011": (0.9, 0.6), "mix_0110": (0.5, 0.7), "mix_1010": (None, 0.1)}  # mix_1010's fine-tune fell
+    for style, (ft, multi) in cos.items():
+        common = {"env.name": "hopper", "seed": "42", "style.name": style}
+        graded = {} if ft is None else {"eval/style_cos": ft, "eval/style_mse": 1 - ft, "eval/deterministic/style_cos": ft}
+        log_runs(client, exp, parent, common | {"stage": "finetune"},
+                 {"eval/return": 10.0 if ft is None else 3000.0, "eval/base/return": 1300.0, "eval/base/style_cos": 0.2} | graded)
+        log_runs(client, exp, parent, common | {"stage": "baseline", "baseline.name": "multitask"},
+                 {"eval/return": 2900.0, "eval/style_cos": multi, "eval/style_mse": 1 - multi,
+                  "eval/deterministic/style_cos": multi}, "baseline")
+    client.set_terminated(parent.info.run_id)
+    out = tmp_path / "fig6.md"
+    assert report.main([f"tracking.uri={uri}", f"sweep={parent.info.run_id}", "--out", str(out)]) == 0
+    summary = out.read_text().split("Over the targets")[1]
+    lines = {c[0]: c for c in (cells(line) for line in summary.splitlines() if line.startswith("|"))}
+    mean, low, high, n = t_interval([0.6, 0.7])  # the multi-task policy on the two graded targets, not on three
+    assert lines["cos"][1] == "2" and lines["cos"][3] == f"{mean:.4g} [{low:.4g}, {high:.4g}]"
+    assert lines["cos"][5] == "1 of 3 (33 %)"
+    assert "counted as no win: mix_1010." in summary

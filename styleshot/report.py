@@ -353,7 +353,8 @@ def log_scatter_figure(client, parent, frame: pd.DataFrame, out: str | None) -> 
     from styleshot.plots import scatter_png
 
     table = multitask_rows(frame)
-    table = table[table["multi cos"].notna() & table["ft cos"].notna()]  # a point needs both grades
+    if not table.empty:
+        table = table[table["multi cos"].notna() & table["ft cos"].notna()]  # a point needs both grades
     if table.empty:
         return None
     path = scatter_png(table["multi cos"].tolist(), table["ft cos"].tolist(),

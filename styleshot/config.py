@@ -214,6 +214,8 @@ class FinetuneConfig:
     total_frames: int = MISSING
     frames_per_batch: int = MISSING
     schedule_scale: float = 1.0
+    # Envs (Overcooked: games) the fine-tune's collector steps at once; env.num_envs sizes the base's training.
+    num_envs: int = 1
     lr: Optional[float] = None
     learning_starts: int = 0  # SAC: frames collected with the base policy before the first update
     critic_warmup_frames: int = 0  # SAC: then this many frames' updates train the critics only

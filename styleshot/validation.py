@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import os
 
+from omegaconf import OmegaConf
+
 from styleshot import StyleshotError
 from styleshot.choices import StyleKind
 from styleshot.config import Stage, learning_rate_keys, observes
@@ -44,6 +46,7 @@ def validate(cfg) -> None:
                                  "policy does not read ẑ.")
     check_learning_rates(cfg)
     check_device(cfg.device)
+    check_env_counts(cfg)
     batch = cfg.profile.expert_frames_per_batch
     if batch is not None and batch < 1:
         raise StyleshotError(f"profile.expert_frames_per_batch must be a whole number of frames above 0, got {batch}.")
@@ -195,6 +198,18 @@ def check_base_buffer(cfg) -> None:
     if frames and (cfg.algo.name != "sac" or cfg.finetune.algo != "sac"):
         raise StyleshotError(f"finetune.base_buffer_frames replays a SAC base's replay buffer; a finetune.algo="
                              f"{cfg.finetune.algo} fine-tune of an algo={cfg.algo.name} base has none: set it to 0.")
+
+
+def check_env_counts(cfg) -> None:
+    """The base's training (env.num_envs) and the fine-tune's (finetune.num_envs) step whole numbers of
+    envs (Overcooked: games), and every collector batch takes the same number of steps from each."""
+    for count, batch in (("env.num_envs", "algo.frames_per_batch"), ("finetune.num_envs", "finetune.frames_per_batch")):
+        n, frames = OmegaConf.select(cfg, count), OmegaConf.select(cfg, batch)
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise StyleshotError(f"{count} must be a whole number of envs above 0, got {n}.")
+        if isinstance(frames, int) and frames % n:
+            raise StyleshotError(f"{batch} ({frames}) must be a multiple of {count} ({n}): each batch takes "
+                                 "the same number of steps from every env.")
 
 
 def check_device(device: str) -> None:

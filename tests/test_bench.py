@@ -52,6 +52,7 @@ def test_reward_overhead_scores_windows_and_reports_its_ratio(scoring):
 def test_overcooked_env_bench_times_the_wrapped_env_against_the_raw_game():
     out = bench_overcooked_env(compose(["profile=smoke"]), trials=3, steps=300)
     assert out["name"] == "overcooked_env" and out["layout"] == "cramped_room" and out["horizon"] == 400
+    assert out["games_per_env"] == 8  # the smoke profile's team count: the benchmark times what training steps
     assert out["ratio"] == pytest.approx(out["value"] / out["baseline"], rel=1e-2)
     assert 0 < out["ratio"] < 1.5  # the wrapped env does the raw game's work and more
 

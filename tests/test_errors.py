@@ -67,6 +67,9 @@ ONE_SENTENCE = [
     (["env=overcooked", "algo=ppo", "stage=baseline", "baseline=bc"], "env=overcooked has no stage=baseline"),
     (["stage=finetune", "style=random", "style.index=200"], "style.index must lie in [0, 200), got 200."),
     (["stage=finetune", "style=random", "style.index=-1"], "style.index must lie in [0, 200), got -1."),
+    (["env=overcooked", "algo=ppo", "algo.frames_per_batch=801"], "algo.frames_per_batch (801) must be a multiple of "
+     "env.num_envs (8): each batch takes the same number of steps from every env."),
+    (["finetune.num_envs=0"], "finetune.num_envs must be a whole number of envs above 0, got 0."),
 ]
 
 

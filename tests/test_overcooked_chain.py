@@ -63,7 +63,7 @@ def test_style_reward_scores_player_0_from_its_records_as_the_dataset_pairs_them
         reward = StyleReward(disc.embed, [0.0, 1.0, 0.0, 0.0], window=40, scoring=scoring, agent=0,
                              obs_after_step=True, in_keys=(("player", "info", "record"), ("player", "action")),
                              reward_key=("player", "reward"))
-        env = make_env(cfg.env, seed=0, style_reward=reward)
+        env = make_env(cfg.env, seed=0, num_envs=1, style_reward=reward)  # one game, as the fine-tune plays
     torch.manual_seed(0)
     td = env.rollout(100)
     if scoring == "batch":

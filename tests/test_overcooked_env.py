@@ -239,7 +239,7 @@ def test_env_overcooked_composes_into_the_torchrl_env():
 
     cfg = compose_cfg(["env=overcooked", "env.layout=coordination_ring", "env.horizon=25"])
     assert list(cfg.env.styles) == ["selfish", "cooperative", "enjoyable", "efficient"]
-    env = make_env(cfg.env, seed=0)
+    env = make_env(cfg.env, seed=0, num_envs=1)  # one game (the team's training steps cfg.env.num_envs)
     td = env.rollout(25)
     assert td["next", "done"][-1].item() and td["player", "observation"].shape == (25, 2, 5 * 5 * 26)
     assert td["next", "step_count"][-1].item() == 25 and td["next", "player", "episode_reward"].shape == (25, 2, 1)

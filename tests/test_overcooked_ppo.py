@@ -39,6 +39,23 @@ def test_the_team_learns_to_earn_shaped_reward(tmp_path):
     assert {"eval/return", "train/episode_return", "train/delivery_reward_per_episode"} <= set(run.data.metrics)
 
 
+def test_the_team_trains_on_the_profiles_games_and_the_fine_tune_on_its_own():
+    """The team's batched games (issue 15's fast path) are the profile's; the player-0 fine-tune steps
+    finetune.num_envs (1), and a team trained at another count is another base (its content key)."""
+    from styleshot.stages import pretrain
+    from styleshot.stages.finetune_setup import finetune_cfg
+
+    quick = compose_cfg(["env=overcooked", "algo=ppo", "profile=quick"])
+    assert quick.env.num_envs == quick.profile.budget.overcooked_ppo.num_envs == 250
+    assert quick.algo.frames_per_batch % quick.env.num_envs == 0
+    assert finetune_cfg(quick).env.num_envs == 1 and finetune_cfg(quick).algo.frames_per_batch == 400
+    assert compose_cfg(["env=overcooked", "algo=ppo", "profile=smoke"]).env.num_envs == 8
+    one = compose_cfg(["env=overcooked", "algo=ppo", "profile=quick", "env.num_envs=1"])  # the command line wins
+    assert one.env.num_envs == 1 and pretrain.content_key(one, 42) != pretrain.content_key(quick, 42)
+    hopper = compose_cfg(["env=hopper", "profile=quick"])
+    assert hopper.env.num_envs == 1 and finetune_cfg(hopper).env.num_envs == 1
+
+
 def test_per_agent_parameters_and_the_shaping_anneal(tmp_path):
     cfg, result, run, history = pretrain(tmp_path, ["algo.share_params=false", "algo.centralised_critic=false",
                                                     "algo.total_frames=1600"])

@@ -10,4 +10,7 @@ horizon: 400                # steps per episode (the episode truncates there)
 styles: [selfish, cooperative, enjoyable, efficient]
 observation: flat           # each player's lossless encoding (W x H x 26), flattened; or grid
 shaping_factor: 1.0         # team reward = deliveries (20 each) + this x the package's shaped rewards
-num_envs: 1                 # games per TorchRL env, stepped in lockstep (env.num_envs=10: the team trains ~2x faster)
+# Games per TorchRL env, stepped in lockstep, for the team's training (the profile's: 250 at quick, where
+# `styleshot.bench overcooked_env` keeps >= 0.8 of the raw game's speed; one game: 0.25). A fine-tune steps
+# finetune.num_envs games (1); evaluations and dataset rollouts play one at a time.
+num_envs: ${oc.select:profile.budget.overcooked_ppo.num_envs,1}

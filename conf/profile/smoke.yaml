@@ -7,7 +7,7 @@ name: smoke
 budget:
   sac: {total_frames: 400, frames_per_batch: 100, init_random_frames: 200}
   ppo: {total_frames: 1024, frames_per_batch: 256}
-  overcooked_ppo: {total_frames: 8000, frames_per_batch: 800}   # 20 Overcooked episodes of 400 steps
+  overcooked_ppo: {total_frames: 8000, frames_per_batch: 800, num_envs: 8}   # 20 Overcooked episodes of 400 steps, 8 games at once
   point_sac: {total_frames: 4000, frames_per_batch: 50, init_random_frames: 1000}   # the learnability test's base (every profile)
 expert_frames: 1000      # per Hopper style, warm-started from the base policy (enough to tell styles apart)
 expert_jobs: 1           # missing experts built 1 at a time, one process and one thread each

@@ -20,7 +20,8 @@ def bench_overcooked_env(cfg, trials: int, steps: int = 8000) -> dict:
     from styleshot.envs import make_env
     from styleshot.envs.overcooked import pettingzoo_env
 
-    env_cfg = cfg.env if cfg.env.name == "overcooked" else compose(["env=overcooked"]).env
+    # the team's training count (the profile's, 250 games at quick) unless env=overcooked env.num_envs=N says otherwise
+    env_cfg = cfg.env if cfg.env.name == "overcooked" else compose(["env=overcooked", f"profile={cfg.profile.name}"]).env
     env = make_env(env_cfg, seed=0)
     games = env.batch_size.numel()  # 1 for one game (batch size [])
     calls = max(1, steps // games)  # TorchRL steps per trial, each advancing every game

@@ -49,12 +49,13 @@ def base_replay(base_state: dict, frames: int, transform: StyleReward, n_steps: 
 
 
 def finetune_cfg(cfg):
-    """`cfg` with the algo budget of `finetune` (no random warm-up) and its optional learning rate (and
-    `finetune.algo=ppo` on a SAC base: PPO's settings with the base actor's layers); a
+    """`cfg` with the algo budget of `finetune` (its own env count, no random warm-up) and its optional
+    learning rate (and `finetune.algo=ppo` on a SAC base: PPO's settings with the base actor's layers); a
     team's fine-tune trains player 0's own weights (`share_params=false`), the partner's stay the base's,
     on the delivery reward alone (the paper's R_env; the shaped rewards only taught the base team)."""
     ft = copy.deepcopy(cfg)
     with open_dict(ft):
+        ft.env.num_envs = cfg.finetune.num_envs  # the base's env.num_envs sized its training, not this one
         if cfg.env.name == "overcooked":  # the task reward is the team's deliveries: no shaping to anneal
             ft.algo.share_params = False
             ft.algo.shaping_anneal_frames = None

@@ -143,7 +143,7 @@ def test_batched_games_each_step_like_their_own_single_game():
     rewards are those of a lone game fed game k's actions, through the automatic reset at the horizon."""
     from torchrl.envs.utils import check_env_specs
 
-    env = make_overcooked_torchrl(seed=0, num_envs=3, horizon=12, shaping_factor=0.5)
+    env = make_overcooked_torchrl(seed=0, num_envs=3, horizon=12, shaping_factor=0.5, stagger=False)
     check_env_specs(env)
     assert env.batch_size == (3,) and env.full_action_spec["player", "action"].shape == (3, 2)
     singles = [OvercookedParallelEnv(horizon=12, shaping_factor=0.5) for _ in range(3)]
@@ -164,6 +164,23 @@ def test_batched_games_each_step_like_their_own_single_game():
             if trunc["player_0"]:
                 game.reset()
     assert len({tuple(out["next", "player", "observation"][k].flatten().tolist()) for k in range(3)}) == 3
+
+
+def test_batched_games_start_out_of_phase_and_then_play_whole_episodes():
+    """Game k's first episode is cut after horizon − k·horizon // n steps (the default with n > 1
+    games), so a collector batch holds every part of an episode; every later episode is whole."""
+    env = make_overcooked_torchrl(seed=0, num_envs=4, horizon=12)
+    td, ends = env.reset(), [[] for _ in range(4)]
+    for t in range(40):
+        td["player", "action"] = torch.randint(6, (4, 2))
+        out, td = env.step_and_maybe_reset(td)
+        for k in range(4):
+            if out["next", "done"][k]:
+                ends[k].append(t + 1)
+    assert [e[0] for e in ends] == [12, 9, 6, 3]
+    assert all(b - a == 12 for e in ends for a, b in zip(e, e[1:])) and all(len(e) >= 3 for e in ends)
+    assert out["next", "player", "episode_reward"].shape == (4, 2, 1)
+    assert [g.first_cut for g in make_overcooked_torchrl(num_envs=1, horizon=12).base_env.games] == [None]
 
 
 def test_a_partial_reset_restarts_only_the_flagged_games():

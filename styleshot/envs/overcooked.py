@@ -141,6 +141,7 @@ class OvercookedParallelEnv(ParallelEnv):
         self.shaping_factor = float(shaping_factor)
         self.possible_agents = list(AGENTS)
         self.agents: list[str] = []
+        self.first_cut: int | None = None  # the first episode truncates at this step (games out of phase)
         self.events = EVENTS
         grid = tuple(int(n) for n in self.mdp.lossless_state_encoding_shape)
         self._obs_shape = grid if observation == "grid" else (int(np.prod(grid)),)
@@ -231,6 +232,8 @@ class OvercookedParallelEnv(ParallelEnv):
         before = self.base_env.state
         _, sparse, done, info = self.base_env.step(joint)
         team = float(sparse) + self.shaping_factor * float(sum(info["shaped_r_by_agent"]))
+        if self.first_cut is not None and self.base_env.state.timestep >= self.first_cut:
+            done, self.first_cut = True, None
         if done:
             self.agents = []
         return self.observations(), self.records(joint, before, self.base_env.last_mdp_infos), team, bool(done)
@@ -321,11 +324,16 @@ def _team_wrapper_class():
     return TeamPettingZooWrapper
 
 
-def make_overcooked_torchrl(seed: int | None = None, num_envs: int = 1, **env_kwargs):
+def make_overcooked_torchrl(seed: int | None = None, num_envs: int = 1, stagger: bool | None = None, **env_kwargs):
     """The TorchRL env over `num_envs` games of `OvercookedParallelEnv(**env_kwargs)`, stepped in
     lockstep (batch size [] for one game, [num_envs] for more): one group `player` of both agents,
     categorical actions, `("player", "info", "record")`, a root `step_count` and the team's
-    `("player", "episode_reward")`."""
+    `("player", "episode_reward")`.
+
+    `stagger` (the default with more than one game): game k's first episode truncates after
+    horizon − k·horizon // num_envs steps, so the games run out of phase from then on and every
+    collector batch holds every part of an episode, as one game's batches do; without it every
+    game is at the same step of its episode."""
     import warnings
 
     from torchrl.envs import Compose, RewardSum, StepCounter, TransformedEnv
@@ -333,6 +341,9 @@ def make_overcooked_torchrl(seed: int | None = None, num_envs: int = 1, **env_kw
     if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
         raise StyleshotError(f"env.num_envs must be a positive number of games, got {num_envs}.")
     games = [OvercookedParallelEnv(**env_kwargs) for _ in range(int(num_envs))]
+    if num_envs > 1 if stagger is None else stagger:
+        for k, game in enumerate(games[1:], start=1):
+            game.first_cut = game.horizon - k * game.horizon // len(games)
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="PettingZoo in TorchRL is tested")  # 1.27 works; checked by our tests
         base = _team_wrapper_class()(games, categorical_actions=True, seed=seed)

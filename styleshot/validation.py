@@ -46,7 +46,6 @@ def validate(cfg) -> None:
                                  "policy does not read ẑ.")
     check_learning_rates(cfg)
     check_device(cfg.device)
-    check_env_counts(cfg)
     batch = cfg.profile.expert_frames_per_batch
     if batch is not None and batch < 1:
         raise StyleshotError(f"profile.expert_frames_per_batch must be a whole number of frames above 0, got {batch}.")
@@ -60,6 +59,7 @@ def validate(cfg) -> None:
         if frames < 0:
             raise StyleshotError(f"{name} must be a whole number of frames, 0 or more, got {frames}.")
     check_finetune_algo(cfg)
+    check_env_counts(cfg)  # after the fine-tune's algo: its budget is read through it
     for name in ("video_steps", "video_every"):
         if cfg.profile[name] < 1:
             raise StyleshotError(f"profile.{name} must be a whole number of steps, 1 or more, got {cfg.profile[name]}.")

@@ -101,6 +101,7 @@ class PPOConfig:
     max_grad_norm: Optional[float] = 0.5
     anneal_lr: bool = False
     critic_warmup_frames: int = 0  # the batches of the first this many frames train the critic alone
+    eval_episodes: Optional[int] = None  # episodes an evaluation plays (None: profile.eval_episodes)
     # Multi-agent envs (Overcooked): one network for all agents or one each; a critic that sees every
     # agent's observation (MAPPO) or its own (IPPO); frames over which shaped rewards fade to 0.
     share_params: bool = True

@@ -60,6 +60,12 @@ def validate(cfg) -> None:
             raise StyleshotError(f"{name} must be a whole number of frames, 0 or more, got {frames}.")
     check_finetune_algo(cfg)
     check_env_counts(cfg)  # after the fine-tune's algo: its budget is read through it
+    episodes = {"profile.eval_episodes": cfg.profile.eval_episodes}
+    if cfg.algo.get("eval_episodes") is not None:
+        episodes["algo.eval_episodes"] = cfg.algo.eval_episodes
+    for name, count in episodes.items():
+        if count < 1:
+            raise StyleshotError(f"{name} must be a whole number of episodes, 1 or more, got {count}.")
     for name in ("video_steps", "video_every"):
         if cfg.profile[name] < 1:
             raise StyleshotError(f"profile.{name} must be a whole number of steps, 1 or more, got {cfg.profile[name]}.")

@@ -68,6 +68,39 @@ def test_per_agent_parameters_and_the_shaping_anneal(tmp_path):
     assert not torch.equal(weights[0][0], weights[0][1])
 
 
+def test_a_team_evaluation_plays_one_game_and_leaves_the_training_as_it_was(tmp_path):
+    """The team's evaluations play `algo.eval_episodes` (1) games: from the layout's fixed start the mode
+    policy plays the same game every time (three games: return_std 0), and a team evaluated on one game
+    trains to the same weights, with the same eval/return, as one evaluated on the profile's three."""
+    from styleshot.algos.common import eval_episodes
+
+    quick = compose_cfg(["env=overcooked", "algo=ppo", "profile=quick"])
+    assert quick.algo.eval_episodes == eval_episodes(quick) == 1 and quick.profile.eval_episodes == 10
+    hopper = compose_cfg(["env=hopper", "algo=ppo", "profile=quick"])
+    assert hopper.algo.eval_episodes is None and eval_episodes(hopper) == 10
+    runs = {}
+    for games in ("1", "null"):
+        (tmp_path / games).mkdir()
+        _, result, run, history = pretrain(tmp_path / games, ["algo.total_frames=2400", "profile.eval_every_frames=800",
+                                                              "profile.eval_episodes=3", f"algo.eval_episodes={games}"])
+        runs[games] = (load_checkpoint(result["policy"], "ppo")["actor"], history("eval/return"),
+                       history("eval/return_std"))
+    (one, one_returns, _), (three, three_returns, three_std) = runs["1"], runs["null"]
+    assert len(three_returns) == 3 and three_std.tolist() == [0.0] * 3
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from styleshot.algos.ppo import load_team_actor
+    from styleshot.envs import make_env
+
+    env = make_env(quick.env, seed=7, num_envs=1)
+    actor = load_team_actor(result["policy"], env)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        games = [env.rollout(400, actor, break_when_any_done=True)["player", "action"] for _ in range(2)]
+    assert torch.equal(games[0], games[1]) and games[0].unique().numel() > 1  # the same game, and the chefs move
+    assert one_returns.tolist() == three_returns.tolist()
+    assert one.keys() == three.keys() and all(torch.equal(one[k], three[k]) for k in one)
+
+
 def test_overcooked_needs_ppo():
     from styleshot import StyleshotError
 

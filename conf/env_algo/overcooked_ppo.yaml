@@ -12,6 +12,9 @@ algo:
   centralised_critic: true
   shaping_anneal_frames: ${algo.total_frames}
   anneal_lr: false
+  # One game an evaluation: from the layout's fixed start the mode policy plays the same game every time
+  # (eval/return_std 0 at every evaluation of every quick team); ten took 56 % of a batched team's wall.
+  eval_episodes: 1
   loss:
     entropy_coeff: 0.01
     normalize_advantage_exclude_dims: [-2]   # statistics per agent

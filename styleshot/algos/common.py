@@ -139,12 +139,19 @@ def evaluate_policy(actor, env, episodes: int, max_steps: int, prefix: str = "ev
     }
 
 
+def eval_episodes(cfg) -> int:
+    """Deterministic episodes an evaluation plays: the algo's `eval_episodes` where it sets one (the
+    Overcooked team's 1: from the layout's fixed start, its mode policy plays the same game each time),
+    else the profile's."""
+    return cfg.algo.get("eval_episodes") or cfg.profile.eval_episodes
+
+
 def finish_training(cfg, actor, eval_env, tracker, frames: int, metrics: dict, out_dir: Path,
                     obs_dim: int, act_dim: int, prefix: str = "eval", group: str | None = None,
                     evaluate: bool = True) -> dict:
     """After a training loop: the final deterministic evaluation (logged as `prefix/return`, ...;
     not with `evaluate=False`: a style fine-tune grades both views itself) and the policy file."""
-    final = evaluate_policy(actor, eval_env, cfg.profile.eval_episodes, max_episode_steps(cfg.env), prefix, group) \
+    final = evaluate_policy(actor, eval_env, eval_episodes(cfg), max_episode_steps(cfg.env), prefix, group) \
         if evaluate else {}
     tracker.log_metrics(final, step=frames)
     policy_path = atomic_torch_save(policy_state(actor, cfg.algo, obs_dim, act_dim), out_dir / "policy.pt")

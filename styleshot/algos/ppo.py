@@ -15,8 +15,8 @@ from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 
 from styleshot import StyleshotError
 from styleshot.algos.checkpoint import atomic_torch_save, policy_state, saved_policy
-from styleshot.algos.common import (episode_metrics, evaluate_policy, finish_training, load_actor_weights, load_init_state,
-                                    make_tanh_gaussian_actor, progress_bar)
+from styleshot.algos.common import (episode_metrics, eval_episodes, evaluate_policy, finish_training, load_actor_weights,
+                                    load_init_state, make_tanh_gaussian_actor, progress_bar)
 from styleshot.envs import max_episode_steps
 from styleshot.interrupts import interrupts_held
 
@@ -226,7 +226,7 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
             collector.update_policy_weights_()
             metrics["train/fps"] = (frames - start_frames) / (time.perf_counter() - start)
             if next_eval is not None and frames >= next_eval and frames < algo.total_frames:
-                metrics.update(evaluate_policy(actor, eval_env, cfg.profile.eval_episodes, max_episode_steps(cfg.env),
+                metrics.update(evaluate_policy(actor, eval_env, eval_episodes(cfg), max_episode_steps(cfg.env),
                                                eval_prefix, team))
                 next_eval += eval_every
             tracker.log_metrics(metrics, step=frames)

@@ -48,12 +48,15 @@ def test_the_team_trains_on_the_profiles_games_and_the_fine_tune_on_its_own():
     smoke = compose_cfg(["env=overcooked", "algo=ppo", "profile=smoke"])
     assert smoke.env.num_envs == smoke.profile.budget.overcooked_ppo.num_envs == 8
     assert finetune_cfg(smoke).env.num_envs == 1 and finetune_cfg(smoke).algo.frames_per_batch == 200
-    quick = compose_cfg(["env=overcooked", "algo=ppo", "profile=quick"])
-    assert quick.env.num_envs == quick.profile.budget.overcooked_ppo.num_envs
-    fast = compose_cfg(["env=overcooked", "algo=ppo", "profile=quick", "profile.budget.overcooked_ppo.num_envs=250"])
-    assert fast.env.num_envs == 250 and fast.algo.frames_per_batch % 250 == 0 and finetune_cfg(fast).env.num_envs == 1
+    fast = compose_cfg(["env=overcooked", "algo=ppo", "profile=quick"])
+    assert fast.env.num_envs == fast.profile.budget.overcooked_ppo.num_envs == 250
+    assert fast.algo.frames_per_batch % 250 == 0 and finetune_cfg(fast).env.num_envs == 1
+    paper = compose_cfg(["env=overcooked", "algo=ppo", "profile=paper"])
+    assert paper.env.num_envs == 250 and paper.algo.frames_per_batch % 250 == 0
+    one = compose_cfg(["env=overcooked", "algo=ppo", "profile=quick", "profile.budget.overcooked_ppo.num_envs=1"])
+    assert one.env.num_envs == 1
     assert compose_cfg(["env=overcooked", "algo=ppo", "profile=quick", "env.num_envs=10"]).env.num_envs == 10  # the command line wins
-    assert pretrain.content_key(fast, 42) != pretrain.content_key(quick, 42)
+    assert pretrain.content_key(fast, 42) != pretrain.content_key(one, 42)
     hopper = compose_cfg(["env=hopper", "profile=quick"])
     assert hopper.env.num_envs == 1 and finetune_cfg(hopper).env.num_envs == 1
 

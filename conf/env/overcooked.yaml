@@ -11,8 +11,8 @@ styles: [selfish, cooperative, enjoyable, efficient]
 observation: flat           # each player's lossless encoding (W x H x 26), flattened; or grid
 shaping_factor: 1.0         # team reward = deliveries (20 each) + this x the package's shaped rewards
 # Games per TorchRL env, stepped in lockstep (out of phase), for the team's training: the profile's
-# (1 at quick; 8 at smoke). 250 keeps 0.82 of the raw game's speed (`styleshot.bench overcooked_env`; one
-# game: 0.22) and trains the quick team 1.7x faster, but its partner makes Table 1 0.88 against 0.98
-# (experiments/RESULTS.md). A fine-tune steps finetune.num_envs games (1); evaluations and dataset
-# rollouts play one at a time.
+# (250 at quick and paper; 8 at smoke). 250 keeps 0.82 of the raw game's speed (`styleshot.bench
+# overcooked_env`; one game: 0.22) and trains the quick team about 3x faster; Table 1 depends on the team's
+# seed at either count (experiments/RESULTS.md). A fine-tune steps finetune.num_envs games (1); evaluations
+# and dataset rollouts play one at a time.
 num_envs: ${oc.select:profile.budget.overcooked_ppo.num_envs,1}

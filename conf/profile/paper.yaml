@@ -7,7 +7,7 @@ name: paper
 budget:
   sac: {total_frames: 1000000, frames_per_batch: 1000, init_random_frames: 5000}
   ppo: {total_frames: 1000000, frames_per_batch: 2048}
-  overcooked_ppo: {total_frames: 5000000, frames_per_batch: 12000, num_envs: 1}
+  overcooked_ppo: {total_frames: 5000000, frames_per_batch: 12000, num_envs: 250}   # 48 steps of each game a batch
   point_sac: {total_frames: 4000, frames_per_batch: 50, init_random_frames: 1000}   # the learnability test's base (every profile)
 expert_frames: 200000       # per Hopper style, warm-started from the base policy
 expert_jobs: 2           # missing experts built 2 at a time, one process and one thread each

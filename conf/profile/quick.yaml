@@ -8,7 +8,7 @@ name: quick
 budget:
   sac: {total_frames: 100000, frames_per_batch: 100, init_random_frames: 5000}   # 100 updates a batch: the policy collects fresh
   ppo: {total_frames: 200000, frames_per_batch: 2048}
-  overcooked_ppo: {total_frames: 600000, frames_per_batch: 4000, num_envs: 1}   # games stepped at once (250: 1.7x faster, Table 1 0.88; RESULTS)
+  overcooked_ppo: {total_frames: 600000, frames_per_batch: 4000, num_envs: 250}   # games stepped at once (16 steps each a batch; 1: 3x slower, Table 1 as seed-bound; RESULTS)
   point_sac: {total_frames: 4000, frames_per_batch: 50, init_random_frames: 1000}   # the learnability test's base (every profile)
 expert_frames: 10000       # per Hopper style, warm-started from the base policy
 expert_jobs: 2           # missing experts built 2 at a time, one process and one thread each

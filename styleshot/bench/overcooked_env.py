@@ -20,7 +20,7 @@ def bench_overcooked_env(cfg, trials: int, steps: int = 8000) -> dict:
     from styleshot.envs import make_env
     from styleshot.envs.overcooked import pettingzoo_env
 
-    # the team's training count (the profile's: 1 at quick, 8 at smoke), or env=overcooked env.num_envs=N
+    # the team's training count (the profile's: 250 at quick and paper, 8 at smoke), or env=overcooked env.num_envs=N
     env_cfg = cfg.env if cfg.env.name == "overcooked" else compose(["env=overcooked", f"profile={cfg.profile.name}"]).env
     env = make_env(env_cfg, seed=0)
     games = env.batch_size.numel()  # 1 for one game (batch size [])

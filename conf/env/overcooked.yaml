@@ -11,7 +11,7 @@ styles: [selfish, cooperative, enjoyable, efficient]
 observation: flat           # each player's lossless encoding (W x H x 26), flattened; or grid
 shaping_factor: 1.0         # team reward = deliveries (20 each) + this x the package's shaped rewards
 # Games per TorchRL env, stepped in lockstep (out of phase), for the team's training: the profile's
-# (250 at quick and paper; 8 at smoke). 250 keeps 0.82 of the raw game's speed (`styleshot.bench
+# (250 at quick and paper; 8 at smoke). 250 keeps 0.79-0.84 of the raw game's speed (`styleshot.bench
 # overcooked_env`; one game: 0.22) and trains the quick team about 3x faster; Table 1 depends on the team's
 # seed at either count (experiments/RESULTS.md). A fine-tune steps finetune.num_envs games (1); evaluations
 # and dataset rollouts play one at a time.

@@ -303,9 +303,12 @@ def _team_wrapper_class():
         def _reset(self, tensordict=None, **kwargs):
             reset = tensordict.get("_reset", None) if tensordict is not None else None
             which = [True] * len(self._games) if reset is None else reset.reshape(-1).tolist()
-            # a game not reset reports its current state: TorchRL keeps its values anyway
-            arrays = [game.restart() if now else (game.observations(), game.records())
-                      for game, now in zip(self._games, which)]
+            # a game not reset reports its last step's arrays (TorchRL keeps its own values for it anyway):
+            # encoding all n states again at every partial reset cost out-of-phase games 16 % of their speed
+            last = getattr(self, "_last", None) or [None] * len(self._games)
+            arrays = [game.restart() if now else last[k] or (game.observations(), game.records())
+                      for k, (game, now) in enumerate(zip(self._games, which))]
+            self._last = arrays
             false = torch.zeros(len(self._games), 1, 1, dtype=torch.bool)
             return self._outputs(*zip(*arrays), {"done": false, "terminated": false, "truncated": false})
 
@@ -316,6 +319,7 @@ def _team_wrapper_class():
             moves = self._moves
             steps = [game.advance_joint((moves[a], moves[b])) for game, (a, b) in zip(self._games, actions.tolist())]
             observations, records, rewards, over = zip(*steps)
+            self._last = list(zip(observations, records))
             done = torch.tensor(over).reshape(-1, 1, 1)
             return self._outputs(observations, records, {  # no terminal states: an episode ends at the horizon
                 "reward": torch.tensor(rewards, dtype=torch.float32).reshape(-1, 1, 1),

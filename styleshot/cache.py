@@ -27,7 +27,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from styleshot.console import say
 from styleshot.tracking import (KEY_TAG, LEASE_HOST_TAG, LEASE_PID_TAG, RESUME_DIR, LostLease, NullRun, Run,
-                                experiment_id, lease_alive, open_client, retry, sqlite_path, start_run)
+                                close_dead_runs, experiment_id, lease_alive, open_client, retry, sqlite_path,
+                                start_run)
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 # Modules whose code cannot change a stage's output.
@@ -152,11 +153,8 @@ def resumable_run(client, tcfg, env_name: str, key: str):
     another host, no heartbeat for tracking.lease_timeout_s) is closed as KILLED first; one whose
     builder may be alive is left alone, so it is not resumed twice."""
     for run in unfinished_runs(client, tcfg, env_name, key):
-        if run.info.status == "RUNNING":
-            if lease_alive(run.data.tags, tcfg.lease_timeout_s):
-                continue
-            retry(lambda: client.set_terminated(run.info.run_id, "KILLED"))
-            say(f"run {run.info.run_id[:8]} was left RUNNING by a process that is gone: closed as KILLED")
+        if run.info.status == "RUNNING" and not close_dead_runs(client, [run], tcfg.lease_timeout_s):
+            continue
         names = [f.path for f in retry(lambda: client.list_artifacts(run.info.run_id, RESUME_DIR))]
         if f"{RESUME_DIR}/checkpoint.pt" in names:
             return run
@@ -250,7 +248,7 @@ def build_once(cfg, client, stage: str, key: str, build: Callable[..., Path], de
         try:
             name = "-".join([stage, cfg.env.name, *map(str, describe.values()), key[:8]])
             with start_run(cfg, stage, content_key=key, name=name, prerequisite=describe, resumable=resumable,
-                           leased=True, resume_run_id=previous.info.run_id if state is not None else None) as run:
+                           resume_run_id=previous.info.run_id if state is not None else None) as run:
                 claim(client, tcfg, cfg.env.name, key, run, resumed=state is not None)
                 if resumable:
                     build(run, out_dir, state)

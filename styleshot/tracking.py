@@ -9,6 +9,9 @@
 - Prerequisites are found and built by `styleshot.cache`; they log here as top-level runs.
 - A run interrupted by Ctrl-C or SIGTERM (`kill`, a cluster scheduler; `styleshot.interrupts` turns
   it into an exception, so every `finally` runs) ends KILLED, not FAILED or RUNNING.
+- Every run, a sweep's parent included, carries a lease (host, pid, a heartbeat beaten while it runs). A run
+  that a SIGKILL, a crash or a killed sweep worker left RUNNING is closed KILLED by the next run started in
+  its experiment (`close_dead_runs`), and a sweep interrupted in this process closes its dead children.
 """
 
 from __future__ import annotations
@@ -35,13 +38,15 @@ KEY_TAG = "styleshot.content_key"
 STAGE_TAG = "styleshot.stage"
 SWEEP_TAG = "styleshot.sweep"
 PARENT_TAG = "mlflow.parentRunId"
-# A resumable run's lease: which process builds it, and when it last checkpointed (unix seconds).
+# A run's lease: which process runs it, and when it last showed it was alive (unix seconds).
 LEASE_HOST_TAG = "styleshot.lease.host"
 LEASE_PID_TAG = "styleshot.lease.pid"
 HEARTBEAT_TAG = "styleshot.lease.heartbeat"
 RESUME_DIR = "resume"  # a resumable run's periodic training state: resume/checkpoint.pt
 PARENT_FILE = "mlflow_parent_run_id"
-_OPEN_SWEEPS: list[tuple[str, str]] = []  # (tracking uri, parent run id) created in this process
+# (tracking uri, parent run id, lease timeout, the parent's heartbeat) of the sweeps opened in this process
+_OPEN_SWEEPS: list[tuple[str, str, float, contextlib.ExitStack]] = []
+CHILD_EXIT_WAIT_S = 10.0  # an interrupted sweep waits this long for its killed workers' processes to be gone
 os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")  # one bar per download is noise
 
 
@@ -306,7 +311,7 @@ class LostLease(Exception):
 
 
 def lease_tags() -> dict:
-    """This process's lease on a run it builds: host, pid, and a first heartbeat."""
+    """This process's lease on a run it runs: host, pid, and a first heartbeat."""
     import socket
 
     return {LEASE_HOST_TAG: socket.gethostname(), LEASE_PID_TAG: str(os.getpid()), HEARTBEAT_TAG: f"{time.time():.0f}"}
@@ -315,7 +320,7 @@ def lease_tags() -> dict:
 @contextlib.contextmanager
 def heartbeat(run, every_s: float) -> Iterator[None]:
     """Refresh `run`'s lease heartbeat every `every_s` seconds from a daemon thread while the block runs,
-    so that other hosts see a build that logs no checkpoint (a dataset, a discriminator) as alive."""
+    so that other hosts see a run that logs no checkpoint (a dataset, a fine-tune, a sweep) as alive."""
     stop = threading.Event()
 
     def beat():
@@ -351,18 +356,40 @@ def lease_alive(tags: dict, timeout_s: float) -> bool:
     return time.time() - heartbeat < timeout_s
 
 
+def close_dead_runs(client, runs: list, timeout_s: float) -> list[str]:
+    """Close as KILLED each RUNNING run of `runs` whose lease is dead (`lease_alive`), and say so; the ids
+    closed. A run without a lease (logged before every run carried one) is left alone: nothing tells
+    whether its process lives."""
+    from styleshot.console import say
+
+    closed = []
+    for run in runs:
+        tags = run.data.tags
+        if run.info.status != "RUNNING" or LEASE_HOST_TAG not in tags or lease_alive(tags, timeout_s):
+            continue
+        retry(lambda: client.set_terminated(run.info.run_id, "KILLED"))
+        say(f"run {run.info.run_id[:8]} was left RUNNING by a process that is gone: closed as KILLED")
+        closed.append(run.info.run_id)
+    return closed
+
+
+def running_runs(client, exp_id: str) -> list:
+    return retry(lambda: client.search_runs([exp_id], filter_string="attributes.status = 'RUNNING'", max_results=1000))
+
+
 @contextlib.contextmanager
 def start_run(cfg, stage: str, content_key: str | None = None, resume_run_id: str | None = None,
-              name: str | None = None, prerequisite: dict | None = None, resumable: bool = False,
-              leased: bool = False) -> Iterator[Run | NullRun]:
+              name: str | None = None, prerequisite: dict | None = None,
+              resumable: bool = False) -> Iterator[Run | NullRun]:
     """A run for one job, ended in `finally`: FINISHED, or FAILED on error.
 
-    `resumable` (the build of a base policy or an expert): the run carries a lease (host, pid, heartbeat) and holds its
+    Every run carries a lease (host, pid, heartbeat), and a daemon thread refreshes its heartbeat every
+    tracking.lease_timeout_s / 3 while it runs, so a run on another host never looks dead while it is not.
+    Before a new run is created, the experiment's runs whose lease is dead are closed KILLED (`close_dead_runs`).
+
+    `resumable` (the build of a base policy or an expert): the run holds its
     metrics until each checkpoint (`Run.log_checkpoint`); if it does not finish, what it held past its
     last checkpoint is dropped, so resuming from that checkpoint logs every step once.
-
-    `leased` (any prerequisite's build): the run carries the lease, and a daemon thread refreshes its heartbeat every
-    tracking.lease_timeout_s / 3 while it runs, so a build on another host never looks dead while it is not.
 
     `prerequisite` ({param: value}, e.g. {"expert.style": "smooth"}) marks a run built for another
     job: top-level (never a sweep's child), logging its own config without the job's `style.*`,
@@ -380,13 +407,13 @@ def start_run(cfg, stage: str, content_key: str | None = None, resume_run_id: st
             retry(lambda: client.get_run(resume_run_id))
         except Exception:  # noqa: BLE001
             raise StyleshotError(f"The checkpoint's MLflow run {resume_run_id} is not in tracking.uri '{cfg.tracking.uri}'.") from None
-        retry(lambda: client.update_run(resume_run_id, status="RUNNING"))
         run = Run(client, resume_run_id, resumable)
-        if resumable or leased:
-            run.set_tags(lease_tags())
+        run.set_tags(lease_tags())  # before it is RUNNING again, so no other process reads it as dead
+        retry(lambda: client.update_run(resume_run_id, status="RUNNING"))
     else:
         exp_id = experiment_id(client, cfg.tracking, cfg.env.name)
-        tags = run_tags(cfg, stage, info, content_key) | (lease_tags() if resumable or leased else {})
+        close_dead_runs(client, running_runs(client, exp_id), cfg.tracking.lease_timeout_s)
+        tags = run_tags(cfg, stage, info, content_key) | lease_tags()
         params = flatten(cfg)
         if prerequisite is None:
             parent = sweep_parent_id(info)
@@ -403,8 +430,7 @@ def start_run(cfg, stage: str, content_key: str | None = None, resume_run_id: st
     try:
         if stage == "finetune" and cfg.style.get("kind") == "demo" and cfg.style.get("demo"):
             log_dataset_input(cfg.style.demo, "demo", run)  # the one demonstration the target is inferred from
-        beating = heartbeat(run, cfg.tracking.lease_timeout_s / 3) if leased else contextlib.nullcontext()
-        with beating, timed(stage, run.run_id) as own:
+        with heartbeat(run, cfg.tracking.lease_timeout_s / 3), timed(stage, run.run_id) as own:
             yield run
         run.log_metrics({"wall_time_s": own()}, step=0)
         run.flush_metrics()
@@ -449,7 +475,7 @@ class SweepCallback(Callback):
         exp_id = experiment_id(client, config.tracking, config.env.name)  # once, before parallel jobs
         overrides = list(config.hydra.overrides.task)
         tags = {SWEEP_TAG: "true", STAGE_TAG: config.stage, "hydra.overrides": " ".join(overrides) or "(none)",
-                "hydra.sweep.dir": str(config.hydra.sweep.dir)}
+                "hydra.sweep.dir": str(config.hydra.sweep.dir)} | lease_tags()
         commit = git_commit()
         if commit:
             tags["mlflow.source.git.commit"] = commit
@@ -459,7 +485,9 @@ class SweepCallback(Callback):
         sweep_dir.mkdir(parents=True, exist_ok=True)
         (sweep_dir / PARENT_FILE).write_text(run_id)
         os.environ["STYLESHOT_PARENT_RUN_ID"] = run_id
-        _OPEN_SWEEPS.append((config.tracking.uri, run_id))
+        beating = contextlib.ExitStack()
+        beating.enter_context(heartbeat(Run(client, run_id), config.tracking.lease_timeout_s / 3))
+        _OPEN_SWEEPS.append((config.tracking.uri, run_id, config.tracking.lease_timeout_s, beating))
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
         close_open_sweeps()
@@ -467,20 +495,30 @@ class SweepCallback(Callback):
 
 def close_open_sweeps(failed: bool = False, killed: bool = False) -> None:
     """End every parent run this process opened: KILLED if the sweep was interrupted, FAILED if a
-    job failed or a child never finished, else FINISHED."""
+    job failed or a child never finished, else FINISHED. A child left RUNNING by a worker that is gone
+    (joblib's workers are killed with the sweep) is closed KILLED first, after up to CHILD_EXIT_WAIT_S
+    for an interrupted sweep's workers to exit; a child whose process may live (on another host) is left."""
     if not _OPEN_SWEEPS:
         return
     from mlflow.tracking import MlflowClient
 
     while _OPEN_SWEEPS:
-        uri, run_id = _OPEN_SWEEPS.pop()
+        uri, run_id, timeout_s, beating = _OPEN_SWEEPS.pop()
         try:
+            beating.close()
             client = MlflowClient(tracking_uri=uri)
             parent = retry(lambda: client.get_run(run_id))
             if parent.info.status != "RUNNING":
                 continue
-            children = retry(lambda: client.search_runs(
-                [parent.info.experiment_id], filter_string=f"tags.`{PARENT_TAG}` = '{run_id}'"))
+            deadline = time.time() + (CHILD_EXIT_WAIT_S if failed or killed else 0.0)
+            while True:
+                children = retry(lambda: client.search_runs(
+                    [parent.info.experiment_id], filter_string=f"tags.`{PARENT_TAG}` = '{run_id}'"))
+                if close_dead_runs(client, children, timeout_s):
+                    continue  # read their status again
+                if time.time() >= deadline or all(c.info.status != "RUNNING" for c in children):
+                    break
+                time.sleep(0.5)
             ok = not failed and bool(children) and all(c.info.status == "FINISHED" for c in children)
             status = "KILLED" if killed else "FINISHED" if ok else "FAILED"
             retry(lambda: client.set_terminated(run_id, status))

@@ -271,7 +271,7 @@ def test_a_leased_build_beats_its_heartbeat_while_it_runs(tmp_path):
 
     cfg = compose_cfg(["profile=smoke", *store_overrides(tmp_path), "tracking.lease_timeout_s=1.5"])
     client = tracking.open_client(cfg.tracking)
-    with tracking.start_run(cfg, "collect", content_key="c" * 20, prerequisite={}, leased=True) as run:
+    with tracking.start_run(cfg, "collect", content_key="c" * 20, prerequisite={}) as run:
         first = float(client.get_run(run.run_id).data.tags[tracking.HEARTBEAT_TAG])
         time.sleep(2.5)
         later = float(client.get_run(run.run_id).data.tags[tracking.HEARTBEAT_TAG])
@@ -321,6 +321,52 @@ def test_sigterm_ends_the_job_and_its_sweep_killed_not_running(tmp_path):
     children = [r for r in runs if r.data.tags.get("mlflow.parentRunId") == parent.info.run_id]
     assert parent.info.status == "KILLED"
     assert [c.info.status for c in children] == ["KILLED"]
+
+
+def test_sigterm_to_a_joblib_sweep_ends_its_parent_and_its_workers_children_killed(tmp_path):
+    """`kill` of a joblib sweep's launching process while both workers train: the workers are killed with
+    it (no handler of theirs runs), and the parent closes their children KILLED before it ends KILLED
+    itself; none is left RUNNING."""
+    def both_training(client) -> bool:
+        runs = [r for r in all_runs(client) if r.data.tags.get("mlflow.parentRunId")]
+        return len(runs) == 2 and all("train/fps" in r.data.metrics for r in runs)
+
+    code, stderr = _launch_and_terminate(
+        ["stage=pretrain", "profile=smoke", "profile.budget.sac.total_frames=200000", "pipeline.seed=${seed}",
+         "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "-m", "seed=1,2"], tmp_path, both_training)
+    assert code == 130, stderr[-2000:]
+    runs = all_runs(client_for(tmp_path))
+    (parent,) = [r for r in runs if r.data.tags.get("styleshot.sweep") == "true"]
+    children = [r for r in runs if r.data.tags.get("mlflow.parentRunId") == parent.info.run_id]
+    assert parent.info.status == "KILLED"
+    assert sorted(c.info.status for c in children) == ["KILLED", "KILLED"], stderr[-2000:]
+
+
+def test_a_run_left_running_by_a_dead_process_is_closed_by_the_next_run_started(tmp_path):
+    """Every run carries a lease; starting a run closes KILLED the experiment's RUNNING runs whose lease is
+    dead (this host: its pid gone; another host: no heartbeat for tracking.lease_timeout_s). A live lease,
+    and a run from before leases (nothing says its process is gone), are left RUNNING."""
+    import os
+    import socket
+    import time
+
+    cfg = compose_cfg(["profile=smoke", *store_overrides(tmp_path), "tracking.lease_timeout_s=60"])
+    client = tracking.open_client(cfg.tracking)
+    exp = tracking.experiment_id(client, cfg.tracking, cfg.env.name)
+    host = {tracking.LEASE_HOST_TAG: socket.gethostname(), tracking.HEARTBEAT_TAG: f"{time.time():.0f}"}
+    far = {tracking.LEASE_HOST_TAG: "another-node", tracking.LEASE_PID_TAG: str(os.getpid())}
+    leases = {"dead pid": host | {tracking.LEASE_PID_TAG: str(2 ** 22 + 12345)},  # above pid_max
+              "stale heartbeat": far | {tracking.HEARTBEAT_TAG: f"{time.time() - 120:.0f}"},
+              "live pid": host | {tracking.LEASE_PID_TAG: str(os.getpid())},
+              "recent heartbeat": far | {tracking.HEARTBEAT_TAG: f"{time.time() - 10:.0f}"},
+              "no lease": {}}
+    ids = {name: client.create_run(exp, tags=tags).info.run_id for name, tags in leases.items()}
+    with tracking.start_run(cfg, "finetune") as run:
+        tags = client.get_run(run.run_id).data.tags
+        assert tags[tracking.LEASE_PID_TAG] == str(os.getpid()) and tracking.HEARTBEAT_TAG in tags
+    status = {name: client.get_run(run_id).info.status for name, run_id in ids.items()}
+    assert status == {"dead pid": "KILLED", "stale heartbeat": "KILLED", "live pid": "RUNNING",
+                      "recent heartbeat": "RUNNING", "no lease": "RUNNING"}
 
 
 def test_an_sqlite_store_named_by_its_uri_keeps_its_artifacts_beside_it(tmp_path, monkeypatch):

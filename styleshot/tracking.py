@@ -374,6 +374,7 @@ def close_dead_runs(client, runs: list, timeout_s: float) -> list[str]:
 
 
 def running_runs(client, exp_id: str) -> list:
+    """The experiment's runs whose status is RUNNING (alive or not)."""
     return retry(lambda: client.search_runs([exp_id], filter_string="attributes.status = 'RUNNING'", max_results=1000))
 
 

@@ -273,6 +273,7 @@ def _team_wrapper_class():
 
             self._games = list(games)
             self._moves = Action.ALL_ACTIONS  # action index k → the package's action
+            self._last = [None] * len(self._games)  # each game's last (observations, records); None before its first
             super().__init__(self._games[0], **kwargs)
             if len(self._games) > 1:  # the stock wrapper refuses a batch size: expand its specs ourselves
                 locked = self.is_spec_locked
@@ -305,8 +306,7 @@ def _team_wrapper_class():
             which = [True] * len(self._games) if reset is None else reset.reshape(-1).tolist()
             # a game not reset reports its last step's arrays (TorchRL keeps its own values for it anyway):
             # encoding all n states again at every partial reset cost out-of-phase games 16 % of their speed
-            last = getattr(self, "_last", None) or [None] * len(self._games)
-            arrays = [game.restart() if now else last[k] or (game.observations(), game.records())
+            arrays = [game.restart() if now else self._last[k] or (game.observations(), game.records())
                       for k, (game, now) in enumerate(zip(self._games, which))]
             self._last = arrays
             false = torch.zeros(len(self._games), 1, 1, dtype=torch.bool)

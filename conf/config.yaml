@@ -59,6 +59,13 @@ device: cpu
 threads: 1            # torch intra-op threads (1: small MLPs gain nothing from more, and oversubscribed cores cost 10x); 0 = torch default
 
 hydra:
+  # Hydra's default folders to the microsecond (its default is to the second): two runs or sweeps started in the
+  # same second would share a folder, its checkpoint.pt and its sweep's parent-run file, so the jobs of one sweep
+  # were filed under the other's parent run.
+  run:
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
   job:
     config:
       override_dirname:

@@ -178,3 +178,21 @@ def test_the_fine_tune_sets_its_own_n_step_target_and_the_base_keeps_td0():
 ])
 def test_a_hopper_sac_fine_tune_starts_its_buffer_with_the_bases_transitions_by_default(overrides, frames):
     assert compose_cfg(["stage=finetune", *overrides]).finetune.base_buffer_frames == frames
+
+
+def test_two_launches_in_one_second_get_their_own_run_and_sweep_folders():
+    """Hydra's default folders are to the second: two sweeps started in the same second shared a folder, so
+    the second's parent-run file was read by the first's jobs (session 28). Ours are to the microsecond."""
+    from hydra import compose, initialize_config_dir
+
+    from styleshot.config import register_configs
+
+    register_configs()
+    folders = []
+    for _ in range(2):
+        with initialize_config_dir(str(CONF), version_base="1.3"):
+            cfg = compose("config", return_hydra_config=True)
+            folders.append((str(cfg.hydra.run.dir), str(cfg.hydra.sweep.dir)))
+    (run_a, sweep_a), (run_b, sweep_b) = folders
+    assert run_a[:len("outputs/")] == "outputs/" and sweep_a[:len("multirun/")] == "multirun/"
+    assert run_a != run_b and sweep_a != sweep_b

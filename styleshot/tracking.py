@@ -466,6 +466,25 @@ def sweep_run_name(stage: str, overrides: list[str]) -> str:
     return "-".join(["sweep", stage, *recipe, time.strftime("%Y%m%d-%H%M%S"), os.urandom(2).hex()])
 
 
+def refuse_a_sweep_dir_in_use(client, sweep_dir: Path, timeout_s: float) -> None:
+    """One sentence, before anything is written, when `sweep_dir` already names the parent run of a sweep that
+    is still running (RUNNING with a live lease in this store): the two sweeps would share its job folders and
+    its parent file, and one sweep's children would be filed under the other's parent."""
+    path = sweep_dir / PARENT_FILE
+    if not path.is_file():
+        return
+    other = path.read_text().strip()
+    try:
+        run = retry(lambda: client.get_run(other))
+    except Exception:  # noqa: BLE001 - another store's sweep, or one deleted: nothing here to tell
+        return
+    if run.info.status == "RUNNING" and lease_alive(run.data.tags, timeout_s):
+        raise StyleshotError(
+            f"hydra.sweep.dir '{sweep_dir}' is in use by sweep run {other[:8]}, still running "
+            f"(pid {run.data.tags.get(LEASE_PID_TAG, '?')} on {run.data.tags.get(LEASE_HOST_TAG, '?')}): "
+            "give this sweep a folder of its own (the default is named to the microsecond).")
+
+
 class SweepCallback(Callback):
     """Creates a sweep's parent run before its jobs start and ends it when they are done."""
 
@@ -473,6 +492,12 @@ class SweepCallback(Callback):
         if not config.tracking.enabled:
             return
         client = open_client(config.tracking)
+        sweep_dir = Path(config.hydra.sweep.dir)
+        try:
+            refuse_a_sweep_dir_in_use(client, sweep_dir, config.tracking.lease_timeout_s)
+        except StyleshotError as exc:  # Hydra turns a callback's exception into a warning and launches anyway
+            print(f"error: {exc}", file=sys.stderr)
+            sys.exit(2)
         exp_id = experiment_id(client, config.tracking, config.env.name)  # once, before parallel jobs
         overrides = list(config.hydra.overrides.task)
         tags = {SWEEP_TAG: "true", STAGE_TAG: config.stage, "hydra.overrides": " ".join(overrides) or "(none)",
@@ -482,7 +507,6 @@ class SweepCallback(Callback):
             tags["mlflow.source.git.commit"] = commit
         run = retry(lambda: client.create_run(exp_id, run_name=sweep_run_name(config.stage, overrides), tags=tags))
         run_id = run.info.run_id
-        sweep_dir = Path(config.hydra.sweep.dir)
         sweep_dir.mkdir(parents=True, exist_ok=True)
         (sweep_dir / PARENT_FILE).write_text(run_id)
         os.environ["STYLESHOT_PARENT_RUN_ID"] = run_id

@@ -420,12 +420,38 @@ def test_two_sweeps_started_in_the_same_second_get_different_parent_names(tmp_pa
     monkeypatch.setenv("STYLESHOT_PARENT_RUN_ID", "")  # the callback sets it; restored after the test
     cfg = compose_cfg([*SMOKE, *store_overrides(tmp_path)])
     OmegaConf.set_struct(cfg, False)
-    cfg.hydra = {"overrides": {"task": ["experiment=fig6_unseen", "seed=1,2"]}, "sweep": {"dir": str(tmp_path / "sweep")}}
     callback = tracking.SweepCallback()
     monkeypatch.setattr(tracking.time, "strftime", lambda fmt, *a: "20261222-120000")  # one second for both
-    callback.on_multirun_start(cfg)
-    callback.on_multirun_start(cfg)
+    for folder in ("sweep_a", "sweep_b"):
+        cfg.hydra = {"overrides": {"task": ["experiment=fig6_unseen", "seed=1,2"]}, "sweep": {"dir": str(tmp_path / folder)}}
+        callback.on_multirun_start(cfg)
     tracking.close_open_sweeps()
     names = [r.info.run_name for r in all_runs(client_for(tmp_path))]
     assert len(names) == 2 and names[0] != names[1], names
     assert all(n.startswith(f"sweep-{cfg.stage}-fig6_unseen-20261222-120000-") for n in names), names
+
+
+def test_a_sweep_folder_in_use_by_a_running_sweep_is_refused_and_a_finished_ones_is_reused(tmp_path, monkeypatch, capsys):
+    """Two sweeps given one explicit hydra.sweep.dir would share its parent file: the second is refused in one
+    sentence while the first runs, and nothing of the first is touched; once the first has ended, the folder
+    serves a new sweep."""
+    monkeypatch.setenv("STYLESHOT_PARENT_RUN_ID", "")
+    cfg = compose_cfg([*SMOKE, *store_overrides(tmp_path)])
+    OmegaConf.set_struct(cfg, False)
+    cfg.hydra = {"overrides": {"task": ["seed=1,2"]}, "sweep": {"dir": str(tmp_path / "shared")}}
+    parent_file = tmp_path / "shared" / tracking.PARENT_FILE
+    callback = tracking.SweepCallback()
+    callback.on_multirun_start(cfg)
+    first = parent_file.read_text()
+    with pytest.raises(SystemExit) as refused:
+        callback.on_multirun_start(cfg)
+    assert refused.value.code == 2 and parent_file.read_text() == first
+    (line,) = [ln for ln in capsys.readouterr().err.splitlines() if "hydra.sweep.dir" in ln]
+    assert line.startswith(f"error: hydra.sweep.dir '{tmp_path / 'shared'}' is in use by sweep run {first[:8]}, still running"), line
+    client = client_for(tmp_path)
+    assert [r.info.status for r in all_runs(client)] == ["RUNNING"]
+    tracking.close_open_sweeps()  # the first sweep ends (no children: FAILED), so its folder is free again
+    callback.on_multirun_start(cfg)
+    assert parent_file.read_text() != first
+    tracking.close_open_sweeps()
+    assert len(all_runs(client)) == 2

@@ -3,9 +3,6 @@
 from enum import StrEnum
 
 
-# The stages as first built. The schema's `stage` choices are `styleshot.config.Stage`, these and the ones added
-# since (this module's source is in the base's, the experts' and the discriminators' code keys: a member added
-# here would rebuild them).
 class Stage(StrEnum):
     pretrain = "pretrain"
     experts = "experts"
@@ -14,6 +11,7 @@ class Stage(StrEnum):
     finetune = "finetune"
     evaluate = "evaluate"
     learnability = "learnability"  # env=point: does SAC climb the style reward where nothing else is in the way?
+    baseline = "baseline"          # a policy to compare with: baseline=bc (behaviour cloning), gail or multitask
 
 
 class StyleKind(StrEnum):

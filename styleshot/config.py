@@ -14,14 +14,8 @@ from typing import Any, Dict, List, Optional
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, OmegaConf
 
-from enum import StrEnum
-
-from styleshot import choices
-from styleshot.choices import Exploration, RewardKind, Scoring, StyleKind
-
-# The `stage` choices: `styleshot.choices.Stage` and the stages added since (see there why they live here).
-Stage = StrEnum("Stage", {**{m.name: m.value for m in choices.Stage},
-                          "baseline": "baseline"})  # a policy to compare with: baseline=bc (behaviour cloning) or gail
+from styleshot import StyleshotError
+from styleshot.choices import Exploration, RewardKind, Scoring, Stage, StyleKind
 
 HOPPER_STYLES = ["smooth", "energy", "posture", "speed"]
 OVERCOOKED_STYLES = ["selfish", "cooperative", "enjoyable", "efficient"]
@@ -134,7 +128,7 @@ class DiscriminatorConfig:
 
 @dataclass
 class LinearScheduleConfig:
-    _target_: str = "styleshot.schedules.LinearSchedule"
+    _target_: str = "styleshot.reward.schedules.LinearSchedule"
     w_min: float = 0.1
     w_max: float = 1.0
     c_min: int = 40
@@ -143,7 +137,7 @@ class LinearScheduleConfig:
 
 @dataclass
 class ConstantScheduleConfig:
-    _target_: str = "styleshot.schedules.ConstantSchedule"
+    _target_: str = "styleshot.reward.schedules.ConstantSchedule"
     w: Optional[float] = None
 
 
@@ -201,13 +195,39 @@ class RewardConfig:
     kind: RewardKind = RewardKind.cos2
     scoring: Scoring = Scoring.batch
     observe_style: bool = False
-    observe_features: bool = False  # also append the window's standardised features (implies observe_style)
-    observe_action: bool = False  # also append the last action taken (implies observe_style)
+
+
+@dataclass
+class ProbeConfig:
+    """`finetune.probe`: the steering study's levers (issue 17), kept so that its results in RESULTS.md can be rerun
+    (`experiments/probes/conf/lever/` sets them); no product preset uses them. The defaults are the paper's form."""
+    # The style reward.
+    observe_features: bool = False  # the actor also reads the window's standardised features (implies observe_style)
+    observe_action: bool = False  # the actor also reads the last action taken (implies observe_style)
     normalize: bool = False  # the style term times the env reward's running mean |r| per step
-    score_window: Optional[int] = None  # steps the reward scores (a GB fitted on them); None: window
-    # Each action's own share of its window's score added to its reward (styleshot.credit): c · L · [S(W_t) −
+    score_window: Optional[int] = None  # steps the reward scores (a GB fitted on them); None: reward.window
+    # Each action's own share of its window's score added to its reward (styleshot.reward.credit): c · L · [S(W_t) −
     # S(W_t with a_t → the window's mean action)]; 0: the paper's reward.
     credit: float = 0.0
+    # The fine-tune's SAC.
+    target_entropy: Optional[float] = None  # the fine-tune's target entropy; None keeps algo.loss's
+    n_steps: Optional[int] = None  # the fine-tune's n-step TD target; None keeps algo.n_steps
+    base_buffer_n_steps: Optional[int] = None  # the replayed base transitions' n-step target; None: the fine-tune's own
+    # The correlation ρ of the collection's exploration noise from one step to the next, an AR(1)
+    # ε_t = ρ ε_{t−1} + √(1 − ρ²) ξ_t with the actor's own N(0, 1) marginal (styleshot.algos.exploration); 0: white.
+    noise_correlation: float = 0.0
+    # Keep the weights of the best periodic evaluation, scored on episodes of their own with the
+    # reward's discriminator: the highest cos(ẑ, target) among those whose sampled and mode returns
+    # both keep task_floor × the base's (none does: the highest return share).
+    keep_best: bool = False
+    task_floor: float = 0.9
+    # The style weight under a Lagrange multiplier (styleshot.reward.constraint): each finished training episode
+    # whose env return falls short of task_floor × the base's mode return (constraint_episodes episodes of
+    # its own) raises λ by constraint_lr × the shortfall's share (λ ≤ constraint_max); s_w / (1 + λ).
+    task_constraint: bool = False
+    constraint_lr: float = 1.0
+    constraint_max: float = 10.0
+    constraint_episodes: int = 5
 
 
 @dataclass
@@ -220,34 +240,17 @@ class FinetuneConfig:
     lr: Optional[float] = None
     learning_starts: int = 0  # SAC: frames collected with the base policy before the first update
     critic_warmup_frames: int = 0  # SAC: then this many frames' updates train the critics only
-    target_entropy: Optional[float] = None  # SAC: the fine-tune's target entropy; None keeps algo.loss's
-    n_steps: Optional[int] = None  # SAC: the fine-tune's n-step TD target; None keeps algo.n_steps
     # The fine-tune's algorithm (conf: the base's, ${algo.name}). `ppo` on a SAC base (Hopper): PPO from
     # the base's actor (its layers), a fresh critic fitted alone for critic_warmup_frames, at
     # profile.finetune.ppo's budget.
     algo: str = MISSING
-    # SAC: keep the weights of the best periodic evaluation, scored on episodes of their own with the
-    # reward's discriminator: the highest cos(ẑ, target) among those whose sampled and mode returns
-    # both keep task_floor × the base's (none does: the highest return share).
-    keep_best: bool = False
-    task_floor: float = 0.9
-    # The style weight under a Lagrange multiplier (styleshot.constraint): each finished training episode
-    # whose env return falls short of task_floor × the base's mode return (constraint_episodes episodes of
-    # its own) raises λ by constraint_lr × the shortfall's share (λ ≤ constraint_max); s_w / (1 + λ).
-    task_constraint: bool = False
-    constraint_lr: float = 1.0
-    constraint_max: float = 10.0
-    constraint_episodes: int = 5
     # SAC: seed the fine-tune's replay buffer with the last base_buffer_frames transitions of the base's
     # (from an episode start), relabeled with the style reward; 0: a fresh buffer (the paper's).
     base_buffer_frames: int = 0
-    base_buffer_n_steps: Optional[int] = None  # the replayed transitions' n-step target; None: the fine-tune's own
-    # SAC: the correlation ρ of the collection's exploration noise from one step to the next, an AR(1)
-    # ε_t = ρ ε_{t−1} + √(1 − ρ²) ξ_t with the actor's own N(0, 1) marginal (styleshot.algos.exploration); 0: white.
-    noise_correlation: float = 0.0
     # The policy the fine-tune starts from: `base` (the base policy), or `multitask` (the multi-task policy
     # π(a | s, z) of baseline=multitask, built if missing, its z held at the target: SAC on Hopper only).
     init: str = "base"
+    probe: ProbeConfig = field(default_factory=ProbeConfig)
 
 
 @dataclass
@@ -299,7 +302,7 @@ class Config:
     algo: Any = MISSING
     style: StyleConfig = MISSING
     discriminator: DiscriminatorConfig = MISSING
-    schedule: Any = MISSING  # a `_target_` node: styleshot.schedules.LinearSchedule or ConstantSchedule
+    schedule: Any = MISSING  # a `_target_` node: styleshot.reward.schedules.LinearSchedule or ConstantSchedule
     profile: ProfileConfig = MISSING
     tracking: TrackingConfig = MISSING
     stage: Stage = Stage.finetune
@@ -344,9 +347,10 @@ def register_configs() -> None:
     cs.store(group="schema/tracking", name="tracking", node=TrackingConfig)
 
 
-def observes(reward_cfg) -> bool:
-    """Whether the fine-tune's actor and critic read `observation_style` (any of reward.observe_*)."""
-    return bool(reward_cfg.observe_style or reward_cfg.observe_features or reward_cfg.observe_action)
+def observes(cfg) -> bool:
+    """Whether the fine-tune's actor and critic read `observation_style` (reward.observe_style, or the probes'
+    finetune.probe.observe_features or observe_action)."""
+    return bool(cfg.reward.observe_style or cfg.finetune.probe.observe_features or cfg.finetune.probe.observe_action)
 
 
 def learning_rate_keys(optim_cfg) -> list[str]:
@@ -395,3 +399,74 @@ def compose(overrides: list[str]):
     conf = Path(__file__).resolve().parents[1] / "conf"
     with initialize_config_dir(str(conf), version_base="1.3"):
         return hydra_compose("config", overrides=["profile=quick", "tracking=none", *overrides])
+
+
+def check_env_counts(cfg) -> None:
+    """The base's training (env.num_envs) and the fine-tune's (finetune.num_envs) step whole numbers of
+    envs (Overcooked: games), and every collector batch takes the same number of steps from each."""
+    for count, batch in (("env.num_envs", "algo.frames_per_batch"), ("finetune.num_envs", "finetune.frames_per_batch")):
+        n, frames = OmegaConf.select(cfg, count), OmegaConf.select(cfg, batch)
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise StyleshotError(f"{count} must be a whole number of envs above 0, got {n}.")
+        if isinstance(frames, int) and frames % n:
+            raise StyleshotError(f"{batch} ({frames}) must be a multiple of {count} ({n}): each batch takes "
+                                 "the same number of steps from every env.")
+
+
+def check_device(device: str) -> None:
+    """`device` names a torch device this machine has: cpu, or cuda[:N] where CUDA is available."""
+    import re
+
+    import torch
+
+    if not re.fullmatch(r"cpu|cuda(:\d+)?", str(device)):
+        raise StyleshotError(f"device must be cpu, cuda or cuda:N, got {device!r}.")
+    if device.startswith("cuda"):
+        if not torch.cuda.is_available():
+            raise StyleshotError(f"device={device} but this machine has no CUDA device torch can use: set device=cpu.")
+        index = int(device.partition(":")[2] or 0)
+        if index >= torch.cuda.device_count():
+            raise StyleshotError(f"device={device} but this machine has {torch.cuda.device_count()} CUDA device(s).")
+
+
+def check_learning_rates(cfg) -> None:
+    """Every learning rate of `algo.optim` (`lr`, SAC's `actor_lr`, ...), `finetune.lr` and
+    `profile.expert_lr`: a number above 0."""
+    rates = {f"algo.optim.{k}": cfg.algo.optim[k] for k in learning_rate_keys(cfg.algo.optim)}
+    if cfg.finetune.lr is not None:
+        rates["finetune.lr"] = cfg.finetune.lr
+    if cfg.profile.expert_lr is not None:
+        rates["profile.expert_lr"] = cfg.profile.expert_lr
+    for name, value in rates.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+            raise StyleshotError(f"{name} must be a number above 0, got {value!r}.")
+
+
+def check_budgets(cfg) -> None:
+    """The profile's and the algorithm's counts: an expert's batch, the frames each warm start waits, the
+    episodes an evaluation plays and the steps of a rollout's video."""
+    batch = cfg.profile.expert_frames_per_batch
+    if batch is not None and batch < 1:
+        raise StyleshotError(f"profile.expert_frames_per_batch must be a whole number of frames above 0, got {batch}.")
+    waits = {"profile.expert_learning_starts": cfg.profile.expert_learning_starts,
+             "profile.expert_critic_warmup_frames": cfg.profile.expert_critic_warmup_frames,
+             "finetune.learning_starts": cfg.finetune.learning_starts,
+             "finetune.critic_warmup_frames": cfg.finetune.critic_warmup_frames}
+    if cfg.algo.name == "sac":
+        waits |= {"algo.learning_starts": cfg.algo.learning_starts, "algo.critic_warmup_frames": cfg.algo.critic_warmup_frames}
+    for name, frames in waits.items():
+        if frames < 0:
+            raise StyleshotError(f"{name} must be a whole number of frames, 0 or more, got {frames}.")
+
+
+def check_episodes(cfg) -> None:
+    """An evaluation plays a whole number of episodes; a rollout's video has steps."""
+    episodes = {"profile.eval_episodes": cfg.profile.eval_episodes}
+    if cfg.algo.get("eval_episodes") is not None:
+        episodes["algo.eval_episodes"] = cfg.algo.eval_episodes
+    for name, count in episodes.items():
+        if count < 1:
+            raise StyleshotError(f"{name} must be a whole number of episodes, 1 or more, got {count}.")
+    for name in ("video_steps", "video_every"):
+        if cfg.profile[name] < 1:
+            raise StyleshotError(f"profile.{name} must be a whole number of steps, 1 or more, got {cfg.profile[name]}.")

@@ -1,17 +1,7 @@
-"""One demonstration: record it, read it, infer its z_target (paper §3.1, Alg. 2).
+"""`python -m styleshot.demo`: record one demonstration from a policy, or show one as a GIF.
 
-File formats (`style.demo=PATH`):
-
-* ``.h5`` — the trajectory format of `styleshot.data` holding exactly ONE trajectory; its root
-  ``styles`` attribute is the demo's own label (``["unknown"]`` when unlabelled), not the env's;
-* ``.npz`` — arrays ``observations`` [T, obs_dim] and ``actions`` [T, act_dim].
-
-Hopper: obs_dim 11, act_dim 3. Overcooked: player 0's `info["record"]` per step (obs_dim 36,
-`styleshot.envs.overcooked.RECORD_FIELDS`) and its action index (act_dim 1).
-
-z_target is the mean ẑ over the demo's 40-step windows (stride 1), L2-normalised, so the target
-and the online ẑ of the style reward come from one feature distribution. Alg. 2's whole-trajectory
-view (the demo resized to 200 steps) is logged beside it as `demo/alg2/*`, never mixed with it.
+The command line only: reading a demo and inferring its z_target are library code in `styleshot.styles`
+(`read_demo`, `infer_target`), which documents the two file formats (`.h5`, `.npz`).
 
     python -m styleshot.demo record --policy outputs/.../policy.pt --out demo.h5 [--style speed]
         [--exploration random|deterministic] [--seed 0] [env=hopper profile=quick]
@@ -28,75 +18,11 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from styleshot import StyleshotError
-from styleshot.data import RESIZE_LENGTH, Trajectory, read_dataset, resize_trajectory, write_dataset
-
-
-def demo_dims(env_cfg) -> tuple[int, int]:
-    """(obs_dim, act_dim) of a demo on this env."""
-    if env_cfg.name == "overcooked":
-        from styleshot.envs.overcooked import RECORD_FIELDS
-
-        return len(RECORD_FIELDS), 1
-    from styleshot.features import ACT_DIM, OBS_DIM
-
-    return OBS_DIM, ACT_DIM
-
-
-def read_demo(path, env_cfg, window: int) -> tuple[np.ndarray, np.ndarray]:
-    """observations [T, obs_dim] and actions [T, act_dim] of ONE demo, checked against the env."""
-    obs_dim, act_dim = demo_dims(env_cfg)
-
-    path = Path(str(path))
-    if not path.is_file():
-        raise StyleshotError(f"Demo file {path} does not exist: expected a .h5 or .npz demonstration.")
-    if path.suffix == ".npz":
-        try:
-            with np.load(path) as f:
-                obs, act = np.asarray(f["observations"], np.float32), np.asarray(f["actions"], np.float32)
-        except (KeyError, ValueError, OSError) as exc:
-            raise StyleshotError(f"Demo file {path} is not an .npz with `observations` and `actions` ({exc}).") from None
-    else:
-        data = read_dataset(path, env=env_cfg.name)
-        if len(data.trajectories) != 1:
-            raise StyleshotError(f"Demo file {path} holds {len(data.trajectories)} trajectories: a demo is ONE trajectory.")
-        obs, act = data.trajectories[0].observations, data.trajectories[0].actions
-    if obs.ndim != 2 or act.ndim != 2 or len(obs) != len(act):
-        raise StyleshotError(f"Demo file {path} needs observations [T, {obs_dim}] and actions [T, {act_dim}] of one "
-                             f"length, got {list(obs.shape)} and {list(act.shape)}.")
-    if len(obs) == 0:
-        raise StyleshotError(f"Demo file {path} is empty: it has no steps.")
-    if obs.shape[1] != obs_dim or act.shape[1] != act_dim:
-        raise StyleshotError(f"Demo file {path} has {obs.shape[1]}-d observations and {act.shape[1]}-d actions, but "
-                             f"env={env_cfg.name} has {obs_dim} and {act_dim}: it was recorded on another env.")
-    if not (np.isfinite(obs).all() and np.isfinite(act).all()):
-        raise StyleshotError(f"Demo file {path} contains NaN or inf values.")
-    if len(obs) < window:
-        raise StyleshotError(f"Demo file {path} has {len(obs)} steps, shorter than the {window}-step style window.")
-    return obs, act
-
-
-def infer_target(path, model, env_cfg) -> tuple[np.ndarray, dict]:
-    """z_target of the demo at `path` (unit L2 norm), and its logged figures (ẑ, confidence, Alg. 2)."""
-    from styleshot.features import sliding_windows
-
-    obs, act = read_demo(path, env_cfg, model.window)
-    o, a = torch.from_numpy(obs), torch.from_numpy(act)
-    z = model.embed(sliding_windows(o, model.window), sliding_windows(a, model.window))
-    mean = z.mean(dim=0)
-    top = int(mean.argmax())
-    info = {f"demo/style_vector_{s}": mean[k].item() for k, s in enumerate(model.styles)}
-    info["demo/confidence"] = mean[top].item()  # the mean ẑ's largest component
-    info["demo/agreement"] = (z.argmax(-1) == top).float().mean().item()  # windows voting for it
-    info["demo/windows"] = float(len(z))
-    whole_obs, whole_act = resize_trajectory(obs, act, RESIZE_LENGTH)
-    whole = model.estimator.predict_proba(model.features(torch.from_numpy(whole_obs)[None], torch.from_numpy(whole_act)[None]))[0]
-    info |= {f"demo/alg2/proba_{s}": float(p) for s, p in zip(model.styles, whole)}
-    target = mean.numpy().astype(np.float64)
-    return target / np.linalg.norm(target), info
+from styleshot.data import Trajectory, write_dataset
+from styleshot.styles import read_demo
 
 
 @torch.no_grad()
@@ -146,7 +72,7 @@ def show(path, out, env_cfg, every: int = 2, strip=None) -> Path:
     """Replay a demo file into an animated GIF at `out`, and a strip of 6 frames as a PNG at `strip`
     when given: Hopper's observations set MuJoCo's state; an Overcooked demo's records are drawn on
     the layout's grid (both chefs, what they hold)."""
-    from styleshot.media import frame_strip, hopper_gif, overcooked_gif, overcooked_strip
+    from styleshot.media.frames import frame_strip, hopper_gif, overcooked_gif, overcooked_strip
 
     if every < 1:
         raise StyleshotError(f"--every must be a whole number of steps, 1 or more, got {every}.")

@@ -14,14 +14,13 @@ import numpy as np
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from styleshot import StyleshotError
 from styleshot.algos.common import seed_everything
 from styleshot.algos.registry import load_actor
 from styleshot.choices import Exploration
 from styleshot.data import WINDOW_STRIDE
 from styleshot.envs import make_env, max_episode_steps
 from styleshot.features import ACT_DIM, OBS_DIM, sliding_windows
-from styleshot import StyleshotError
-from styleshot.reward import StyleReward
 
 
 def episode_pairs(td, env_cfg):
@@ -81,7 +80,7 @@ def log_rollout_video(run, actor, cfg, grader, seed: int, observer=None, name: s
     import tempfile
     from pathlib import Path
 
-    from styleshot.media import hopper_gif, overcooked_gif
+    from styleshot.media.frames import hopper_gif, overcooked_gif
 
     obs, act = one_episode(actor, cfg.env, seed, cfg.evaluate.exploration, observer() if observer else None)
     embed = grader.embed if grader is not None else None
@@ -140,7 +139,7 @@ def grade_view(actor, cfg, graders: dict, target, seed: int, prefix: str, explor
 
 
 class TaskFloorSelector:
-    """`finetune.keep_best`: which of a SAC fine-tune's periodic weights to keep. Each is graded on
+    """`finetune.probe.keep_best`: which of a SAC fine-tune's periodic weights to keep. Each is graded on
     episodes of its own (seed `seed`, the same for every candidate; never the final grade's) by the
     reward's discriminator, never the grader. The kept weights keep `floor` × the base's return in
     both views (sampled actions and the mode) and, among those, have the highest cos(ẑ, target) of
@@ -194,24 +193,6 @@ def load_policy(policy_path, cfg, action_spec):
         env.close()
         return actor
     return load_actor(policy_path, action_spec)
-
-
-def style_observer(cfg, reward_disc, target, enabled: bool, features: bool = False, action: bool = False):
-    """If `enabled` (reward.observe_style): a maker of the per-step `StyleReward` whose running ẑ the
-    actor reads (one per env, as it keeps windows), followed by the window's standardised features
-    if `features` (reward.observe_features) and the last action if `action` (reward.observe_action);
-    None otherwise."""
-    if not enabled:
-        return None
-    window_stats = None
-    if features:
-        from styleshot.discriminator.model import window_features
-
-        window_stats = lambda obs, act: reward_disc.standardizer.transform(window_features(cfg.env.name, obs, act))  # noqa: E731
-    width = reward_disc.standardizer.width if features else 0
-    return lambda: StyleReward(reward_disc.embed, target, cfg.reward.window, cfg.reward.alpha, cfg.reward.kind,
-                               scoring="step", observe=True, features=window_stats, feature_dim=width,
-                               action_dim=ACT_DIM if action else 0)
 
 
 def observed_parts(actor, cfg, reward_disc) -> tuple[bool, bool]:

@@ -350,7 +350,7 @@ def multitask_table(frame: pd.DataFrame) -> str:
 def log_scatter_figure(client, parent, frame: pd.DataFrame, out: str | None) -> Path | None:
     """Fig. 6's scatter (a point per target: the multi-task policy's cos, the fine-tune's): beside `--out` (its
     stem + `_scatter.png`) and logged to the parent run as `report/scatter.png`; None without both methods."""
-    from styleshot.plots import scatter_png
+    from styleshot.media.plots import scatter_png
 
     table = multitask_rows(frame)
     if not table.empty:
@@ -431,7 +431,7 @@ def partner_style_table(done: pd.DataFrame, styles: list[str]) -> str:
 def return_bars(frame: pd.DataFrame, path: Path) -> Path | None:
     """Figs. 4/5: per target style, the return of Original RL (`eval/base/return`) and of the
     fine-tunes (`eval/return`) over seeds, as a bar chart PNG at `path` (None without finished runs)."""
-    from styleshot.plots import return_bars_png
+    from styleshot.media.plots import return_bars_png
 
     by, done = varying(frame), finished_finetunes(frame)
     if done.empty:
@@ -447,7 +447,7 @@ def return_bars(frame: pd.DataFrame, path: Path) -> Path | None:
 def method_bars(frame: pd.DataFrame, path: Path, metric: str, ylabel: str) -> Path | None:
     """Fig. 4's grouped bars: per target style, `metric` (e.g. `return`, `style_cos`) of Original RL,
     BC and the fine-tune over seeds, as a PNG at `path` (None without finished runs)."""
-    from styleshot.plots import return_bars_png
+    from styleshot.media.plots import return_bars_png
 
     done = finished_finetunes(frame)
     if done.empty:

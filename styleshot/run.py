@@ -67,7 +67,7 @@ def print_ui_hint() -> None:
 
 def main() -> None:
     from styleshot.interrupts import catch_interrupts
-    from styleshot.tracking import close_open_sweeps
+    from styleshot.store.tracking import close_open_sweeps
 
     os.environ.setdefault("STYLESHOT_LAUNCH_DIR", os.getcwd())
     sys.argv = move_multirun_flag_first(sys.argv)

@@ -13,16 +13,19 @@ from hydra import compose, initialize_config_dir
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
+PROBES = ROOT / "experiments" / "probes" / "conf"  # the studies' own config tree (python -m styleshot.run --config-dir ...)
 SMOKE = ["profile=smoke"]
 
 
-def compose_cfg(overrides: list[str] | None = None):
-    """The composed config for `overrides` (no Hydra job: outputs go to the cwd)."""
+def compose_cfg(overrides: list[str] | None = None, probes: bool = False, hydra: bool = False):
+    """The composed config for `overrides` (no Hydra job: outputs go to the cwd); `probes`: with the studies'
+    config tree on the search path, as `--config-dir experiments/probes/conf` puts it; `hydra`: with `hydra.*`."""
     from styleshot.config import register_configs
 
     register_configs()
+    search = [f"hydra.searchpath=[file://{PROBES}]"] if probes else []
     with initialize_config_dir(str(CONF), version_base="1.3"):
-        return compose("config", overrides=list(overrides or []))
+        return compose("config", overrides=search + list(overrides or []), return_hydra_config=hydra)
 
 
 def store_overrides(tmp_path: Path) -> list[str]:

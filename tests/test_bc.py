@@ -138,7 +138,7 @@ def test_the_fig4_recipe_runs_both_methods_and_reports_the_paired_gains(chain):
 def test_the_gail_discriminator_scores_expert_pairs_above_the_bases_after_a_smoke_fit(chain):
     """GAILLoss's D, fitted as the fine-tune's warm-up fits it (expert train pairs against the base's own
     transitions), pays the expert's held-out pairs more than fresh base pairs it never saw."""
-    from styleshot.gail import GAILReward
+    from styleshot.reward.adversarial import GAILReward
     from styleshot.stages.collect import rollouts
 
     tmp, cfg, _ = chain

@@ -8,7 +8,7 @@ import pytest
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
-from conftest import CONF, compose_cfg, run_cli
+from conftest import CONF, PROBES, compose_cfg, run_cli
 from styleshot.run import move_multirun_flag_first
 
 GROUPS = ["env", "algo", "style", "discriminator", "schedule", "profile", "tracking"]
@@ -21,28 +21,37 @@ def test_every_option_composes_and_resolves(group, option):
     cfg = compose_cfg([f"{group}={option}", *extra])
     node = OmegaConf.to_container(cfg, resolve=True)
     if group == "schedule":  # a `_target_` node: the class it names
-        assert node[group]["_target_"] == f"styleshot.schedules.{option.capitalize()}Schedule"
+        assert node[group]["_target_"] == f"styleshot.reward.schedules.{option.capitalize()}Schedule"
     else:
         assert node[group]["name"] == option
     budget = f"{cfg.env.name}_{cfg.algo.name}"  # an env's own budget (env_algo/point_sac.yaml), else the algo's
     assert cfg.algo.total_frames == cfg.profile.budget[budget if budget in cfg.profile.budget else cfg.algo.name]["total_frames"]
 
 
-LEVERS = sorted(p.stem for p in (CONF / "lever").glob("*.yaml"))
+PRESETS = sorted(p.stem for p in (CONF / "lever").glob("*.yaml"))
+LEVERS = PRESETS + sorted(p.stem for p in (PROBES / "lever").glob("*.yaml"))
+
+
+def test_the_product_keeps_a_few_named_presets_and_the_studies_arms_live_under_probes():
+    """conf/lever/ holds the product's presets only; the steering study's arms and recipes are probes."""
+    assert PRESETS == ["control", "paper"] and len(LEVERS) > 20
+    assert not {"steer_levers", "diag_style_reward"} & {p.stem for p in (CONF / "experiment").glob("*.yaml")}
+    assert not set(PRESETS) & {p.stem for p in (PROBES / "lever").glob("*.yaml")}
 
 
 @pytest.mark.parametrize("lever", LEVERS)
 def test_every_lever_is_the_papers_form_with_its_own_settings(lever):
-    """`paper` is the paper's reward and SAC's own target entropy; every other lever changes only its
-    settings (a control: the style weight at 0); a command-line value still wins over a lever's."""
-    cfg = compose_cfg([f"+lever={lever}"])
+    """`paper` is the paper's reward and SAC's own target entropy; every other lever (a preset, or a probe
+    under experiments/probes/) changes only its settings (a control: the style weight at 0); a command-line
+    value still wins over a lever's."""
+    probe = lever not in PRESETS
+    cfg = compose_cfg([f"+lever={lever}"], probes=probe)
     paper = {"alpha": 0.4, "env_weight": 1.0, "normalize": False, "score_window": None,
              "observe_style": False, "observe_features": False, "observe_action": False, "target_entropy": None, "n_steps": None,
              "algo": "sac", "keep_best": False, "task_constraint": False, "base_buffer_frames": 0,
              "base_buffer_n_steps": None, "noise_correlation": 0.0, "credit": 0.0}
-    ft_keys = ("target_entropy", "n_steps", "algo", "keep_best", "task_constraint", "base_buffer_frames", "base_buffer_n_steps",
-               "noise_correlation")
-    settings = {k: cfg.reward[k] for k in paper if k not in cfg.finetune} | {k: cfg.finetune[k] for k in ft_keys}
+    nodes = (cfg.reward, cfg.finetune, cfg.finetune.probe)  # the paper's settings, the fine-tune's, the probes'
+    settings = {k: next(node[k] for node in nodes if k in node) for k in paper}
     changed = {k for k, v in settings.items() if v != paper[k]}
     expected = {"paper": set(), "control": {"alpha"}, "low_entropy": {"target_entropy"},
                 "low_entropy_control": {"target_entropy", "alpha"}, "low_entropy_short_window": {"target_entropy", "score_window"},
@@ -71,7 +80,50 @@ def test_every_lever_is_the_papers_form_with_its_own_settings(lever):
                 "observe_action": {"observe_action"}, "ppo_control": {"algo", "alpha"}}
     assert changed == expected[lever]
     assert (cfg.reward.alpha == 0.0) == lever.endswith("control")
-    assert compose_cfg([f"+lever={lever}", "reward.alpha=2"]).reward.alpha == 2.0
+    assert compose_cfg([f"+lever={lever}", "reward.alpha=2"], probes=probe).reward.alpha == 2.0
+    if probe:  # a probe is not in the product's tree
+        with pytest.raises(ConfigCompositionException, match="lever"):
+            compose_cfg([f"+lever={lever}"])
+
+
+RECIPES = [("conf", p.stem) for p in sorted((CONF / "experiment").glob("*.yaml"))] + \
+    [("probes", p.stem) for p in sorted((PROBES / "experiment").glob("*.yaml"))]
+
+
+def first_of_each(params) -> list[str]:
+    """One job of a sweep: each `hydra.sweeper.params` key at its first value, as Hydra's sweeper expands it."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    parsed = OverridesParser.create().parse_overrides([f"{key}={values}" for key, values in params.items()])
+    return [f"{o.get_key_element()}={next(iter(o.sweep_string_iterator())) if o.is_sweep_override() else o.get_value_element_as_str()}"
+            for o in parsed]
+
+
+def same_value(held, written: str) -> bool:
+    """Whether a composed scalar is the value an override wrote (`1e-4` is 0.0001, `true` is True)."""
+    try:
+        return float(held) == float(written)
+    except (TypeError, ValueError):
+        return str(held).lower() == written.lower()
+
+
+@pytest.mark.parametrize("tree,recipe", RECIPES, ids=[f"{t}:{r}" for t, r in RECIPES])
+def test_every_recipe_and_probe_composes_with_the_first_job_of_its_sweep(tree, recipe):
+    """Each recipe (conf/experiment/) and each study recipe (experiments/probes/conf/experiment/) composes, and
+    so does the first job of its sweep, validated as `styleshot.run` would before anything trains."""
+    from styleshot.validation import validate
+
+    probes = tree == "probes"
+    cfg = compose_cfg([f"experiment={recipe}"], probes=probes, hydra=True)
+    params = OmegaConf.to_container(cfg.hydra.sweeper.params) if cfg.hydra.sweeper.get("params") else {}
+    job = compose_cfg([f"experiment={recipe}", *first_of_each(params)], probes=probes)
+    if job.style.kind != "demo" and job.stage != "evaluate":  # a demo file or a policy is the user's to give
+        validate(job)
+    for override in first_of_each(params):  # each swept scalar holds the job's value
+        key, value = override.lstrip("+").split("=", 1)
+        held = OmegaConf.select(job, key)
+        if not OmegaConf.is_config(held) and "/" not in key and key not in ("lever",):
+            assert same_value(held, value), (key, held, value)
 
 
 def test_every_group_has_a_schema():
@@ -162,7 +214,7 @@ def test_sac_trains_each_network_at_its_own_learning_rate():
 def test_the_fine_tune_sets_its_own_n_step_target_and_the_base_keeps_td0():
     from styleshot.stages.finetune import finetune_cfg
 
-    cfg = compose_cfg(["stage=finetune", "+lever=low_entropy_n_step"])
+    cfg = compose_cfg(["stage=finetune", "+lever=low_entropy_n_step"], probes=True)
     assert cfg.algo.n_steps == 1 and finetune_cfg(cfg).algo.n_steps == 10
     assert finetune_cfg(compose_cfg(["stage=finetune"])).algo.n_steps == 1
 

@@ -1,4 +1,4 @@
-"""reward.credit (styleshot.credit): the difference reward, on collected Hopper batches and replayed sequences."""
+"""finetune.probe.credit (styleshot.reward.credit): the difference reward, on collected Hopper batches and replayed sequences."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ import pytest
 import torch
 
 from conftest import compose_cfg
-from styleshot.credit import CreditedStyleReward
 from styleshot.envs import make_env
-from styleshot.reward import StyleReward, style_reward
+from styleshot.reward.credit import CreditedStyleReward
+from styleshot.reward.transform import StyleReward, style_reward
 from test_reward import window_embed
 
 TARGET, WINDOW = [0, 1, 1, 0], 40
@@ -72,5 +72,5 @@ def test_credit_zero_is_the_papers_reward():
 @pytest.mark.parametrize("kwargs", [{"scoring": "step"}, {"scoring": "batch", "agent": 0},
                                     {"scoring": "batch", "credit": -1.0}])
 def test_credit_refuses_what_it_cannot_score(kwargs):
-    with pytest.raises(ValueError, match="reward.credit"):
+    with pytest.raises(ValueError, match="finetune.probe.credit"):
         CreditedStyleReward(window_embed, TARGET, WINDOW, **kwargs)

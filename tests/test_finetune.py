@@ -62,7 +62,7 @@ def mixing_weights(batches) -> list[float]:
 
 def test_the_sac_loss_consumes_env_plus_the_current_weight_times_style(mix_0011):
     """Eq. 3 at sampling: every minibatch of iteration c is mixed with s_w(c), not a stale weight."""
-    from styleshot.schedules import make_schedule
+    from styleshot.reward.schedules import make_schedule
 
     _, cfg, _, _, consumed = mix_0011
     schedule = make_schedule(cfg.schedule, cfg.finetune.schedule_scale)
@@ -80,7 +80,7 @@ def test_env_weight_zero_trains_on_the_weighted_style_term_alone(chain):
     reward = s_w(c) · style_reward exactly, whatever the env paid."""
     from torchrl.objectives import SACLoss
 
-    from styleshot.schedules import make_schedule
+    from styleshot.reward.schedules import make_schedule
 
     with recording_rewards(SACLoss) as consumed:
         cfg, _ = in_store(chain[0], ["style=smooth", "reward.env_weight=0", "finetune.total_frames=200"])
@@ -164,16 +164,16 @@ def test_bad_demos_get_one_sentence_before_anything_runs(tmp_path, make_demo, me
 
 
 def test_a_shorter_scoring_window_and_a_normalised_style_term(chain):
-    """reward.score_window=10 scores 10-step windows with a GB fitted on them (its first batch is scored
-    where 40-step windows are not yet full) while the grade keeps 40; reward.normalize scales the style
+    """finetune.probe.score_window=10 scores 10-step windows with a GB fitted on them (its first batch is scored
+    where 40-step windows are not yet full) while the grade keeps 40; finetune.probe.normalize scales the style
     term by the env reward's running |r|, and the loss consumes that mix."""
     from torchrl.objectives import SACLoss
 
     tmp = chain[0]
     with recording_rewards(SACLoss) as consumed:
-        cfg, result = in_store(tmp, ["style=smooth", "reward.score_window=10", "reward.normalize=true", "seed=5"])
+        cfg, result = in_store(tmp, ["style=smooth", "finetune.probe.score_window=10", "finetune.probe.normalize=true", "seed=5"])
     client = client_for(tmp)
-    (run,) = [r for r in runs_by_stage(client)["finetune"] if r.data.params.get("reward.score_window") == "10"]
+    (run,) = [r for r in runs_by_stage(client)["finetune"] if r.data.params.get("finetune.probe.score_window") == "10"]
     history = lambda key: [m.value for m in sorted(client.get_metric_history(run.info.run_id, key), key=lambda m: m.step)]  # noqa: E731
     assert history("train/style_window_fraction")[0] > 0.5  # steps 10..20 of the first 20-frame batch
     windows = {r.data.params.get("discriminator.window") for r in runs_by_stage(client)["discriminator"]}
@@ -187,10 +187,10 @@ def test_a_shorter_scoring_window_and_a_normalised_style_term(chain):
 
 
 def test_the_fine_tune_keeps_its_own_target_entropy_not_the_bases(chain):
-    """finetune.target_entropy reaches the SAC loss: the warm start loads the base's networks and α,
+    """finetune.probe.target_entropy reaches the SAC loss: the warm start loads the base's networks and α,
     not the base's target entropy (a buffer of the loss, which it once overwrote)."""
     tmp = chain[0]
-    _, result = in_store(tmp, ["style=smooth", "finetune.target_entropy=-7", "finetune.total_frames=200", "seed=9"])
+    _, result = in_store(tmp, ["style=smooth", "finetune.probe.target_entropy=-7", "finetune.total_frames=200", "seed=9"])
     loss = load_checkpoint(result["checkpoint"])["loss"]
     assert loss["_target_entropy"].item() == -7.0
     cfg = compose_cfg(["stage=finetune", *SMOKE, *store_overrides(tmp)])
@@ -202,23 +202,23 @@ def test_the_fine_tune_keeps_its_own_target_entropy_not_the_bases(chain):
 
 @pytest.mark.parametrize("overrides, message", [
     (["reward.window=1"], "reward.window must be at least 2 steps, got 1"),
-    (["reward.score_window=2"], "reward.score_window must be null or a whole number of steps from 3 to reward.window"),
-    (["reward.score_window=41"], r"from 3 to reward.window \(40\), got 41"),
-    (["reward.score_window=10", "reward.observe_style=true"], "cannot be combined"),
-    (["env=overcooked", "algo=ppo", "reward.observe_features=true"], "are for Hopper: an Overcooked policy does not read"),
-    (["env=overcooked", "algo=ppo", "reward.observe_action=true"], "are for Hopper: an Overcooked policy does not read"),
-    (["finetune.algo=ppo", "reward.observe_action=true"], "finetune.algo=ppo cannot be combined with reward.observe_style"),
-    (["reward.score_window=10", "reward.observe_action=true"], "cannot be combined"),
+    (["finetune.probe.score_window=2"], "finetune.probe.score_window must be null or a whole number of steps from 3 to reward.window"),
+    (["finetune.probe.score_window=41"], r"from 3 to reward.window \(40\), got 41"),
+    (["finetune.probe.score_window=10", "reward.observe_style=true"], "cannot be combined"),
+    (["env=overcooked", "algo=ppo", "finetune.probe.observe_features=true"], "are for Hopper: an Overcooked policy does not read"),
+    (["env=overcooked", "algo=ppo", "finetune.probe.observe_action=true"], "are for Hopper: an Overcooked policy does not read"),
+    (["finetune.algo=ppo", "finetune.probe.observe_action=true"], "finetune.algo=ppo cannot be combined with reward.observe_style"),
+    (["finetune.probe.score_window=10", "finetune.probe.observe_action=true"], "cannot be combined"),
     (["schedule.c_min=50", "schedule.c_max=50"], r"schedule.c_max \(50\) must be greater than schedule.c_min \(50\)"),
     (["schedule=constant", "schedule.w=null"], "schedule=constant needs schedule.w"),
     (["discriminator.window=20"], r"discriminator.window \(20\) must equal reward.window \(40\)"),
     (["style=vector", "style.vector=[0,0,0,0]"], "all zeros"),
     (["style=vector", "style.vector=[1,0]"], "has 2 entries but this env has 4 styles"),
-    (["finetune.keep_best=true", "finetune.algo=ppo"], "finetune.keep_best selects among SAC's periodic evaluations"),
-    (["finetune.task_floor=1.5"], "finetune.task_floor is a share of the base's return, from 0 to 1, got 1.5"),
-    (["finetune.constraint_lr=0"], "finetune.constraint_lr and finetune.constraint_max must be above 0, got 0"),
-    (["finetune.constraint_episodes=0"], "finetune.constraint_episodes must be a whole number of episodes, 1 or more, got 0"),
-    (["env=overcooked", "algo=ppo", "finetune.task_constraint=true"], "finetune.task_constraint reads one agent's episode return"),
+    (["finetune.probe.keep_best=true", "finetune.algo=ppo"], "finetune.probe.keep_best selects among SAC's periodic evaluations"),
+    (["finetune.probe.task_floor=1.5"], "finetune.probe.task_floor is a share of the base's return, from 0 to 1, got 1.5"),
+    (["finetune.probe.constraint_lr=0"], "finetune.probe.constraint_lr and finetune.probe.constraint_max must be above 0, got 0"),
+    (["finetune.probe.constraint_episodes=0"], "finetune.probe.constraint_episodes must be a whole number of episodes, 1 or more, got 0"),
+    (["env=overcooked", "algo=ppo", "finetune.probe.task_constraint=true"], "finetune.probe.task_constraint reads one agent's episode return"),
     (["finetune.base_buffer_frames=-1"], "finetune.base_buffer_frames must be a whole number of frames, 0 or more"),
     (["finetune.base_buffer_frames=100", "finetune.algo=ppo"], "finetune.base_buffer_frames replays a SAC base's replay buffer"),
 ])
@@ -299,7 +299,8 @@ def test_observe_style_feeds_the_running_z_hat_to_actor_and_critic_and_evaluates
     from styleshot.envs import make_env
 
     tmp = chain[0]
-    cfg, result = in_store(tmp, ["style=mix_0011", f"reward.{observed}=true", "finetune.total_frames=100", "seed=7"])
+    setting = "reward.observe_style" if observed == "observe_style" else f"finetune.probe.{observed}"  # a probe's
+    cfg, result = in_store(tmp, ["style=mix_0011", f"{setting}=true", "finetune.total_frames=100", "seed=7"])
     policy = load_checkpoint(result["policy"])
     assert policy["obs_key"] == "observation_style" and policy["obs_dim"] == 11 + extra
     first = policy["actor"]["module.0.module.0.0.weight"]
@@ -321,13 +322,13 @@ def test_observe_style_feeds_the_running_z_hat_to_actor_and_critic_and_evaluates
 
 
 def test_noise_correlation_collects_actions_that_change_less_and_logs_it(chain):
-    """finetune.noise_correlation: the same fine-tune (seed, base) collects with AR(1) noise, so its buffered
+    """finetune.probe.noise_correlation: the same fine-tune (seed, base) collects with AR(1) noise, so its buffered
     actions change less from one step to the next (within an episode) than the white-noise run's."""
     tmp = chain[0]
 
     def action_change(correlation):
         cfg, result = in_store(tmp, ["style=mix_0011", "finetune.total_frames=200", "seed=11",
-                                     f"finetune.noise_correlation={correlation}"])
+                                     f"finetune.probe.noise_correlation={correlation}"])
         buffer = load_checkpoint(result["checkpoint"])["buffer"]
         action, done = buffer["action"], buffer["next"]["done"].reshape(-1)
         same_episode = ~done[:-1]  # a step and the next one in the same episode
@@ -336,15 +337,15 @@ def test_noise_correlation_collects_actions_that_change_less_and_logs_it(chain):
     white, correlated = action_change(0.0), action_change(0.95)
     assert correlated < 0.6 * white
     runs = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params.get("seed") == "11"]
-    assert sorted(float(r.data.params["finetune.noise_correlation"]) for r in runs) == [0.0, 0.95]
+    assert sorted(float(r.data.params["finetune.probe.noise_correlation"]) for r in runs) == [0.0, 0.95]
 
 
 def test_a_credited_fine_tune_logs_the_papers_score_and_the_credit_it_adds(chain):
-    """reward.credit: each batch's style reward (what the loss reads) is the paper's score plus the credit term,
+    """finetune.probe.credit: each batch's style reward (what the loss reads) is the paper's score plus the credit term,
     both logged, and the credit is not zero."""
     tmp = chain[0]
-    in_store(tmp, ["style=smooth", "finetune.total_frames=200", "seed=12", "reward.credit=1.0"])
-    (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params.get("reward.credit") == "1.0"]
+    in_store(tmp, ["style=smooth", "finetune.total_frames=200", "seed=12", "finetune.probe.credit=1.0"])
+    (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params.get("finetune.probe.credit") == "1.0"]
     history = {k: [m.value for m in sorted(client_for(tmp).get_metric_history(run.info.run_id, k), key=lambda m: m.step)]
                for k in ("train/style_reward", "train/style_score", "train/style_credit")}
     assert len(history["train/style_score"]) == len(history["train/style_reward"]) >= 2
@@ -406,16 +407,16 @@ def test_a_candidate_with_no_whole_window_is_scored_by_its_return_and_logged_as_
 
 
 def test_keep_best_keeps_the_weights_that_keep_the_task_floor_and_score_highest(chain):
-    """finetune.keep_best: every periodic evaluation (and the last weights) is scored on the selection
+    """finetune.probe.keep_best: every periodic evaluation (and the last weights) is scored on the selection
     episodes by the reward's discriminator; the kept weights are those the rule picks from the logged
     scores, and the saved policy, graded on the same episodes again, reproduces the kept scores."""
     from styleshot.grading import grade, load_policy
     from styleshot.stages.finetune import SELECTION_SEED_OFFSET
 
     tmp = chain[0]
-    cfg, result = in_store(tmp, ["style=energy", "finetune.keep_best=true", "finetune.task_floor=0.5",
+    cfg, result = in_store(tmp, ["style=energy", "finetune.probe.keep_best=true", "finetune.probe.task_floor=0.5",
                                  "profile.eval_every_frames=100", "finetune.total_frames=400", "seed=3"])
-    (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params.get("finetune.keep_best") == "True"]
+    (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params.get("finetune.probe.keep_best") == "True"]
     client = client_for(tmp)
     series = lambda key: {m.step: m.value for m in client.get_metric_history(run.info.run_id, key)}  # noqa: E731
     cos, sampled, mode = (series(f"select/{k}") for k in ("reward_disc/style_cos", "return", "deterministic/return"))
@@ -435,7 +436,7 @@ def test_keep_best_keeps_the_weights_that_keep_the_task_floor_and_score_highest(
 
 
 def test_the_return_floor_multiplier_ascends_on_shortfalls_and_stays_in_its_bounds():
-    from styleshot.constraint import ReturnFloorMultiplier
+    from styleshot.reward.constraint import ReturnFloorMultiplier
 
     multiplier = ReturnFloorMultiplier(reference=100.0, floor=0.9, lr=2.0, max_multiplier=1.5)
     multiplier.observe([50.0])  # 0.4 short of the floor: λ = 2 · 0.4
@@ -449,7 +450,7 @@ def test_the_return_floor_multiplier_ascends_on_shortfalls_and_stays_in_its_boun
 
 
 def test_a_task_constraint_divides_the_weight_the_loss_consumes_by_one_plus_its_multiplier(chain):
-    """finetune.task_constraint: the multiplier, logged per iteration after that batch's episodes, moves;
+    """finetune.probe.task_constraint: the multiplier, logged per iteration after that batch's episodes, moves;
     every minibatch the loss reads is mixed with s_w(c) / (1 + λ_c); the reference is the base's mode
     return on episodes of its own."""
     from torchrl.objectives import SACLoss
@@ -457,27 +458,27 @@ def test_a_task_constraint_divides_the_weight_the_loss_consumes_by_one_plus_its_
     from styleshot.algos.common import evaluate_policy
     from styleshot.envs import make_env, max_episode_steps
     from styleshot.grading import load_policy
-    from styleshot.schedules import make_schedule
+    from styleshot.reward.schedules import make_schedule
     from styleshot.stages.finetune import CONSTRAINT_SEED_OFFSET
 
     tmp = chain[0]
     with recording_rewards(SACLoss) as consumed:
-        cfg, result = in_store(tmp, ["style=energy", "finetune.task_constraint=true", "finetune.task_floor=1.0",
-                                     "finetune.constraint_lr=0.5", "seed=5"])
-    (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params.get("finetune.task_constraint") == "True"]
+        cfg, result = in_store(tmp, ["style=energy", "finetune.probe.task_constraint=true", "finetune.probe.task_floor=1.0",
+                                     "finetune.probe.constraint_lr=0.5", "seed=5"])
+    (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params.get("finetune.probe.task_constraint") == "True"]
     multiplier = history_of(tmp, run, "train/constraint_multiplier")
     weights = history_of(tmp, run, "train/style_weight")
     schedule = make_schedule(cfg.schedule, cfg.finetune.schedule_scale)
     iterations = np.arange(1, len(multiplier) + 1)
     assert weights == pytest.approx([schedule(c) / (1 + lam) for c, lam in zip(iterations, multiplier)], abs=1e-6)
-    assert len(set(multiplier.round(6))) > 2 and (multiplier >= 0).all() and (multiplier <= cfg.finetune.constraint_max).all()
+    assert len(set(multiplier.round(6))) > 2 and (multiplier >= 0).all() and (multiplier <= cfg.finetune.probe.constraint_max).all()
     per_batch = cfg.finetune.frames_per_batch
     first = -(-cfg.finetune.learning_starts // per_batch)
     expected = [w for c, w in zip(iterations, weights) if c >= first for _ in range(per_batch)]
     assert mixing_weights(consumed) == pytest.approx(expected, abs=1e-4)
     env = make_env(cfg.env, seed=cfg.seed + CONSTRAINT_SEED_OFFSET, num_envs=1)
     base = load_policy(pretrain.ensure(cfg, "policy.pt"), cfg, env.action_spec_unbatched)
-    again = evaluate_policy(base, env, cfg.finetune.constraint_episodes, max_episode_steps(cfg.env))["eval/return"]
+    again = evaluate_policy(base, env, cfg.finetune.probe.constraint_episodes, max_episode_steps(cfg.env))["eval/return"]
     assert run.data.metrics["constraint/base_return"] == pytest.approx(again, rel=1e-5)
 
 
@@ -492,7 +493,7 @@ def test_base_buffer_frames_start_the_buffer_with_the_bases_transitions_relabele
     from tensordict import TensorDict
 
     tmp = chain[0]
-    cfg, result = in_store(tmp, ["style=smooth", "finetune.base_buffer_frames=250", "finetune.n_steps=3", "seed=11"])
+    cfg, result = in_store(tmp, ["style=smooth", "finetune.base_buffer_frames=250", "finetune.probe.n_steps=3", "seed=11"])
     with pytest.MonkeyPatch.context() as mp:
         mp.chdir(tmp)
         base = load_checkpoint(pretrain.ensure(cfg, "checkpoint.pt"))
@@ -518,12 +519,12 @@ def test_base_buffer_frames_start_the_buffer_with_the_bases_transitions_relabele
 
 
 def test_the_replayed_transitions_can_keep_a_td0_target_while_fresh_frames_take_n_steps(chain):
-    """finetune.base_buffer_n_steps=1 with finetune.n_steps=3: the base's replayed transitions are
+    """finetune.probe.base_buffer_n_steps=1 with finetune.probe.n_steps=3: the base's replayed transitions are
     one-step (their actions are another policy's), the fine-tune's own collected frames three-step."""
     from tensordict import TensorDict
 
-    cfg, result = in_store(chain[0], ["style=smooth", "finetune.base_buffer_frames=250", "finetune.n_steps=3",
-                                      "finetune.base_buffer_n_steps=1", "seed=12"])
+    cfg, result = in_store(chain[0], ["style=smooth", "finetune.base_buffer_frames=250", "finetune.probe.n_steps=3",
+                                      "finetune.probe.base_buffer_n_steps=1", "seed=12"])
     ft = load_checkpoint(result["checkpoint"])
     buffer = TensorDict(ft["buffer"], batch_size=[ft["buffer_len"]])
     n = ft["buffer_len"] - cfg.finetune.total_frames
@@ -537,7 +538,7 @@ def test_a_base_buffer_that_cannot_be_replayed_gets_one_sentence():
     episode, is refused by name before training."""
     from tensordict import TensorDict
 
-    from styleshot.reward import StyleReward
+    from styleshot.reward.transform import StyleReward
     from styleshot.stages.finetune import base_replay
 
     transform = StyleReward(lambda obs, act: torch.full((obs.shape[0], 4), 0.25), [1, 0, 0, 0], window=4)

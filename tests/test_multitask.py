@@ -8,9 +8,9 @@ import pytest
 import torch
 
 from conftest import SMOKE, client_for, compose_cfg, runs_by_stage, store_overrides
-from styleshot.reward import OBSERVATION_STYLE
+from styleshot.reward.conditioned import ConditionedStyleReward, FixedTarget, TargetDraws, named_targets
+from styleshot.reward.transform import OBSERVATION_STYLE
 from styleshot.run import dispatch
-from styleshot.stages.multitask import ConditionedStyleReward, FixedTarget, TargetDraws, named_targets
 
 STYLES = ["smooth", "energy", "posture", "speed"]
 

@@ -52,7 +52,7 @@ def test_style_reward_scores_player_0_from_its_records_as_the_dataset_pairs_them
     import torch
 
     from styleshot.envs import make_env
-    from styleshot.reward import StyleReward
+    from styleshot.reward.transform import StyleReward
     from styleshot.stages import discriminator
 
     tmp, cfg, _ = chain
@@ -238,7 +238,7 @@ def test_the_convergence_round_is_where_the_moving_average_nears_its_best():
 def test_a_one_shot_demo_of_a_partner_style_infers_its_target(chain, tmp_path):
     from styleshot.demo import main as demo_main
     from styleshot.stages import discriminator, pretrain
-    from styleshot.targets import target_vector
+    from styleshot.styles import target_vector
 
     tmp, cfg, _ = chain
     with pytest.MonkeyPatch.context() as mp:

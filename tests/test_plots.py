@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from styleshot.plots import return_bars_png, smooth, style_vector_png, training_rewards_png
+from styleshot.media.plots import return_bars_png, smooth, style_vector_png, training_rewards_png
 
 
 def test_smooth_is_a_trailing_moving_average():

@@ -12,8 +12,9 @@ from torchrl.data import Unbounded
 from conftest import compose_cfg
 from styleshot import StyleshotError
 from styleshot.envs import make_env
-from styleshot.reward import StyleReward, StyleTraining, mix_rewards, style_reward
-from styleshot.schedules import ConstantSchedule, LinearSchedule, make_schedule
+from styleshot.reward.schedules import ConstantSchedule, LinearSchedule, make_schedule
+from styleshot.reward.training import StyleTraining, mix_rewards
+from styleshot.reward.transform import StyleReward, style_reward
 
 L = 4
 
@@ -283,7 +284,7 @@ def test_observe_features_appends_the_windows_features_after_z_hat():
 
 
 def test_observe_action_appends_the_last_action_from_the_first_step():
-    """reward.observe_action: after ẑ (zeros until the window fills), the action just taken; zeros at a reset."""
+    """finetune.probe.observe_action: after ẑ (zeros until the window fills), the action just taken; zeros at a reset."""
     t = StyleReward(embed_by_last_obs, target=[1.0, 1.0], window=L, observe=True, action_dim=1)
     assert t.transform_observation_spec(make_spec())["observation_style"].shape[-1] == 2 + 2 + 1
     reset = t._reset(None, TensorDict({"observation": torch.ones(2, 2)}, batch_size=[2]))

@@ -64,7 +64,7 @@ def test_bad_vectors_are_clear_errors(vec, msg):
 def test_the_unseen_random_vectors_are_fixed_by_index_and_distinct_and_non_negative_unit_vectors():
     """style=random (§4.4's unseen vectors): the same index (and pipeline seed) gives the same vector, another
     index another; every one has non-negative entries and unit L2 norm, like every target (§3.1)."""
-    from styleshot.targets import target_vector
+    from styleshot.styles import target_vector
 
     def vector(*overrides):
         return target_vector(compose_cfg(["style=random", *overrides]), None)[0]

@@ -9,8 +9,9 @@ import torch
 from omegaconf import OmegaConf
 
 from conftest import SMOKE, all_runs, client_for, compose_cfg, run_cli, runs_by_stage, store_overrides
-from styleshot import StyleshotError, cache, tracking
+from styleshot import StyleshotError
 from styleshot.stages import pretrain
+from styleshot.store import cache, tracking
 
 
 def test_content_key_is_a_merkle_hash_of_its_inputs():
@@ -112,7 +113,7 @@ def test_a_stage_key_changes_with_the_code_it_runs_not_with_its_docstrings(tmp_p
     # Docstrings, comments and output-neutral modules (tracking, plots, reports) leave every key as it was.
     sac.write_text(source.replace('"""SAC from TorchRL parts', '"""Reworded: SAC from TorchRL parts').replace(
         "# Keys the SAC loss reads", "# Reworded: keys the SAC loss reads"))
-    (root / "tracking.py").write_text((root / "tracking.py").read_text() + "\nX = 1\n")
+    (root / "store" / "tracking.py").write_text((root / "store" / "tracking.py").read_text() + "\nX = 1\n")
     cache.code_fingerprint.cache_clear()
     assert {stage: fingerprint(stage) for stage in before} == before
     # A change to the SAC update (imported by pretrain through the algorithm registry) changes every key
@@ -236,7 +237,7 @@ def test_a_lease_is_alive_while_its_process_is_or_its_heartbeat_is_recent():
 def test_a_claim_made_after_a_rival_finished_the_build_is_dropped(tmp_path):
     """The race two builders can run: B looks for a finished run, A finishes, B looks for a live one
     and finds none, and opens its own. B's claim sees A's finished run and drops its own."""
-    from styleshot import cache
+    from styleshot.store import cache
 
     cfg = compose_cfg(["profile=smoke", *store_overrides(tmp_path)])
     client = tracking.open_client(cfg.tracking)

@@ -3,5 +3,5 @@ defaults:
   - /schema/schedule/constant@_here_
   - _self_
 
-_target_: styleshot.schedules.ConstantSchedule
+_target_: styleshot.reward.schedules.ConstantSchedule
 w: 0.6

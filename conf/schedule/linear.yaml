@@ -3,7 +3,7 @@ defaults:
   - /schema/schedule/linear@_here_
   - _self_
 
-_target_: styleshot.schedules.LinearSchedule
+_target_: styleshot.reward.schedules.LinearSchedule
 w_min: 0.1
 w_max: 1.0
 c_min: 40

@@ -19,9 +19,9 @@ from tensordict import TensorDict
 from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.config import compose
 from styleshot.data import read_dataset
-from styleshot.reward import StyleReward, style_reward
+from styleshot.reward.transform import StyleReward, style_reward
 from styleshot.stages import collect, discriminator, pretrain
-from styleshot.targets import target_vector
+from styleshot.styles import target_vector
 
 STYLES = ["smooth", "energy", "posture", "speed"]
 

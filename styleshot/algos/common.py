@@ -66,7 +66,7 @@ def load_init_state(loss, init_state: dict, env, obs_key) -> None:
     """Warm-start `loss`'s networks from a base checkpoint; with observe_style (`obs_key` wider than
     `observation`) the extra ẑ inputs start at zero weight, so the policy first acts as the base did.
     A team (`obs_key` = (group, "observation")) trained with shared weights starts every agent as them.
-    A SAC loss keeps its own target entropy (a buffer of the loss; `finetune.target_entropy` sets it),
+    A SAC loss keeps its own target entropy (a buffer of the loss; `finetune.probe.target_entropy` sets it),
     not the base's."""
     state = dict(init_state["loss"])
     if TARGET_ENTROPY in state:

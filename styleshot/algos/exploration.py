@@ -1,4 +1,4 @@
-"""Exploration noise that is correlated in time, for a SAC fine-tune's collection (`finetune.noise_correlation`).
+"""Exploration noise that is correlated in time, for a SAC fine-tune's collection (`finetune.probe.noise_correlation`).
 
 SAC's collection draws a fresh ε ~ N(0, I) at every step. A window-level style (an action change, an
 action's magnitude, over 40 steps) then moves under exploration only by the mean of 40 independent draws.

@@ -126,7 +126,7 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
               init_state: dict | None = None, style=None) -> dict:
     """The PPO loop: collect a batch, GAE, `epochs` passes of shuffled minibatches, log, checkpoint.
 
-    `style` (a `styleshot.reward.StyleTraining`) fine-tunes on the style reward: each collected batch
+    `style` (a `styleshot.reward.training.StyleTraining`) fine-tunes on the style reward: each collected batch
     is mixed with its weight (Eq. 3) before GAE reads it.
 
     `resume_state` continues a checkpoint; `init_state` warm-starts actor and critic from one (from a

@@ -166,15 +166,15 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
 
     `resume_state` continues a checkpoint (weights, optimiser, buffer, counters); `init_state`
     warm-starts from one (actor, critics, targets and α only: a fresh optimiser and buffer).
-    `style` (a `styleshot.reward.StyleTraining`) fine-tunes on the style reward: the buffer keeps
+    `style` (a `styleshot.reward.training.StyleTraining`) fine-tunes on the style reward: the buffer keeps
     `env_reward` and `style_reward` unweighted, and every sampled minibatch is mixed with the current
     weight (Eq. 3), so stale weights never enter the target. `init_buffer` (transitions with every
-    key the buffer keeps, e.g. the base's relabeled by `stages.finetune.base_replay`) fills the buffer
+    key the buffer keeps, e.g. the base's relabeled by `stages.finetune_setup.base_replay`) fills the buffer
     before the first frame; a resumed run's buffer already holds them.
 
     `algo.keep_best` (not for a style fine-tune): the weights of the best periodic evaluation, the
     last weights included, are loaded at the end, evaluated on fresh episodes and saved. A style
-    fine-tune keeps its best weights only with a `style.selector` (finetune.keep_best), which scores
+    fine-tune keeps its best weights only with a `style.selector` (finetune.probe.keep_best), which scores
     each periodic evaluation (the last weights included) on its own episodes.
     """
     algo = cfg.algo

@@ -19,7 +19,7 @@ def bench_reward_overhead(cfg, trials: int, frames: int = 2000, discriminator: s
     from styleshot.algos.sac import make_collection_policy, make_sac_actor
     from styleshot.discriminator.model import StyleDiscriminator
     from styleshot.envs import make_env
-    from styleshot.reward import StyleReward
+    from styleshot.reward.transform import StyleReward
 
     from omegaconf import open_dict
 

@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from styleshot.plots import save_figure  # noqa: E402
+from styleshot.media.plots import save_figure  # noqa: E402
 
 MAX_TSNE_POINTS = 2000
 

@@ -90,7 +90,7 @@ def make_hopper_env(env_cfg, seed: int, num_envs: int | None = None, shaping: st
 
     `shaping=STYLE` adds that style's reward term (`env.shaping.STYLE` coefficients) before the
     episode return is summed, for training the style's expert. `style_reward` (a
-    `styleshot.reward.StyleReward`) adds the discriminator's reward keys.
+    `styleshot.reward.transform.StyleReward`) adds the discriminator's reward keys.
     """
     n = int(num_envs or env_cfg.num_envs)
     kwargs = gym_kwargs(env_cfg)

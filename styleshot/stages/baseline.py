@@ -10,7 +10,7 @@ discriminator's view (`eval/reward_disc/*`) and the base policy as the Original-
 (`eval/base/*`), on the same episodes' seed.
 
 `baseline=gail` runs the fine-tune itself (`stages.finetune.run`: SAC from the base, the same budget,
-schedule and replayed base transitions) with GAIL's reward α · D(s, a) (`styleshot.gail`) in the style
+schedule and replayed base transitions) with GAIL's reward α · D(s, a) (`styleshot.reward.adversarial`) in the style
 reward's place, D fitted to the same pairs BC clones. `baseline=multitask` grades the multi-task
 policy (`stages.multitask`, built once per pipeline) zero-shot, its z held at the target.
 """
@@ -20,19 +20,22 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from styleshot import StyleshotError, tracking
+from styleshot import StyleshotError
 from styleshot.algos.bc import action_distance, action_nll, train_bc
 from styleshot.algos.checkpoint import atomic_torch_save, policy_state
 from styleshot.algos.common import seed_everything
 from styleshot.algos.registry import load_actor
 from styleshot.algos.sac import make_sac_actor
 from styleshot.data import read_dataset, split_indices
-from styleshot.demo import read_demo
 from styleshot.envs import make_env
 from styleshot.grading import grade, load_policy, log_rollout_video
+from styleshot.reward.adversarial import check_gail
+from styleshot.reward.conditioned import zero_shot_observer
 from styleshot.stages import collect, discriminator, finetune, multitask, pretrain
 from styleshot.stages.finetune import summary_table
-from styleshot.targets import target_vector
+from styleshot.stages.multitask import check_multitask
+from styleshot.store import tracking
+from styleshot.styles import read_demo, target_vector
 
 
 def cloned_style(cfg) -> str | None:
@@ -92,22 +95,11 @@ def run_bc(cfg, run, base_policy, action_spec) -> tuple:
     return actor, metrics, obs.shape[-1], act.shape[-1]
 
 
-def gail_reward(cfg):
-    """`finetune.run`'s reward maker for baseline=gail: GAIL's transform on the pairs BC would clone."""
-    from styleshot.gail import GAILReward
-
-    obs, act, _, _ = bc_data(cfg)
-    b = cfg.baseline
-    return lambda cfg, target: GAILReward(obs, act, target, alpha=cfg.reward.alpha, hidden_sizes=b.hidden_sizes, lr=b.lr,
-                                          updates_per_batch=b.updates_per_batch, warmup_updates=b.warmup_updates,
-                                          batch_size=b.batch_size, grad_penalty=b.grad_penalty, seed=cfg.seed)
-
-
 def run(cfg) -> dict:
     """The `stage=baseline` job: build `cfg.baseline`'s policy toward the style target and grade it
     (baseline=gail: the fine-tune's own job with GAIL's reward in the style reward's place)."""
     if cfg.baseline.name == "gail":
-        return finetune.run(cfg, make_reward=gail_reward(cfg), stage="baseline")
+        return finetune.run(cfg, expert_pairs=bc_data(cfg)[:2], stage="baseline")
     reward_disc = discriminator.ensure(cfg)
     target, target_info = target_vector(cfg, reward_disc)
     graders = {"": discriminator.ensure_grader(cfg), "reward_disc": reward_disc}
@@ -119,7 +111,7 @@ def run(cfg) -> dict:
     if cfg.baseline.name == "multitask":  # zero-shot: z held at the target
         policy = multitask.ensure(cfg)
         actor, fit = load_policy(policy, cfg, action_spec), {}
-        observer = multitask.zero_shot_observer(cfg, reward_disc, target)
+        observer = zero_shot_observer(cfg, reward_disc, target)
     with tracking.start_run(cfg, "baseline") as run:
         run.log_metrics({f"target/{s}": float(v) for s, v in zip(cfg.env.styles, target)} | target_info, step=0)
         if cfg.baseline.name == "bc":
@@ -136,3 +128,25 @@ def run(cfg) -> dict:
               f"loss {fit['bc/loss_first_epoch']:.3f} → {fit['bc/loss_last_epoch']:.3f}")
     print(summary_table(final, target, list(cfg.env.styles), cfg.baseline.name))
     return {"actor": actor, "final": final, "target": target, "policy": policy}
+
+
+def check_baseline(cfg) -> None:
+    """stage=baseline: a baseline chosen, with a budget, and a target it can be built for."""
+    if cfg.baseline is None:
+        raise StyleshotError("stage=baseline needs the policy to build: baseline=bc (behaviour cloning), "
+                             "baseline=gail (adversarial imitation) or baseline=multitask (one policy for every target).")
+    if cfg.baseline.name == "multitask":
+        check_multitask(cfg)
+        return
+    cloned_style(cfg)  # a style with demonstrations to clone or imitate
+    if cfg.baseline.name == "gail":
+        check_gail(cfg)
+        return
+    budget = {"baseline.epochs": cfg.baseline.epochs, "baseline.batch_size": cfg.baseline.batch_size}
+    for name, value in budget.items():
+        if value < 1:
+            raise StyleshotError(f"{name} must be a whole number, 1 or more, got {value}.")
+    if cfg.baseline.min_updates < 0:
+        raise StyleshotError(f"baseline.min_updates must be a whole number of updates, 0 or more, got {cfg.baseline.min_updates}.")
+    if not cfg.baseline.lr > 0:
+        raise StyleshotError(f"baseline.lr must be a number above 0, got {cfg.baseline.lr}.")

@@ -20,12 +20,13 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
-from styleshot import StyleshotError, cache, tracking
+from styleshot import StyleshotError
 from styleshot.algos.common import seed_everything
 from styleshot.algos.registry import load_actor
 from styleshot.data import Trajectory, read_dataset, write_dataset
 from styleshot.envs import make_env, max_episode_steps
 from styleshot.stages import experts, pretrain
+from styleshot.store import cache, tracking
 
 ARTIFACT = "dataset.h5"
 SEED_OFFSET = 20_000  # collection envs are seeded away from training (seed) and evaluation (+10_000)

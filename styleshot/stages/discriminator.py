@@ -27,14 +27,15 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf, open_dict
 
-from styleshot import StyleshotError, cache, tracking
-from styleshot.data import SPLITS, WINDOW_STRIDE, make_windows, read_dataset, split_indices
+from styleshot import StyleshotError
 from styleshot.config import DiscriminatorConfig, group_option
+from styleshot.data import SPLITS, WINDOW_STRIDE, make_windows, read_dataset, split_indices
 from styleshot.discriminator import make_discriminator
 from styleshot.discriminator import plots
 from styleshot.discriminator.model import StyleDiscriminator, window_features
 from styleshot.features import Standardizer
 from styleshot.stages import collect, pretrain
+from styleshot.store import cache, tracking
 
 ARTIFACT = "discriminator"
 FIT_SETS = {"train": ("train",), "heldout": ("val", "test")}
@@ -219,3 +220,15 @@ def run(cfg) -> dict:
     test = result["reports"]["test"]
     print(report_markdown({"test": test}, list(cfg.env.styles), cfg.discriminator.name))
     return result
+
+
+def check_grader(cfg) -> None:
+    """`evaluate.grader`: a discriminator option of another family than the reward's."""
+    grader, options = cfg.evaluate.grader, sorted(p.stem for p in DISCRIMINATOR_CONF.glob("*.yaml"))
+    if grader is None:
+        return
+    if grader not in options:
+        raise StyleshotError(f"Unknown evaluate.grader '{grader}': expected one of {', '.join(options)}.")
+    if grader == cfg.discriminator.name:
+        others = ", ".join(o for o in options if o != grader)
+        raise StyleshotError(f"evaluate.grader={grader} is the reward's own family: grade with another ({others}).")

@@ -7,13 +7,14 @@ return and, under the evaluation discriminator (`eval/*`) and the reward discrim
 
 from __future__ import annotations
 
-from styleshot import tracking
 from styleshot.algos.checkpoint import actor_obs_key
 from styleshot.envs import make_env
-from styleshot.grading import grade, load_policy, log_rollout_video, observed_parts, style_observer
-from styleshot.reward import OBSERVATION_STYLE
+from styleshot.grading import grade, load_policy, log_rollout_video, observed_parts
+from styleshot.reward.build import style_observer
+from styleshot.reward.transform import OBSERVATION_STYLE
 from styleshot.stages import discriminator
-from styleshot.targets import target_vector
+from styleshot.store import tracking
+from styleshot.styles import target_vector
 
 
 def run(cfg) -> dict:

@@ -22,15 +22,16 @@ from concurrent.futures import ProcessPoolExecutor
 import torch
 from omegaconf import OmegaConf, open_dict
 
-from styleshot import StyleshotError, cache, tracking
-from styleshot.config import SACConfig, group_option, register_configs, set_learning_rates, set_sac_warm_start
+from styleshot import StyleshotError
 from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.algos.registry import load_actor
+from styleshot.config import SACConfig, group_option, register_configs, set_learning_rates, set_sac_warm_start
 from styleshot.envs import make_env, max_episode_steps
 from styleshot.envs.hopper import ANGLE, X_VEL, Z
 from styleshot.grading import log_rollout_video
 from styleshot.interrupts import catch_interrupts
 from styleshot.stages import pretrain
+from styleshot.store import cache, tracking
 
 
 

@@ -9,7 +9,7 @@ reward discriminator's view beside it as `eval/reward_disc/*`, and the base poli
 same way as the Original-RL control (`eval/base/*`). Graded rollouts sample their actions
 (`eval/*`), as the experts' dataset was collected, so the graders see the behaviour distribution
 they were fitted on; the policy's mode is graded beside them (`eval/deterministic/*`).
-With `finetune.keep_best` a SAC fine-tune keeps its best periodic weights (`TaskFloorSelector`: the
+With `finetune.probe.keep_best` a SAC fine-tune keeps its best periodic weights (`TaskFloorSelector`: the
 reward's discriminator on episodes of their own, under a floor on the base's return), not its last.
 With `finetune.base_buffer_frames` its replay buffer starts with the base's last transitions,
 relabeled with the style reward (`base_replay`), not empty.
@@ -25,24 +25,20 @@ import numpy as np
 import torch
 from omegaconf import open_dict
 
-from styleshot import tracking
-from styleshot.config import observes
-from styleshot.constraint import ConstrainedStyleTraining, ReturnFloorMultiplier
-from styleshot.credit import CreditedStyleReward, style_training
 from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.algos.common import evaluate_policy, seed_everything
 from styleshot.algos.registry import trainer
 from styleshot.envs import make_env, max_episode_steps
-from styleshot.grading import TaskFloorSelector, grade, load_policy, log_rollout_video, style_observer
-from styleshot.reward import StyleReward
-from styleshot.schedules import make_schedule
+from styleshot.grading import TaskFloorSelector, grade, load_policy, log_rollout_video
+from styleshot.reward.build import build_style_training
 from styleshot.stages import discriminator, multitask, pretrain
 from styleshot.stages.finetune_setup import base_replay, finetune_cfg
-from styleshot.targets import target_vector
+from styleshot.store import tracking
+from styleshot.styles import target_vector
 
-# finetune.keep_best's episodes are seeded seed + this (the final grade's: seed + 10,000), the same for every candidate.
+# finetune.probe.keep_best's episodes are seeded seed + this (the final grade's: seed + 10,000), the same for every candidate.
 SELECTION_SEED_OFFSET = 20_000
-# finetune.task_constraint's reference episodes of the base are seeded seed + this.
+# finetune.probe.task_constraint's reference episodes of the base are seeded seed + this.
 CONSTRAINT_SEED_OFFSET = 30_000
 
 
@@ -59,43 +55,26 @@ def preserved_rng():
 
 
 def base_mode_return(cfg, base_actor) -> float:
-    """finetune.task_constraint's reference: the base's mean mode return on `constraint_episodes`
+    """finetune.probe.task_constraint's reference: the base's mean mode return on `constraint_episodes`
     episodes of their own (seed + CONSTRAINT_SEED_OFFSET)."""
     env = make_env(cfg.env, seed=cfg.seed + CONSTRAINT_SEED_OFFSET, num_envs=1)
     try:
-        return evaluate_policy(base_actor, env, cfg.finetune.constraint_episodes, max_episode_steps(cfg.env))["eval/return"]
+        return evaluate_policy(base_actor, env, cfg.finetune.probe.constraint_episodes, max_episode_steps(cfg.env))["eval/return"]
     finally:
         env.close()
 
 
 def scoring_discriminator(cfg, reward_disc):
     """The discriminator the reward scores with, and its window: `reward_disc` on `reward.window` steps,
-    or (reward.score_window) one of the same family fitted on windows of `score_window` steps. The
+    or (finetune.probe.score_window) one of the same family fitted on windows of `score_window` steps. The
     target and the grade stay on `reward.window`-step windows."""
-    score_window = cfg.reward.score_window
+    score_window = cfg.finetune.probe.score_window
     if score_window is None or score_window == cfg.reward.window:
         return reward_disc, cfg.reward.window
     short = copy.deepcopy(cfg)
     with open_dict(short):
         short.discriminator.window = score_window
     return discriminator.ensure(short), score_window
-
-
-def make_style_reward(cfg, embed, target, window: int) -> StyleReward:
-    """The fine-tune's `StyleReward` toward `target` on `window`-step windows (reward.credit: the credited one)."""
-    kwargs = dict(alpha=cfg.reward.alpha, kind=cfg.reward.kind, scoring=cfg.reward.scoring, **reward_inputs(cfg.env))
-    if cfg.reward.credit:
-        return CreditedStyleReward(embed, target, window, credit=cfg.reward.credit, **kwargs)
-    return StyleReward(embed, target, window, **kwargs)
-
-
-def reward_inputs(env_cfg) -> dict:
-    """What `StyleReward` scores in this env: Hopper's (observation, action); in Overcooked player 0's
-    `info["record"]` written by each step, its action and its entry of the team reward."""
-    if env_cfg.name != "overcooked":
-        return {}
-    return {"agent": 0, "obs_after_step": True, "in_keys": (("player", "info", "record"), ("player", "action")),
-            "reward_key": ("player", "reward")}
 
 
 def first_and_last_fifth(values: list[float]) -> tuple[float, float]:
@@ -120,7 +99,7 @@ def log_plots(run, final: dict, target: np.ndarray, cfg) -> None:
     import tempfile
     from pathlib import Path
 
-    from styleshot.plots import style_vector_png, training_rewards_png
+    from styleshot.media.plots import style_vector_png, training_rewards_png
 
     styles = list(cfg.env.styles)
     name = cfg.style.get("name", cfg.style.kind)
@@ -138,14 +117,40 @@ def log_plots(run, final: dict, target: np.ndarray, cfg) -> None:
                                               f"ẑ (evaluation discriminator), style {name}"), "plots")
 
 
-def run(cfg, make_reward=None, stage: str = "finetune") -> dict:
+class BaseReference:
+    """What the style training may ask of the base policy (`styleshot.reward.build.BaseReference`), each under
+    preserved random streams: the selector of the fine-tune's periodic weights (finetune.probe.keep_best) and the
+    base's mode return that the task constraint keeps a floor on (logged as `constraint/base_return`)."""
+
+    def __init__(self, cfg, run, base_ckpt, reward_disc, target):
+        self.cfg, self.run, self.ckpt, self.reward_disc, self.target = cfg, run, base_ckpt, reward_disc, target
+
+    def actor(self):
+        """The base's actor (building it draws initial weights: called under preserved streams)."""
+        env = make_env(self.cfg.env, seed=self.cfg.seed + 10_000, num_envs=1)
+        action_spec = env.action_spec_unbatched
+        env.close()
+        return load_policy(self.ckpt, self.cfg, action_spec)
+
+    def selector(self, observer) -> TaskFloorSelector:
+        with preserved_rng():
+            return TaskFloorSelector(self.cfg, self.reward_disc, self.target, self.cfg.seed + SELECTION_SEED_OFFSET,
+                                     self.actor(), self.cfg.finetune.probe.task_floor, observer)
+
+    def mode_return(self) -> float:
+        with preserved_rng():
+            reference = base_mode_return(self.cfg, self.actor())
+        self.run.log_metrics({"constraint/base_return": reference}, step=0)
+        return reference
+
+
+def run(cfg, expert_pairs=None, stage: str = "finetune") -> dict:
     """The `stage=finetune` job (the default): fine-tune the base policy toward the style target.
-    `make_reward(cfg, target)` replaces the style reward's transform (`baseline=gail`: GAIL's), the run
-    logged as `stage`; everything else, the grading included, is the fine-tune's."""
-    schedule = make_schedule(cfg.schedule, cfg.finetune.schedule_scale)
+    `expert_pairs` (observations, actions) put GAIL's reward in the style reward's place (`baseline=gail`), the
+    run logged as `stage`; everything else, the grading included, is the fine-tune's."""
     reward_disc = discriminator.ensure(cfg)
     target, target_info = target_vector(cfg, reward_disc)  # a demo's target: ẑ of reward.window-step windows
-    scoring_disc, score_window = scoring_discriminator(cfg, reward_disc)
+    scoring = scoring_discriminator(cfg, reward_disc)
     eval_disc = discriminator.ensure_grader(cfg)
     base_ckpt = pretrain.ensure(cfg, "checkpoint.pt")
     base_state = load_checkpoint(base_ckpt, cfg.algo.name)
@@ -153,41 +158,19 @@ def run(cfg, make_reward=None, stage: str = "finetune") -> dict:
     resume_state = load_checkpoint(cfg.resume, ft.algo.name) if cfg.resume else None
     with tracking.start_run(cfg, stage, resume_run_id=resume_state.get("run_id") if resume_state else None) as run:
         run.log_metrics({f"target/{s}": float(v) for s, v in zip(cfg.env.styles, target)} | target_info, step=0)
-        observer = style_observer(cfg, reward_disc, target, observes(cfg.reward), cfg.reward.observe_features,
-                                  cfg.reward.observe_action)
-        init_state = base_state
-        if cfg.finetune.init == "multitask":  # π(a | s, z) with z held at the target, paid as the fine-tune is
-            init_state = load_checkpoint(multitask.ensure(cfg, "checkpoint.pt"), "sac")
-            multitask.check_input_width(init_state, base_state, cfg.env.styles)
-            observer = multitask.zero_shot_observer(cfg, reward_disc, target)
-        # An actor that observes ẑ (and the window's features) needs them at every step, so it scores per step.
-        if make_reward is not None:
-            transform = make_reward(cfg, target)
-        else:
-            transform = observer() if observer else make_style_reward(cfg, scoring_disc.embed, target, score_window)
+        init_state = multitask.init_state(cfg, base_state)
+        style = build_style_training(cfg, reward_disc, target, scoring=scoring, expert_pairs=expert_pairs,
+                                     base=BaseReference(cfg, run, base_ckpt, reward_disc, target))
+        observer = style.observer
         seed_everything(cfg.seed)  # whatever ran before in this process (prerequisites, a sweep) must not matter
-        env = make_env(ft.env, seed=cfg.seed, style_reward=transform)
+        env = make_env(ft.env, seed=cfg.seed, style_reward=style.transform)
         eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1, style_reward=observer() if observer else None)
         action_spec = eval_env.action_spec_unbatched
-        selector = None
-        if cfg.finetune.keep_best:
-            with preserved_rng():  # building the base's actor draws initial weights: not from the training's stream
-                selector = TaskFloorSelector(cfg, reward_disc, target, cfg.seed + SELECTION_SEED_OFFSET,
-                                             load_policy(base_ckpt, cfg, action_spec), cfg.finetune.task_floor, observer)
-        if cfg.finetune.task_constraint:
-            with preserved_rng():
-                reference = base_mode_return(cfg, load_policy(base_ckpt, cfg, action_spec))
-            run.log_metrics({"constraint/base_return": reference}, step=0)
-            multiplier = ReturnFloorMultiplier(reference, cfg.finetune.task_floor, cfg.finetune.constraint_lr,
-                                               cfg.finetune.constraint_max)
-            style = ConstrainedStyleTraining(transform, schedule, multiplier, env_weight=cfg.reward.env_weight,
-                                             normalize=cfg.reward.normalize, selector=selector)
-        else:
-            style = style_training(transform)(transform, schedule, cfg.reward.env_weight, cfg.reward.normalize, selector)
         replay = {}
         if cfg.finetune.base_buffer_frames and not resume_state:
-            replay_n_steps = cfg.finetune.base_buffer_n_steps or ft.algo.n_steps
-            replayed = base_replay(base_state, cfg.finetune.base_buffer_frames, transform, replay_n_steps, ft.algo.gamma)
+            replay_n_steps = cfg.finetune.probe.base_buffer_n_steps or ft.algo.n_steps
+            replayed = base_replay(base_state, cfg.finetune.base_buffer_frames, style.transform, replay_n_steps,
+                                   ft.algo.gamma)
             run.log_metrics({"base_buffer/frames": float(len(replayed)),
                              "base_buffer/style_reward": replayed["next", "style_reward"].mean().item()}, step=0)
             replay = {"init_buffer": replayed}
@@ -206,7 +189,7 @@ def run(cfg, make_reward=None, stage: str = "finetune") -> dict:
         converged = convergence_round([v for _, v in run.metric_history("train/total_reward")])
         if converged is not None:
             final["train/convergence_round"] = float(converged)
-        for key in ("train/style_reward", "train/style_score"):  # the reward the loss read; reward.credit: the paper's part
+        for key in ("train/style_reward", "train/style_score"):  # the reward the loss read; finetune.probe.credit: the paper's part
             if values := [v for _, v in run.metric_history(key)]:
                 first, last = first_and_last_fifth(values)
                 final |= {f"{key}_first_fifth": first, f"{key}_last_fifth": last}

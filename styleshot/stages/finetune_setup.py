@@ -12,8 +12,8 @@ from tensordict import TensorDict
 
 from styleshot import StyleshotError
 from styleshot.algos.sac import n_step_transitions
-from styleshot.config import PPOConfig, group_option, set_learning_rates, set_sac_warm_start
-from styleshot.reward import OBSERVATION_STYLE, StyleReward, episode_starts
+from styleshot.config import PPOConfig, group_option, observes, set_learning_rates, set_sac_warm_start
+from styleshot.reward.transform import OBSERVATION_STYLE, StyleReward, episode_starts
 
 
 def base_replay(base_state: dict, frames: int, transform: StyleReward, n_steps: int, gamma: float) -> TensorDict:
@@ -43,7 +43,7 @@ def base_replay(base_state: dict, frames: int, transform: StyleReward, n_steps: 
         data.set(OBSERVATION_STYLE, torch.cat([data["observation"], before], -1))
         data.set(("next", OBSERVATION_STYLE), torch.cat([data["next", "observation"], after], -1))
     out = n_step_transitions(data, n_steps, gamma, ["reward", "env_reward", "style_reward"])
-    if n_steps == 1:  # one-step transitions beside a fine-tune's n-step ones (finetune.base_buffer_n_steps=1)
+    if n_steps == 1:  # one-step transitions beside a fine-tune's n-step ones (finetune.probe.base_buffer_n_steps=1)
         out.set("steps_to_next_obs", torch.ones(len(out), 1, dtype=torch.long))
     return out
 
@@ -69,10 +69,63 @@ def finetune_cfg(cfg):
         ft.algo.frames_per_batch = cfg.finetune.frames_per_batch
         if ft.algo.name == "sac":  # no random warm-up; the base's own frames, then the critics first
             set_sac_warm_start(ft.algo, cfg.finetune.learning_starts, cfg.finetune.critic_warmup_frames,
-                               cfg.finetune.target_entropy, cfg.finetune.n_steps)
-            if cfg.finetune.noise_correlation:  # the collection's noise correlated in time
+                               cfg.finetune.probe.target_entropy, cfg.finetune.probe.n_steps)
+            if cfg.finetune.probe.noise_correlation:  # the collection's noise correlated in time
                 ft.algo.collector = {"_target_": "styleshot.algos.exploration.correlated_collector", "_partial_": True,
-                                     "collector": ft.algo.collector, "correlation": cfg.finetune.noise_correlation}
+                                     "collector": ft.algo.collector, "correlation": cfg.finetune.probe.noise_correlation}
         if cfg.finetune.lr is not None:
             set_learning_rates(ft.algo.optim, cfg.finetune.lr)
     return ft
+
+
+def check_finetune_algo(cfg) -> None:
+    """finetune.algo: the base's algorithm, or PPO on the SAC Hopper base."""
+    algo = cfg.finetune.algo
+    if algo == cfg.algo.name:
+        return
+    if algo != "ppo" or cfg.algo.name != "sac" or cfg.env.name != "hopper":
+        raise StyleshotError(f"finetune.algo must be the base's algorithm (algo={cfg.algo.name}) or, on env=hopper "
+                             f"with algo=sac, ppo; got finetune.algo={algo}.")
+    if observes(cfg):
+        raise StyleshotError("finetune.algo=ppo cannot be combined with reward.observe_style or finetune.probe.observe_features or observe_action: "
+                             "the PPO fine-tune starts from the base actor's own inputs.")
+
+
+def check_base_buffer(cfg) -> None:
+    """finetune.base_buffer_frames: a whole number of frames, for a SAC fine-tune of a SAC base (with
+    observe_style, the replayed transitions get the running ẑ that collection would have written)."""
+    frames = cfg.finetune.base_buffer_frames
+    if frames < 0:
+        raise StyleshotError(f"finetune.base_buffer_frames must be a whole number of frames, 0 or more (0: an empty "
+                             f"buffer), got {frames}.")
+    if frames and (cfg.algo.name != "sac" or cfg.finetune.algo != "sac"):
+        raise StyleshotError(f"finetune.base_buffer_frames replays a SAC base's replay buffer; a finetune.algo="
+                             f"{cfg.finetune.algo} fine-tune of an algo={cfg.algo.name} base has none: set it to 0.")
+
+
+def check_finetune(cfg) -> None:
+    """What `finetune_cfg` applies to a SAC fine-tune: its n-step target, the kept weights, the collection noise's
+    correlation and the replayed base transitions (`check_base_buffer`)."""
+    steps = {"finetune.probe.n_steps": cfg.finetune.probe.n_steps, "finetune.probe.base_buffer_n_steps": cfg.finetune.probe.base_buffer_n_steps}
+    if cfg.algo.name == "sac":
+        steps["algo.n_steps"] = cfg.algo.n_steps
+    if cfg.finetune.algo != "sac" and cfg.finetune.probe.n_steps is not None:
+        raise StyleshotError(f"finetune.probe.n_steps is SAC's n-step TD target; a finetune.algo={cfg.finetune.algo} "
+                             "fine-tune has its own value estimator (GAE).")
+    if cfg.finetune.probe.keep_best and cfg.finetune.algo != "sac":
+        raise StyleshotError(f"finetune.probe.keep_best selects among SAC's periodic evaluations; a finetune.algo="
+                             f"{cfg.finetune.algo} fine-tune keeps its last weights: set finetune.probe.keep_best=false.")
+    if not 0 <= cfg.finetune.probe.noise_correlation < 1:
+        raise StyleshotError(f"finetune.probe.noise_correlation is the exploration noise's correlation from one step to the next, "
+                             f"from 0 (white) up to but not including 1, got {cfg.finetune.probe.noise_correlation}.")
+    if cfg.finetune.probe.noise_correlation and cfg.finetune.algo != "sac":
+        raise StyleshotError(f"finetune.probe.noise_correlation correlates SAC's collection noise; a finetune.algo="
+                             f"{cfg.finetune.algo} fine-tune samples its own: set finetune.probe.noise_correlation=0.")
+    check_base_buffer(cfg)
+    for name, n in steps.items():
+        if n is not None and n < 1:
+            raise StyleshotError(f"{name} must be a whole number of steps, 1 or more (1: TD(0)), got {n}.")
+    own_steps = cfg.finetune.probe.n_steps or (cfg.algo.n_steps if cfg.algo.name == "sac" else 1)
+    if (cfg.finetune.probe.base_buffer_n_steps or 1) > 1 and own_steps == 1:
+        raise StyleshotError(f"finetune.probe.base_buffer_n_steps={cfg.finetune.probe.base_buffer_n_steps} needs the fine-tune's own "
+                             "n-step target (finetune.probe.n_steps > 1); at TD(0) the replay is one-step too: leave it null.")

@@ -23,7 +23,6 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
-from styleshot import tracking
 from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.algos.common import seed_everything
 from styleshot.algos.registry import trainer
@@ -34,12 +33,14 @@ from styleshot.envs import make_env
 from styleshot.envs.point import scripted_episodes
 from styleshot.features import Standardizer, sliding_windows
 from styleshot.grading import grade
-from styleshot.credit import style_training
-from styleshot.schedules import ConstantSchedule, make_schedule
+from styleshot.reward.build import make_style_reward
+from styleshot.reward.credit import style_training
+from styleshot.reward.schedules import ConstantSchedule, make_schedule
 from styleshot.stages import pretrain
 from styleshot.stages.discriminator import GRADER_FAMILY, prediction_report
-from styleshot.stages.finetune import finetune_cfg, first_and_last_fifth, make_style_reward
-from styleshot.targets import target_vector
+from styleshot.stages.finetune import finetune_cfg, first_and_last_fifth
+from styleshot.store import tracking
+from styleshot.styles import target_vector
 
 
 def scripted_windows(cfg, half: int):

@@ -12,111 +12,20 @@ target for every graded episode.
 from __future__ import annotations
 
 import copy
-import itertools
 from pathlib import Path
 
-import numpy as np
-import torch
 from omegaconf import OmegaConf, open_dict
-from tensordict import TensorDictBase
 
-from styleshot import StyleshotError, cache
+from styleshot import StyleshotError
 from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.algos.common import seed_everything
 from styleshot.algos.registry import trainer
-from styleshot.config import MultitaskConfig, group_option
+from styleshot.config import MultitaskConfig, Stage, group_option, observes
 from styleshot.envs import make_env
-from styleshot.reward import OBSERVATION_STYLE, StyleReward, StyleTraining, episode_starts
-from styleshot.schedules import make_schedule
+from styleshot.reward.build import build_style_training
 from styleshot.stages import discriminator, pretrain
 from styleshot.stages.finetune_setup import base_replay, finetune_cfg
-from styleshot.styles import normalise, single_style_vector
-
-
-def named_targets(styles) -> torch.Tensor:
-    """The env's named targets, unit L2 norm: each single style (0.95 / 0.05) and each pair (two one-hots)."""
-    singles = [single_style_vector(s, styles) for s in styles]
-    pairs = [[1.0 if k in pair else 0.0 for k in range(len(styles))] for pair in itertools.combinations(range(len(styles)), 2)]
-    return torch.tensor(np.array([normalise(v, styles) for v in singles + pairs]), dtype=torch.float32)
-
-
-class TargetDraws:
-    """Per-episode targets [n, d] (unit L2 norm): a named target with probability `named_share`, else Dirichlet(1)."""
-
-    def __init__(self, styles, named_share: float, seed: int):
-        self.named, self.named_share, self.dim = named_targets(styles), float(named_share), len(styles)
-        self.generator = torch.Generator().manual_seed(seed)
-
-    def __call__(self, n: int) -> torch.Tensor:
-        dirichlet = -torch.log(torch.rand(n, self.dim, generator=self.generator).clamp_min(1e-12))  # Gamma(1) draws
-        out = dirichlet / dirichlet.norm(dim=-1, keepdim=True)
-        named = torch.rand(n, generator=self.generator) < self.named_share
-        out[named] = self.named[torch.randint(len(self.named), (int(named.sum()),), generator=self.generator)]
-        return out
-
-
-class FixedTarget:
-    """`TargetDraws`' interface for one target: every episode is asked for `target` (a zero-shot grade)."""
-
-    def __init__(self, target):
-        target = torch.as_tensor(np.asarray(target, dtype=np.float32)).flatten()
-        self.target = target / target.norm()
-
-    def __call__(self, n: int) -> torch.Tensor:
-        return self.target.expand(n, -1).clone()
-
-
-class ConditionedStyleReward(StyleReward):
-    """The style reward toward each episode's own target, and the observation that names it: at every reset a
-    target z is drawn per sub-env; `observation_style` is [observation, z]; each full window is paid
-    α · cos²(ẑ, z of the step that ends it). Batch scoring (the window's ẑ as `StyleReward` computes it)."""
-
-    def __init__(self, embed, draws, window: int = 40, alpha: float = 0.4):
-        super().__init__(embed, draws(1)[0], window, alpha=alpha, kind="cos2", scoring="batch")
-        self.observe = True  # the networks read observation_style (observed_dim: the target's d columns)
-        self.draws, self._z = draws, None
-
-    def _conditioned(self, td: TensorDictBase) -> None:
-        shape = td.batch_size
-        td.set(OBSERVATION_STYLE, torch.cat([td[self.obs_key], self._z.reshape(*shape, -1).to(td[self.obs_key])], -1))
-
-    def _reset(self, tensordict, tensordict_reset):
-        n = int(np.prod(tensordict_reset.batch_size)) if len(tensordict_reset.batch_size) else 1
-        mask = tensordict.get("_reset", None) if tensordict is not None else None
-        if self._z is None or self._z.shape[0] != n or mask is None:
-            self._z = self.draws(n)
-        else:
-            mask = mask.reshape(-1)
-            self._z[mask] = self.draws(int(mask.sum()))
-        out = super()._reset(tensordict, tensordict_reset)
-        self._conditioned(out)
-        return out
-
-    def _step(self, tensordict, next_tensordict):
-        out = super()._step(tensordict, next_tensordict)  # batch scoring: placeholders
-        self._conditioned(out)
-        return out
-
-    def pay(self, z_hat: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
-        """α · cos²(ẑ, z) row by row; 0 where ẑ is all zeros (the window has not filled)."""
-        return self.alpha * torch.nn.functional.cosine_similarity(z_hat, targets, dim=-1, eps=1e-12).square()
-
-    @torch.no_grad()
-    def score_batch(self, batch: TensorDictBase) -> TensorDictBase:
-        """`StyleReward.score_batch`'s ẑ, paid against the target each step was taken under."""
-        super().score_batch(batch)
-        d = self.target.shape[0]
-        batch["next"].set("style_reward", self.pay(batch["next", "style_vector"], batch[OBSERVATION_STYLE][..., -d:]).unsqueeze(-1))
-        return batch
-
-    @torch.no_grad()
-    def relabel_sequence(self, obs, act, done, chunk: int = 4096):
-        """The base's replayed transitions: a target drawn per episode, each step paid against it; what the
-        networks read after each step is that target (the replay's first step of an episode reads zeros)."""
-        _, z_hat = super().relabel_sequence(obs, act, done, chunk)
-        episode = torch.cumsum(episode_starts(done).long(), 0) - 1
-        targets = self.draws(int(episode.max()) + 1)[episode]
-        return self.pay(z_hat, targets).unsqueeze(-1), targets
+from styleshot.store import cache
 
 
 def multitask_cfg(cfg):
@@ -144,18 +53,14 @@ def train(cfg, run, out_dir: Path) -> dict:
     reward_disc = discriminator.ensure(cfg)
     base_state = load_checkpoint(pretrain.ensure(cfg, "checkpoint.pt"), cfg.algo.name)
     ft = multitask_cfg(cfg)
-    transform = ConditionedStyleReward(reward_disc.embed, TargetDraws(cfg.env.styles, cfg.baseline.named_share, cfg.seed),
-                                       cfg.reward.window, cfg.reward.alpha)
-    style = StyleTraining(transform, make_schedule(cfg.schedule, cfg.finetune.schedule_scale), cfg.reward.env_weight)
+    style = build_style_training(cfg, reward_disc, None, conditioned=True)
     replay = {}
     if cfg.finetune.base_buffer_frames:
-        replay["init_buffer"] = base_replay(base_state, cfg.finetune.base_buffer_frames, transform, ft.algo.n_steps,
+        replay["init_buffer"] = base_replay(base_state, cfg.finetune.base_buffer_frames, style.transform, ft.algo.n_steps,
                                             ft.algo.gamma)
     seed_everything(cfg.seed)
-    env = make_env(ft.env, seed=cfg.seed, style_reward=transform)
-    uniform = FixedTarget(np.ones(len(cfg.env.styles)))  # the loop's periodic evaluations ask for the even mix
-    eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1,
-                        style_reward=ConditionedStyleReward(reward_disc.embed, uniform, cfg.reward.window, cfg.reward.alpha))
+    env = make_env(ft.env, seed=cfg.seed, style_reward=style.transform)
+    eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1, style_reward=style.observer())
     try:
         result = trainer("sac")(ft, env, eval_env, run, out_dir, None, init_state=base_state, style=style, **replay)
     finally:
@@ -202,6 +107,45 @@ def check_input_width(state: dict, base_state: dict, styles) -> None:
                              "styles): rebuild it for this env (delete its run from the store) or set finetune.init=base.")
 
 
-def zero_shot_observer(cfg, reward_disc, target):
-    """What a graded episode of the multi-task policy needs: the transform that holds z at `target`."""
-    return lambda: ConditionedStyleReward(reward_disc.embed, FixedTarget(target), cfg.reward.window, cfg.reward.alpha)
+def init_state(cfg, base_state: dict) -> dict:
+    """The state a fine-tune starts from: the base's, or (finetune.init=multitask) the multi-task policy's, its
+    actor reading [observation, z] of this base's env (built if missing)."""
+    if cfg.finetune.init != "multitask":
+        return base_state
+    state = load_checkpoint(ensure(cfg, "checkpoint.pt"), "sac")
+    check_input_width(state, base_state, cfg.env.styles)
+    return state
+
+
+def multitask_reward_ok(cfg) -> bool:
+    """The multi-task policy's setting: SAC on [observation, z] with the paper's reward (nothing else observed)."""
+    return cfg.algo.name == "sac" and cfg.finetune.algo == "sac" and not observes(cfg) and not cfg.finetune.probe.credit \
+        and cfg.reward.kind == "cos2" and cfg.finetune.probe.score_window in (None, cfg.reward.window)
+
+
+def check_init(cfg) -> None:
+    """finetune.init: the base, or the multi-task policy with z held at the target (the paper's reward, SAC)."""
+    if cfg.finetune.init not in ("base", "multitask"):
+        raise StyleshotError(f"finetune.init is the policy a fine-tune starts from: base or multitask, got '{cfg.finetune.init}'.")
+    if cfg.finetune.init != "multitask":
+        return
+    if not multitask_reward_ok(cfg):
+        raise StyleshotError("finetune.init=multitask starts from a SAC policy that reads [observation, z] and was trained "
+                             "on the paper's reward: it needs algo=sac, finetune.algo=sac, reward.kind=cos2, no "
+                             "reward.observe_style or finetune.probe.observe_*, finetune.probe.credit=0 and no "
+                             "finetune.probe.score_window.")
+    if cfg.stage == Stage.baseline and cfg.baseline is not None and cfg.baseline.name == "gail":
+        raise StyleshotError("finetune.init=multitask starts the style reward's fine-tune; baseline=gail fine-tunes the "
+                             "base on GAIL's reward: set finetune.init=base.")
+
+
+def check_multitask(cfg) -> None:
+    """baseline=multitask: a SAC policy on [observation, z] fine-tuned from the Hopper base on the paper's reward."""
+    if not multitask_reward_ok(cfg):
+        raise StyleshotError("baseline=multitask trains a SAC policy that reads [observation, z] on the paper's reward: it "
+                             "needs algo=sac, finetune.algo=sac, reward.kind=cos2, no reward.observe_style or "
+                             "finetune.probe.observe_*, finetune.probe.credit=0 and no finetune.probe.score_window.")
+    if cfg.baseline.total_frames < 1:
+        raise StyleshotError(f"baseline.total_frames must be a whole number of frames, 1 or more, got {cfg.baseline.total_frames}.")
+    if not 0 <= cfg.baseline.named_share <= 1:
+        raise StyleshotError(f"baseline.named_share is a share of the episodes, from 0 to 1, got {cfg.baseline.named_share}.")

@@ -10,12 +10,13 @@ from pathlib import Path
 import torch
 from omegaconf import OmegaConf, open_dict
 
-from styleshot import StyleshotError, cache, tracking
+from styleshot import StyleshotError
 from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.algos.common import seed_everything
 from styleshot.algos.registry import trainer
 from styleshot.console import say
 from styleshot.envs import make_env
+from styleshot.store import cache, tracking
 
 
 

@@ -3,7 +3,7 @@
 # does it when the reward is alone? mix_0011 fine-tunes over the style weight alpha, the env reward's
 # weight (0: the style reward alone) and the fine-tune lr; `styleshot.report` renders the table
 # "Does the style reward climb?" (train/style_reward, first fifth -> last fifth, beside return and cos).
-#   python -m styleshot.run experiment=diag_style_reward -m [profile=quick hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1]
+#   python -m styleshot.run --config-dir experiments/probes/conf experiment=diag_style_reward -m [profile=quick hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1]
 #   python -m styleshot.report
 stage: finetune
 hydra:

@@ -2,4 +2,4 @@
 # Actor and critic also read the running z_hat and the last action taken: an action change, which the
 # smooth and energy features are made of, is then a function of what they read.
 defaults: [paper]
-reward: {observe_action: true}
+finetune: {probe: {observe_action: true}}

@@ -3,4 +3,4 @@
 # correlated in time: an AR(1) of correlation 0.95 (a time constant of 20 steps, half the 40-step window), so
 # a window's statistics move under exploration. Its control: replay_correlated_noise_control.
 defaults: [paper]
-finetune: {base_buffer_frames: 50000, noise_correlation: 0.95}
+finetune: {base_buffer_frames: 50000, probe: {noise_correlation: 0.95}}

@@ -4,4 +4,4 @@
 # and one action's share of the window's style reaches its value through the next 10 steps' rewards.
 # Its control: low_entropy_n_step_replay_td0_control.
 defaults: [low_entropy_n_step_replay]
-finetune: {base_buffer_n_steps: 1}
+finetune: {probe: {base_buffer_n_steps: 1}}

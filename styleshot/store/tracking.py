@@ -6,7 +6,7 @@
   `mlflow.parentRunId`, so basic, joblib and submitit jobs nest the same way.
 - Hydra skips `on_multirun_end` when a job fails, so `close_open_sweeps()` also runs from
   `styleshot.run`'s `finally` (and atexit): the parent always ends, FAILED if any child did.
-- Prerequisites are found and built by `styleshot.cache`; they log here as top-level runs.
+- Prerequisites are found and built by `styleshot.store.cache`; they log here as top-level runs.
 - A run interrupted by Ctrl-C or SIGTERM (`kill`, a cluster scheduler; `styleshot.interrupts` turns
   it into an exception, so every `finally` runs) ends KILLED, not FAILED or RUNNING.
 - Every run, a sweep's parent included, carries a lease (host, pid, a heartbeat beaten while it runs). A run

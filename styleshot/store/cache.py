@@ -26,15 +26,15 @@ from typing import Any, Callable
 from omegaconf import DictConfig, OmegaConf
 
 from styleshot.console import say
-from styleshot.tracking import (KEY_TAG, LEASE_HOST_TAG, LEASE_PID_TAG, RESUME_DIR, LostLease, NullRun, Run,
+from styleshot.store.tracking import (KEY_TAG, LEASE_HOST_TAG, LEASE_PID_TAG, RESUME_DIR, LostLease, NullRun, Run,
                                 close_dead_runs, experiment_id, lease_alive, open_client, retry, sqlite_path,
                                 start_run)
 
-PACKAGE_DIR = Path(__file__).resolve().parent
+PACKAGE_DIR = Path(__file__).resolve().parents[1]  # the styleshot package
 # Modules whose code cannot change a stage's output.
-OUTPUT_NEUTRAL = ("styleshot.tracking", "styleshot.cache", "styleshot.console", "styleshot.plots",
+OUTPUT_NEUTRAL = ("styleshot.store.tracking", "styleshot.store.cache", "styleshot.console", "styleshot.media.plots",
                   "styleshot.discriminator.plots", "styleshot.report", "styleshot.config", "styleshot.run",
-                  "styleshot.interrupts", "styleshot.media")  # media: the frames a run draws, never what it trains
+                  "styleshot.interrupts", "styleshot.media.frames")  # media: the frames a run draws, never what it trains
 OTHER_ENV_MODULES = {"hopper": ("styleshot.envs.overcooked", "styleshot.envs.agents"),
                      "overcooked": ("styleshot.envs.hopper",)}
 

@@ -1,6 +1,6 @@
 # @package _global_
-# low_entropy_n_step, keeping the best periodic weights (finetune.keep_best): the highest cos(ẑ, target)
+# low_entropy_n_step, keeping the best periodic weights (finetune.probe.keep_best): the highest cos(ẑ, target)
 # under the reward's discriminator among those keeping 0.9 × the base's return, sampled and mode.
 # Its control: low_entropy_n_step_select_control.
 defaults: [low_entropy_n_step]
-finetune: {keep_best: true}
+finetune: {probe: {keep_best: true}}

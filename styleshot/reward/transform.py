@@ -14,9 +14,10 @@ windows and ẑ; the batch path costs one discriminator call per batch instead o
 policy never sees ẑ in either mode, so scoring after collection changes nothing it does.
 
 The transform never mixes the two rewards: each training loop forms Eq. 3,
-`reward = env_reward + s_w · style_reward` (`mix_rewards`; `reward.env_weight` scales the first term), in one line of its own: SAC on every
-sampled minibatch (the buffer keeps both rewards unweighted, so each sample gets the current s_w),
-PPO on each collected batch before GAE.
+`reward = env_reward + s_w · style_reward` (`styleshot.reward.training`; `reward.env_weight` scales the
+first term), in one line of its own: SAC on every sampled minibatch (the buffer keeps both rewards
+unweighted, so each sample gets the current s_w), PPO on each collected batch before GAE. What a window
+pays is `StyleReward.window_reward`, the one place a subclass changes it (`styleshot.reward.credit`).
 """
 
 from __future__ import annotations
@@ -47,11 +48,6 @@ def style_reward(z_hat: Tensor, target: Tensor, kind: str = "cos2", alpha: float
     return 1.0 - (z_hat - target / target.sum()).norm(dim=-1) / math.sqrt(target.shape[-1])
 
 
-def mix_rewards(env_reward: Tensor, style: Tensor, weight: float, env_weight: float = 1.0) -> Tensor:
-    """Eq. 3: R_total = R_env + s_w · R_style (`env_weight` · R_env: 0 trains on the style alone)."""
-    return env_weight * env_reward + weight * style
-
-
 class StyleReward(Transform):
     """Writes `env_reward`, `style_reward` and `style_vector` beside the env's own `reward`.
 
@@ -59,9 +55,9 @@ class StyleReward(Transform):
     `observe=True` (reward.observe_style, step scoring only) also writes `observation_style`, the
     observation followed by the running ẑ of the window that ends at the last action (zeros until it
     fills), for an actor and critic that see the style so far. `features(obs, act) -> [N, feature_dim]`
-    (reward.observe_features: the window's standardised features) appends those after ẑ, so that the
+    (finetune.probe.observe_features: the window's standardised features) appends those after ẑ, so that the
     critic can predict the next windows' score from the statistics it is made of. `action_dim=A`
-    (reward.observe_action) appends the action just taken last, so that a style of action changes is a
+    (finetune.probe.observe_action) appends the action just taken last, so that a style of action changes is a
     function of what the networks read (zeros at a reset).
 
     `in_keys` name the (observation, action) pair the features read. A multi-agent env scores one
@@ -152,10 +148,10 @@ class StyleReward(Transform):
         r = obs.new_zeros(obs.shape[0])
         if full.all():
             z = self.embed(self._obs, self._act).to(z)
-            r = style_reward(z, self.target, self.kind, self.alpha)
+            r = self.window_reward(z, self._obs, self._act)
         elif full.any():
             z[full] = self.embed(self._obs[full], self._act[full]).to(z)
-            r[full] = style_reward(z[full], self.target, self.kind, self.alpha)
+            r[full] = self.window_reward(z[full], self._obs[full], self._act[full])
         env_reward = self._env_reward(next_tensordict)
         style = r.reshape(*batch, 1)
         next_tensordict.set("env_reward", env_reward)
@@ -172,6 +168,12 @@ class StyleReward(Transform):
                 observed.append(act.reshape(*batch, -1))
             next_tensordict.set(OBSERVATION_STYLE, torch.cat([next_tensordict[self.obs_key], *observed], -1))
         return next_tensordict
+
+    def window_reward(self, z: Tensor, obs: Tensor, act: Tensor) -> Tensor:
+        """The reward [N] of N full windows, obs [N, L, D] and act [N, L, A], whose ẑ is z [N, d]: the paper's
+        α·cos²(ẑ, z) (or Alg. 3's distance). Both scoring paths and the relabeling of stored transitions pay
+        through it, so a subclass that pays otherwise for the same windows (`finetune.probe.credit`) overrides it alone."""
+        return style_reward(z, self.target, self.kind, self.alpha)
 
     @torch.no_grad()
     def score_batch(self, batch: TensorDictBase) -> TensorDictBase:
@@ -190,8 +192,9 @@ class StyleReward(Transform):
         r = obs.new_zeros(td.shape)
         if full.any():
             windows = lambda seq: seq.unfold(1, self.window, 1).movedim(-1, 2)[full]  # noqa: E731 [N, L, D]
-            z[full] = self.embed(windows(seq_obs), windows(seq_act)).to(z)
-            r[full] = style_reward(z[full], self.target, self.kind, self.alpha)
+            window_obs, window_act = windows(seq_obs), windows(seq_act)
+            z[full] = self.embed(window_obs, window_act).to(z)
+            r[full] = self.window_reward(z[full], window_obs, window_act)
         nxt = batch["next"]
         style = r.reshape(*batch.shape, 1)
         nxt.set("style_vector", z.reshape(*batch.shape, -1))
@@ -226,10 +229,11 @@ class StyleReward(Transform):
         offsets = torch.arange(-self.window + 1, 1)
         for part in ends.split(chunk):
             rows = part[:, None] + offsets  # [N, L]: the window ending at each step
-            z = self.embed(obs[rows], act[rows]).to(r)
-            r[part] = style_reward(z, self.target, self.kind, self.alpha)
+            window_obs, window_act = obs[rows], act[rows]
+            z = self.embed(window_obs, window_act).to(r)
+            r[part] = self.window_reward(z, window_obs, window_act)
             if observed is not None:
-                columns = [z] if self.features is None else [z, self.features(obs[rows], act[rows]).to(r)]
+                columns = [z] if self.features is None else [z, self.features(window_obs, window_act).to(r)]
                 observed[part, :len(self.target) + self.feature_dim] = torch.cat(columns, -1)
         if self.action_dim:  # the last action is known from the first step on
             observed[:, -self.action_dim:] = act
@@ -259,62 +263,3 @@ def episode_starts(done: Tensor) -> Tensor:
     starts[0] = True
     starts[1:] = done[:-1]
     return starts
-
-
-def batch_style_metrics(batch: TensorDictBase, weight: float, target: Tensor, prefix: str = "train",
-                        env_weight: float = 1.0, style_scale: float = 1.0) -> dict:
-    """Per-step means of one collected batch: env, style and total reward (the style reward times
-    `style_scale` in it); cos(ẑ, z) over full windows."""
-    nxt = batch["next"]
-    env_r, style_r, z = nxt["env_reward"].flatten(), nxt["style_reward"].flatten(), nxt["style_vector"]
-    z = z.reshape(-1, z.shape[-1])
-    full = z.sum(-1) > 0
-    out = {f"{prefix}/env_reward": env_r.mean().item(), f"{prefix}/style_reward": style_r.mean().item(),
-           f"{prefix}/style_weight": weight, f"{prefix}/total_reward": mix_rewards(env_r, style_scale * style_r, weight, env_weight).mean().item(),
-           f"{prefix}/style_window_fraction": full.float().mean().item()}
-    if full.any():
-        cos = torch.nn.functional.cosine_similarity(z[full], target.expand_as(z[full]), dim=-1)
-        out[f"{prefix}/style_cos"] = cos.mean().item()
-    return out
-
-
-class StyleTraining:
-    """What a trainer needs to fine-tune on the style reward: the env transform and the schedule.
-    Batch c (1-based) is scored, then mixed by the loop with s_w(c) (`mix`; `env_weight`, from
-    reward.env_weight, scales the env reward: 0 fine-tunes on the style reward alone; `normalize`,
-    from reward.normalize, scales the style reward by the env reward's running mean magnitude)."""
-
-    def __init__(self, transform: StyleReward, schedule, env_weight: float = 1.0, normalize: bool = False,
-                 selector=None):
-        self.transform, self.schedule, self.env_weight = transform, schedule, float(env_weight)
-        self.selector = selector  # finetune.keep_best: a `styleshot.grading.TaskFloorSelector` (SAC keeps its best weights)
-        self.normalize = normalize  # reward.normalize: the style term in units of the env reward's running scale
-        self._env_abs_sum, self._env_frames = 0.0, 0
-        self.obs_key = OBSERVATION_STYLE if transform.observe else "observation"  # what actor and critic read
-        key = transform.reward_key
-        self.reward_key = ("next", *(key if isinstance(key, tuple) else (key,)))  # where PPO writes the mix
-        self.agent = transform.agent  # the scored agent of a team, or None
-
-    def start_iteration(self, iteration: int, batch: TensorDictBase) -> tuple[float, dict]:
-        """Score batch `iteration` (scoring="batch"); its weight s_w(iteration) and style metrics."""
-        if self.transform.scoring == Scoring.batch:
-            self.transform.score_batch(batch)
-        weight = self.schedule(iteration)
-        env_reward = batch["next", "env_reward"]
-        self._env_abs_sum += env_reward.abs().sum().item()
-        self._env_frames += env_reward.numel()
-        metrics = batch_style_metrics(batch, weight, self.transform.target, env_weight=self.env_weight,
-                                      style_scale=self.style_scale)
-        return weight, metrics | {"train/style_scale": self.style_scale}
-
-    @property
-    def style_scale(self) -> float:
-        """What multiplies the style reward in Eq. 3: 1, or (reward.normalize) the mean |env reward| per
-        step over every frame collected so far, so that α is the style term's largest share of the task's."""
-        if not self.normalize or self._env_frames == 0:
-            return 1.0
-        return max(self._env_abs_sum / self._env_frames, 1e-8)
-
-    def mix(self, env_reward: Tensor, style_reward: Tensor, weight: float) -> Tensor:
-        """Eq. 3 with this fine-tune's env weight (and, normalised, the style term at the env reward's scale)."""
-        return mix_rewards(env_reward, self.style_scale * style_reward, weight, self.env_weight)

@@ -1,6 +1,6 @@
 # @package _global_
 # low_entropy_replay whose actor and critic also read the running z_hat and the last action
-# (reward.observe_action; the replayed transitions get both as collection would have written them).
+# (finetune.probe.observe_action; the replayed transitions get both as collection would have written them).
 # Its control: low_entropy_replay_observe_action_control (the same inputs, the style weight at 0).
 defaults: [low_entropy_replay]
-reward: {observe_action: true}
+finetune: {probe: {observe_action: true}}

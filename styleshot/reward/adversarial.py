@@ -16,7 +16,9 @@ from torch import nn
 from torchrl.modules import MLP
 from torchrl.objectives import GAILLoss
 
-from styleshot.reward import StyleReward
+from styleshot import StyleshotError
+from styleshot.config import observes
+from styleshot.reward.transform import StyleReward
 
 
 def make_gail_discriminator(obs_dim: int, act_dim: int, hidden_sizes) -> TensorDictModule:
@@ -92,3 +94,19 @@ class GAILReward(StyleReward):
             index = torch.randint(len(obs), (self.batch_size,), generator=self.generator)
             self.update(obs[index], act[index])
         return (self.alpha * torch.cat([self.probability(o, a) for o, a in zip(obs.split(chunk), act.split(chunk))])).unsqueeze(-1), None
+
+
+def check_gail(cfg) -> None:
+    """baseline=gail: a SAC fine-tune of the Hopper base whose reward transform is GAIL's alone."""
+    if cfg.finetune.algo != "sac" or observes(cfg) or cfg.finetune.probe.credit:
+        raise StyleshotError("baseline=gail fine-tunes the base with SAC on GAIL's reward alone: it needs finetune.algo=sac, "
+                             "no reward.observe_style or finetune.probe.observe_features or observe_action, and finetune.probe.credit=0.")
+    steps = {"baseline.updates_per_batch": cfg.baseline.updates_per_batch, "baseline.batch_size": cfg.baseline.batch_size}
+    for name, value in steps.items():
+        if value < 1:
+            raise StyleshotError(f"{name} must be a whole number, 1 or more, got {value}.")
+    if cfg.baseline.warmup_updates < 0 or cfg.baseline.grad_penalty < 0:
+        raise StyleshotError(f"baseline.warmup_updates and baseline.grad_penalty must be 0 or more, got "
+                             f"{cfg.baseline.warmup_updates} and {cfg.baseline.grad_penalty}.")
+    if not cfg.baseline.lr > 0:
+        raise StyleshotError(f"baseline.lr must be a number above 0, got {cfg.baseline.lr}.")

@@ -1,4 +1,4 @@
-"""`finetune.task_constraint`: the style weight under a Lagrange multiplier for a return floor.
+"""`finetune.probe.task_constraint`: the style weight under a Lagrange multiplier for a return floor.
 
 The fine-tune maximises the style reward subject to "each training episode's return ≥ floor × the
 base's", as constrained RL does (dual ascent on λ ≥ 0, e.g. RCPO): after each episode that ends,
@@ -13,7 +13,8 @@ from __future__ import annotations
 
 from tensordict import TensorDictBase
 
-from styleshot.reward import StyleTraining
+from styleshot import StyleshotError
+from styleshot.reward.training import StyleTraining
 
 
 class ReturnFloorMultiplier:
@@ -62,3 +63,18 @@ class ConstrainedStyleTraining(StyleTraining):
         return weight, metrics | {"train/constraint_multiplier": self.multiplier.value,
                                   "train/constraint_shortfall": self.multiplier.last_shortfall,
                                   "train/constraint_episodes": float(self.multiplier.episodes)}
+
+
+def check_constraint(cfg) -> None:
+    """finetune.probe.task_floor (a share of the base's return, which keep_best also reads) and the constraint's settings."""
+    if not 0 <= cfg.finetune.probe.task_floor <= 1:
+        raise StyleshotError(f"finetune.probe.task_floor is a share of the base's return, from 0 to 1, got {cfg.finetune.probe.task_floor}.")
+    if cfg.finetune.probe.constraint_lr <= 0 or cfg.finetune.probe.constraint_max <= 0:
+        raise StyleshotError("finetune.probe.constraint_lr and finetune.probe.constraint_max must be above 0, got "
+                             f"{cfg.finetune.probe.constraint_lr} and {cfg.finetune.probe.constraint_max}.")
+    if cfg.finetune.probe.task_constraint and cfg.env.name == "overcooked":
+        raise StyleshotError("finetune.probe.task_constraint reads one agent's episode return; env=overcooked scores a team: "
+                             "set finetune.probe.task_constraint=false.")
+    if cfg.finetune.probe.constraint_episodes < 1:
+        raise StyleshotError(f"finetune.probe.constraint_episodes must be a whole number of episodes, 1 or more, "
+                             f"got {cfg.finetune.probe.constraint_episodes}.")

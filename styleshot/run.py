@@ -18,6 +18,29 @@ from styleshot.config import register_configs
 
 register_configs()
 
+PROBES = Path(__file__).resolve().parents[1] / "experiments" / "probes" / "conf"  # the studies' own config tree
+# The steering study's settings, moved under finetune.probe (issue 37): an old command is told the new key.
+MOVED_KEYS = {**{f"reward.{k}": f"finetune.probe.{k}" for k in ("observe_features", "observe_action", "normalize",
+                                                                 "score_window", "credit")},
+              **{f"finetune.{k}": f"finetune.probe.{k}" for k in (
+                  "target_entropy", "n_steps", "base_buffer_n_steps", "keep_best", "task_floor", "task_constraint",
+                  "constraint_lr", "constraint_max", "constraint_episodes", "noise_correlation")}}
+
+
+def moved_or_probe(argv: list[str]) -> str | None:
+    """One sentence for an override of a key that moved under finetune.probe, or for a probe's lever or recipe
+    named without `--config-dir experiments/probes/conf`; None when there is neither."""
+    with_probes = any(a == "--config-dir" or a.startswith(("--config-dir=", "-cd")) for a in argv)
+    for arg in argv[1:]:
+        key, _, value = arg.lstrip("+~").partition("=")
+        if key in MOVED_KEYS:
+            return (f"{key} is now {MOVED_KEYS[key]}: the steering study's settings moved under finetune.probe "
+                    f"(write {MOVED_KEYS[key]}={value}).")
+        if key in ("lever", "experiment") and not with_probes and (PROBES / key / f"{value}.yaml").is_file():
+            return (f"{key}={value} is one of the steering study's probes, not a product option: add "
+                    f"--config-dir experiments/probes/conf (from the repository's root).")
+    return None
+
 
 def move_multirun_flag_first(argv: list[str]) -> list[str]:
     """['prog', 'a=1', '-m', 'b=1,2'] → ['prog', '-m', 'a=1', 'b=1,2']."""
@@ -71,6 +94,9 @@ def main() -> None:
 
     os.environ.setdefault("STYLESHOT_LAUNCH_DIR", os.getcwd())
     sys.argv = move_multirun_flag_first(sys.argv)
+    if message := moved_or_probe(sys.argv):
+        print(f"error: {message}", file=sys.stderr)
+        sys.exit(2)
     catch_interrupts()
     ok, killed = False, False
     try:

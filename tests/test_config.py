@@ -9,7 +9,7 @@ from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
 from conftest import CONF, PROBES, compose_cfg, run_cli
-from styleshot.run import move_multirun_flag_first
+from styleshot.run import move_multirun_flag_first, moved_or_probe
 
 GROUPS = ["env", "algo", "style", "discriminator", "schedule", "profile", "tracking"]
 OPTIONS = [(g, p.stem) for g in GROUPS for p in sorted((CONF / g).glob("*.yaml"))]
@@ -248,3 +248,23 @@ def test_two_launches_in_one_second_get_their_own_run_and_sweep_folders():
     (run_a, sweep_a), (run_b, sweep_b) = folders
     assert run_a[:len("outputs/")] == "outputs/" and sweep_a[:len("multirun/")] == "multirun/"
     assert run_a != run_b and sweep_a != sweep_b
+
+
+def test_a_moved_key_or_a_probe_named_without_its_tree_gets_one_sentence(tmp_path):
+    """Issue 37 moved the steering study's settings under finetune.probe and its levers under experiments/probes/:
+    an old command is told the new key, or the --config-dir to add, and nothing runs."""
+    assert moved_or_probe(["run", "style=smooth", "reward.credit=10"]) == (
+        "reward.credit is now finetune.probe.credit: the steering study's settings moved under finetune.probe "
+        "(write finetune.probe.credit=10).")
+    assert moved_or_probe(["run", "finetune.keep_best=true"]).startswith("finetune.keep_best is now finetune.probe.keep_best")
+    assert moved_or_probe(["run", "+lever=low_entropy"]) == (
+        "lever=low_entropy is one of the steering study's probes, not a product option: add --config-dir "
+        "experiments/probes/conf (from the repository's root).")
+    assert moved_or_probe(["run", "--config-dir", "experiments/probes/conf", "+lever=low_entropy"]) is None
+    assert moved_or_probe(["run", "+lever=paper", "finetune.probe.credit=1", "reward.alpha=0.4"]) is None
+    out = run_cli(["experiment=steer_levers", "-m"], cwd=tmp_path)
+    assert out.returncode == 2 and out.stderr.strip().splitlines() == [
+        "error: experiment=steer_levers is one of the steering study's probes, not a product option: add "
+        "--config-dir experiments/probes/conf (from the repository's root)."]
+    assert not (tmp_path / "mlruns").exists() and not (tmp_path / "multirun").exists()
+

@@ -443,8 +443,7 @@ def check_learning_rates(cfg) -> None:
 
 
 def check_budgets(cfg) -> None:
-    """The profile's and the algorithm's counts: an expert's batch, the frames each warm start waits, the
-    episodes an evaluation plays and the steps of a rollout's video."""
+    """The profile's and the algorithm's frame counts: an expert's batch and the frames each warm start waits."""
     batch = cfg.profile.expert_frames_per_batch
     if batch is not None and batch < 1:
         raise StyleshotError(f"profile.expert_frames_per_batch must be a whole number of frames above 0, got {batch}.")

@@ -442,8 +442,25 @@ def check_learning_rates(cfg) -> None:
             raise StyleshotError(f"{name} must be a number above 0, got {value!r}.")
 
 
+def check_frames(cfg, keys) -> None:
+    """Each of `keys` is a whole number of frames, 1 or more."""
+    for name in keys:
+        frames = OmegaConf.select(cfg, name)
+        if isinstance(frames, bool) or not isinstance(frames, int) or frames < 1:
+            raise StyleshotError(f"{name} must be a whole number of frames, 1 or more, got {frames}.")
+
+
 def check_budgets(cfg) -> None:
-    """The profile's and the algorithm's frame counts: an expert's batch and the frames each warm start waits."""
+    """The profile's and the algorithm's frame counts: the budgets and batches that train (1 or more: an untrained
+    policy must never be stored as a finished build), an expert's batch, how often a loop evaluates and checkpoints,
+    and the frames each warm start waits."""
+    check_frames(cfg, ("algo.total_frames", "algo.frames_per_batch", "profile.expert_frames"))
+    if cfg.profile.checkpoint_every_batches < 1:
+        raise StyleshotError(f"profile.checkpoint_every_batches must be a whole number of batches, 1 or more, got "
+                             f"{cfg.profile.checkpoint_every_batches}.")
+    if cfg.profile.eval_every_frames < 0:
+        raise StyleshotError(f"profile.eval_every_frames must be a whole number of frames, 0 (evaluate only at the end) "
+                             f"or more, got {cfg.profile.eval_every_frames}.")
     batch = cfg.profile.expert_frames_per_batch
     if batch is not None and batch < 1:
         raise StyleshotError(f"profile.expert_frames_per_batch must be a whole number of frames above 0, got {batch}.")
@@ -469,3 +486,14 @@ def check_episodes(cfg) -> None:
     for name in ("video_steps", "video_every"):
         if cfg.profile[name] < 1:
             raise StyleshotError(f"profile.{name} must be a whole number of steps, 1 or more, got {cfg.profile[name]}.")
+
+
+def check_process(cfg) -> None:
+    """`threads` (torch's intra-op threads; 0 keeps torch's default) and the lease's clock: a timeout and a poll
+    interval above 0, or a wait for another builder would spin."""
+    if isinstance(cfg.threads, bool) or cfg.threads < 0:
+        raise StyleshotError(f"threads must be a whole number of torch threads, 0 (torch's default) or more, got {cfg.threads}.")
+    for name in ("lease_timeout_s", "lease_poll_s"):
+        if not cfg.tracking[name] > 0:
+            raise StyleshotError(f"tracking.{name} must be a number of seconds above 0, got {cfg.tracking[name]}.")
+

@@ -29,8 +29,10 @@ def validate(cfg) -> None:
         check_overcooked(cfg)
     config.check_learning_rates(cfg)
     config.check_device(cfg.device)
+    config.check_process(cfg)
     config.check_budgets(cfg)
     finetune_setup.check_finetune_algo(cfg)
+    config.check_frames(cfg, ("finetune.total_frames", "finetune.frames_per_batch"))  # read through the fine-tune's algo
     config.check_env_counts(cfg)  # after the fine-tune's algo: its budget is read through it
     config.check_episodes(cfg)
     constraint.check_constraint(cfg)

@@ -6,6 +6,7 @@ with "unrecognized arguments"; `main()` moves `-m`/`--multirun` to the front of 
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 from pathlib import Path
@@ -14,17 +15,15 @@ import hydra
 from omegaconf import DictConfig
 
 from styleshot import StyleshotError
-from styleshot.config import register_configs
+from styleshot.config import ProbeConfig, register_configs
 
 register_configs()
 
 PROBES = Path(__file__).resolve().parents[1] / "experiments" / "probes" / "conf"  # the studies' own config tree
 # The steering study's settings, moved under finetune.probe (issue 37): an old command is told the new key.
-MOVED_KEYS = {**{f"reward.{k}": f"finetune.probe.{k}" for k in ("observe_features", "observe_action", "normalize",
-                                                                 "score_window", "credit")},
-              **{f"finetune.{k}": f"finetune.probe.{k}" for k in (
-                  "target_entropy", "n_steps", "base_buffer_n_steps", "keep_best", "task_floor", "task_constraint",
-                  "constraint_lr", "constraint_max", "constraint_episodes", "noise_correlation")}}
+FROM_REWARD = ("observe_features", "observe_action", "normalize", "score_window", "credit")  # the rest were finetune.*
+MOVED_KEYS = {f"{'reward' if f.name in FROM_REWARD else 'finetune'}.{f.name}": f"finetune.probe.{f.name}"
+              for f in dataclasses.fields(ProbeConfig)}
 
 
 def moved_or_probe(argv: list[str]) -> str | None:

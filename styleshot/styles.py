@@ -27,7 +27,6 @@ from typing import Optional, Sequence
 import numpy as np
 
 from styleshot import StyleshotError
-from styleshot.data import RESIZE_LENGTH, read_dataset, resize_trajectory
 
 SINGLE_ON, SINGLE_OFF = 0.95, 0.05
 
@@ -119,6 +118,8 @@ def demo_dims(env_cfg) -> tuple[int, int]:
 
 def read_demo(path, env_cfg, window: int) -> tuple[np.ndarray, np.ndarray]:
     """observations [T, obs_dim] and actions [T, act_dim] of ONE demo, checked against the env."""
+    from styleshot.data import read_dataset  # here, not at the top: config registers this module at start-up
+
     obs_dim, act_dim = demo_dims(env_cfg)
 
     path = Path(str(path))
@@ -154,6 +155,7 @@ def infer_target(path, model, env_cfg) -> tuple[np.ndarray, dict]:
     """z_target of the demo at `path` (unit L2 norm), and its logged figures (ẑ, confidence, Alg. 2)."""
     import torch
 
+    from styleshot.data import RESIZE_LENGTH, resize_trajectory
     from styleshot.features import sliding_windows
 
     obs, act = read_demo(path, env_cfg, model.window)

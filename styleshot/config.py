@@ -34,6 +34,11 @@ class HopperEnvConfig:
     gym_kwargs: Dict[str, Any] = field(default_factory=dict)
     # Reward shaping per style for the experts (styleshot.envs.hopper documents each term).
     shaping: Dict[str, Dict[str, float]] = field(default_factory=dict)
+    # The behaviour statistic each style names (styleshot.envs.hopper.behaviour_statistics), and the
+    # margins an expert owns its style by: that much better than the base on it, keeping that share of its return.
+    statistics: Dict[str, str] = field(default_factory=dict)
+    style_margin: float = 0.25
+    expert_return_floor: float = 0.3
 
 
 @dataclass
@@ -67,6 +72,10 @@ class SACConfig:
     gamma: float = 0.99
     n_steps: int = 1  # the critic's TD target: 1 is TD(0); n sums the next n rewards (algos.sac.n_step_transitions)
     hidden_sizes: List[int] = field(default_factory=lambda: [256, 256])
+    critic_layer_norm: bool = False  # a LayerNorm after each hidden layer of the Q critics
+    # The base: train this many candidates with their own seeds and keep the best on fresh episodes
+    # (stages.pretrain.train_best); each candidate is a base build of its own.
+    candidates: int = 1
     batch_size: int = 256
     buffer_size: int = 1_000_000
     max_grad_norm: Optional[float] = None
@@ -148,6 +157,7 @@ class ProfileConfig:
     budget: Dict[str, Dict[str, int]] = field(default_factory=dict)
     expert_frames: int = 20_000  # per style: SAC fine-tuning of the base policy on the shaped reward
     expert_jobs: int = 1  # experts built at once, each in its own process at one thread
+    candidate_jobs: int = 1  # base candidates (algo.candidates) built at once, each in its own process at one thread
     expert_lr: Optional[float] = None  # every learning rate of an expert's SAC; None keeps algo.optim's
     # An expert's collector batch (its first updates wait for one batch of its own frames); None: algo's
     expert_frames_per_batch: Optional[int] = None
@@ -453,7 +463,7 @@ def check_frames(cfg, keys) -> None:
 def check_budgets(cfg) -> None:
     """The profile's and the algorithm's frame counts: the budgets and batches that train (1 or more: an untrained
     policy must never be stored as a finished build), an expert's batch, how often a loop evaluates and checkpoints,
-    and the frames each warm start waits."""
+    the frames each warm start waits, and the base's candidates and the builds run at once."""
     check_frames(cfg, ("algo.total_frames", "algo.frames_per_batch", "profile.expert_frames"))
     if cfg.profile.checkpoint_every_batches < 1:
         raise StyleshotError(f"profile.checkpoint_every_batches must be a whole number of batches, 1 or more, got "
@@ -461,6 +471,12 @@ def check_budgets(cfg) -> None:
     if cfg.profile.eval_every_frames < 0:
         raise StyleshotError(f"profile.eval_every_frames must be a whole number of frames, 0 (evaluate only at the end) "
                              f"or more, got {cfg.profile.eval_every_frames}.")
+    counts = {"profile.expert_jobs": cfg.profile.expert_jobs, "profile.candidate_jobs": cfg.profile.candidate_jobs}
+    if cfg.algo.name == "sac":
+        counts["algo.candidates"] = cfg.algo.candidates
+    for name, count in counts.items():
+        if isinstance(count, bool) or count < 1:
+            raise StyleshotError(f"{name} must be a whole number, 1 or more, got {count}.")
     batch = cfg.profile.expert_frames_per_batch
     if batch is not None and batch < 1:
         raise StyleshotError(f"profile.expert_frames_per_batch must be a whole number of frames above 0, got {batch}.")

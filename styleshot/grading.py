@@ -20,6 +20,7 @@ from styleshot.algos.registry import load_actor
 from styleshot.choices import Exploration
 from styleshot.data import WINDOW_STRIDE
 from styleshot.envs import make_env, max_episode_steps
+from styleshot.envs.hopper import behaviour_statistics
 from styleshot.features import ACT_DIM, OBS_DIM, sliding_windows
 
 
@@ -34,28 +35,32 @@ def episode_pairs(td, env_cfg):
 @torch.no_grad()
 def rollout_windows(actor, env_cfg, episodes: int, seed: int, window: int, exploration: str = "random",
                     style_reward=None):
-    """Episodes of `actor` (its mode, or sampled actions with exploration="random"): returns, and
-    their `window`-step windows (stride 10). `style_reward`: the `StyleReward` an observe_style
-    actor reads its running ẑ from."""
+    """Episodes of `actor` (its mode, or sampled actions with exploration="random"): returns, their
+    `window`-step windows (stride 10) and, on Hopper, their behaviour statistics (means over the
+    episodes, `styleshot.envs.hopper.behaviour_statistics`). `style_reward`: the `StyleReward` an
+    observe_style actor reads its running ẑ from."""
     seed_everything(seed)
     env = make_env(env_cfg, seed=seed, num_envs=1, style_reward=style_reward)
     if env_cfg.name == "overcooked":
         from styleshot.envs.overcooked import set_shaping_factor
 
         set_shaping_factor(env, 0.0)  # graded on deliveries
-    returns, obs, act = [], [], []
+    returns, obs, act, stats = [], [], [], []
     with set_exploration_type(ExplorationType.DETERMINISTIC if exploration == Exploration.deterministic else ExplorationType.RANDOM):
         for _ in range(episodes):
             td = env.rollout(max_episode_steps(env_cfg), actor, break_when_any_done=True)
             episode_obs, episode_act, episode_return = episode_pairs(td, env_cfg)
             returns.append(episode_return)
+            if env_cfg.name == "hopper":
+                stats.append(behaviour_statistics(td["action"], td["next", "observation"][..., :OBS_DIM]))
             if td.shape[0] >= window:
                 obs.append(sliding_windows(episode_obs, window, WINDOW_STRIDE))
                 act.append(sliding_windows(episode_act, window, WINDOW_STRIDE))
     env.close()
+    statistics = {k: float(np.mean([e[k] for e in stats])) for k in stats[0]} if stats else {}
     if not obs:
-        return returns, None, None
-    return returns, torch.cat(obs), torch.cat(act)
+        return returns, None, None, statistics
+    return returns, torch.cat(obs), torch.cat(act), statistics
 
 
 @torch.no_grad()
@@ -124,11 +129,24 @@ def grade(actor, cfg, graders: dict, target, seed: int, prefix: str, observer=No
             | grade_view(actor, cfg, graders, target, seed, f"{prefix}/{other}", other, observer))
 
 
+def statistic_ratios(final: dict, prefix: str = "eval", base: str = "eval/base") -> dict:
+    """Each behaviour statistic of `prefix`'s grading over the base's, in both views
+    (`prefix/stats/<k>_ratio`, `prefix/<mode view>/stats/<k>_ratio`): the gait beside ẑ."""
+    out = {}
+    for view in ("", *(f"/{e}" for e in Exploration)):
+        for key in [k for k in final if k.startswith(f"{prefix}{view}/stats/") and not k.endswith("_ratio")]:
+            base_value = final.get(key.replace(prefix, base, 1))
+            if base_value:
+                out[f"{key}_ratio"] = final[key] / base_value
+    return out
+
+
 def grade_view(actor, cfg, graders: dict, target, seed: int, prefix: str, exploration, observer=None) -> dict:
     """`grade` for one way of acting."""
-    returns, obs, act = rollout_windows(actor, cfg.env, cfg.profile.eval_episodes, seed, cfg.reward.window,
-                                        exploration, observer() if observer else None)
+    returns, obs, act, statistics = rollout_windows(actor, cfg.env, cfg.profile.eval_episodes, seed, cfg.reward.window,
+                                                    exploration, observer() if observer else None)
     out = {f"{prefix}/return": float(np.mean(returns)), f"{prefix}/return_std": float(np.std(returns))}
+    out |= {f"{prefix}/stats/{k}": v for k, v in statistics.items()}
     if cfg.env.name == "overcooked":  # Table 4's success: a graded game in which the team delivered a soup
         out[f"{prefix}/success_rate"] = float(np.mean([r > 0 for r in returns]))
     if obs is None:

@@ -199,6 +199,24 @@ def finetune_table(frame: pd.DataFrame) -> str:
             + markdown(header, rows) + "\n")
 
 
+BEHAVIOUR = ("action_change", "energy", "abs_angle", "x_vel")  # styleshot.envs.hopper.behaviour_statistics
+
+
+def behaviour_table(frame: pd.DataFrame) -> str:
+    """Hopper: each behaviour statistic of the graded policy over its base's (the same seed), mean ± std
+    over seeds, sampled and in the mode: the gait beside ẑ (a fine-tune that only survives longer shows
+    up here as such). Empty without the statistics."""
+    by, done = varying(frame), finished_finetunes(frame)
+    views = (("", "sampled"), ("/deterministic", "mode"))
+    metrics = [f"eval{v}/stats/{k}_ratio" for v, _ in views for k in BEHAVIOUR]
+    if not done.reindex(columns=[f"metrics.{m}" for m in metrics]).notna().any().any():
+        return ""
+    rows = [[*(row[k] for k in by), row["n"], *(cell(row, m) for m in metrics)]
+            for _, row in aggregate(done, by, metrics).iterrows()]
+    header = [*by, "n", *(f"{k} ÷ base ({name})" for _, name in views for k in BEHAVIOUR)]
+    return "### Behaviour beside ẑ: each statistic ÷ the base's (sampled, then the mode)\n\n" + markdown(header, rows) + "\n"
+
+
 def style_reward_table(frame: pd.DataFrame) -> str:
     """The steering-reward diagnostic per group of fine-tunes: return and cos beside the Original-RL
     control's, top-1/top-2 accuracy, and `train/style_reward` per step in the first and the last
@@ -529,6 +547,8 @@ def main(argv: list[str] | None = None) -> int:
         figures += [path] if (path := log_scatter_figure(client, parents[0], frame, args.out)) else []
     if stages in ({"finetune"}, {"baseline"}):
         text += "\n" + finetune_table(frame)
+    if stages & {"finetune", "baseline"} and (behaviour := behaviour_table(frame)):
+        text += "\n" + behaviour
     if stages == {"finetune"}:
         if frame.reindex(columns=["metrics.train/style_reward_last_fifth"]).notna().any().any():
             text += "\n" + style_reward_table(frame)

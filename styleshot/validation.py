@@ -27,6 +27,10 @@ def validate(cfg) -> None:
     styles.check_target(cfg)
     if cfg.env.name == "overcooked":
         check_overcooked(cfg)
+    if cfg.env.name == "hopper":
+        from styleshot.envs.hopper import check_judging
+
+        check_judging(cfg.env)
     config.check_learning_rates(cfg)
     config.check_device(cfg.device)
     config.check_process(cfg)

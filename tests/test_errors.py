@@ -31,6 +31,11 @@ ONE_SENTENCE = [
     (["profile.expert_frames=0"], "profile.expert_frames must be a whole number of frames, 1 or more, got 0."),
     (["profile.checkpoint_every_batches=0"], "profile.checkpoint_every_batches must be a whole number of batches, 1 or more, got 0."),
     (["profile.eval_every_frames=-1"], "profile.eval_every_frames must be a whole number of frames, 0 (evaluate only at the end) or more, got -1."),
+    (["env.statistics.speed=height"], "env.statistics.speed='height' is not a behaviour statistic: expected one of action_change, energy, abs_angle, x_vel."),
+    (["env.style_margin=-0.1"], "env.style_margin is the share an expert must beat the base by, from 0 up to but not including 1, got -0.1."),
+    (["env.expert_return_floor=-1"], "env.expert_return_floor is a share of the base's return, 0 or more, got -1.0."),
+    (["algo.candidates=0"], "algo.candidates must be a whole number, 1 or more, got 0."),
+    (["profile.candidate_jobs=0"], "profile.candidate_jobs must be a whole number, 1 or more, got 0."),
     (["threads=-1"], "threads must be a whole number of torch threads, 0 (torch's default) or more, got -1."),
     (["tracking.lease_timeout_s=0"], "tracking.lease_timeout_s must be a number of seconds above 0, got 0.0."),
     (["tracking.lease_poll_s=-1"], "tracking.lease_poll_s must be a number of seconds above 0, got -1.0."),
@@ -142,8 +147,10 @@ def test_resume_from_a_policy_or_a_broken_file_is_one_sentence(tmp_path):
     torch.save({"kind": "policy", "algo": "sac"}, policy)
     broken = tmp_path / "broken.pt"
     broken.write_bytes(b"not a checkpoint")
-    for path, message in [(policy, "holds a policy, not a training state"), (broken, "could not be read")]:
-        out = run_cli([*BASE, "tracking=none", f"resume={path}"], cwd=tmp_path)
+    for path, message, extra in [(policy, "holds a policy, not a training state", []), (broken, "could not be read", []),
+                                 (policy, "resume= continues one training state, but algo.candidates=2 builds several",
+                                  ["algo.candidates=2"])]:
+        out = run_cli([*BASE, "tracking=none", f"resume={path}", *extra], cwd=tmp_path)
         lines = [line for line in out.stderr.splitlines() if line.strip()]
         assert out.returncode == 2 and len(lines) == 1 and message in lines[0], out.stderr
 

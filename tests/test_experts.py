@@ -11,6 +11,7 @@ from styleshot.stages import experts, pretrain
 
 STYLES = ["smooth", "energy", "posture", "speed"]
 STATS = ["return", "action_change", "energy", "abs_angle", "height", "x_vel"]
+VIEWS = ["sampled", "mode"]
 
 
 def test_experts_are_warm_started_fine_tunes_reused_by_key(in_tmp):
@@ -21,9 +22,16 @@ def test_experts_are_warm_started_fine_tunes_reused_by_key(in_tmp):
     stages = sorted(r.data.tags["styleshot.stage"] for r in runs)
     assert stages == ["experts"] * 5 + ["pretrain"]  # base, 4 experts, this job
     (job,) = [r for r in runs if "styleshot.content_key" not in r.data.tags]
-    for style in STYLES:
-        for stat in STATS:
-            assert job.data.metrics[f"expert/{style}/{stat}"] == results[style][stat]
+    for name in [*STYLES, "base"]:
+        for view in VIEWS:
+            for stat in STATS:
+                assert job.data.metrics[f"expert/{name}/{view}/{stat}"] == results[name][view][stat]
+        assert results[name]["sampled"]["action_change"] != results[name]["mode"]["action_change"]
+    for style in STYLES:  # each expert's own statistic over the base's, per view
+        stat = cfg.env.statistics[style]
+        for view in VIEWS:
+            assert job.data.metrics[f"expert/{style}/{view}/ratio"] == results[style][view][stat] / results["base"][view][stat]
+    assert job.data.metrics["expert/owned"] == sum(results[s]["owns"] for s in STYLES)
     keys = {experts.content_key(cfg, s) for s in STYLES}
     assert len(keys) == 4 and pretrain.content_key(pretrain.prerequisite_cfg(cfg), 42) not in keys
     # Each expert starts from the base policy and moves away from it.
@@ -37,20 +45,26 @@ def test_experts_are_warm_started_fine_tunes_reused_by_key(in_tmp):
     assert len(all_runs(client)) == 7  # a second job: one new run, no retraining
 
 
-def test_an_expert_owns_its_style_only_when_it_leads_the_others_on_its_statistic():
+def test_an_expert_owns_its_style_only_by_the_margins_in_both_views():
+    """Owning a style: the best of the four on its statistic, 25 % better than the base, at 0.3 x its
+    return or more, sampled and in the mode."""
+    env = compose_cfg(SMOKE).env
     row = lambda **kw: {"return": 100.0, "action_change": 1.0, "energy": 1.0, "abs_angle": 0.1, "height": 1.2,  # noqa: E731
                         "x_vel": 1.0, **kw}
-    results = {"smooth": row(action_change=0.5), "energy": row(energy=0.5), "posture": row(abs_angle=0.05),
-               "speed": row(x_vel=2.0, **{"return": 70.0}), "base": row(**{"return": 200.0})}
-    owns = {s: experts.owns_its_style(results, s, STYLES) for s in STYLES}
-    assert all(o["leads"] == 1.0 for o in owns.values())
-    assert owns["speed"]["return_ratio"] == 0.35 and owns["smooth"]["return_ratio"] == 0.5
-    results["energy"]["energy"] = 1.0  # a tie with the others is no lead
-    assert experts.owns_its_style(results, "energy", STYLES)["leads"] == 0.0
-    results["posture"]["height"] = 1.1  # upright, but lower than the others
-    assert experts.owns_its_style(results, "posture", STYLES)["leads"] == 0.0
-    results["speed"]["x_vel"] = 0.5  # the slowest is not the speed expert
-    assert experts.owns_its_style(results, "speed", STYLES)["leads"] == 0.0
+    both = lambda **kw: {"sampled": row(**kw), "mode": row(**kw)}  # noqa: E731
+    results = {"smooth": both(action_change=0.5), "energy": both(energy=0.7), "posture": both(abs_angle=0.07),
+               "speed": both(x_vel=1.3, **{"return": 35.0}), "base": both(**{"return": 100.0})}
+    owns = {s: experts.owns_its_style(results, s, env) for s in STYLES}
+    assert all(o["owns"] == 1.0 for o in owns.values())
+    assert owns["smooth"]["mode/ratio"] == 0.5 and owns["speed"]["sampled/return_ratio"] == 0.35
+    results["energy"]["mode"]["energy"] = 0.8  # 20 % better than the base in the mode: short of the margin
+    verdict = experts.owns_its_style(results, "energy", env)
+    assert verdict["sampled/by_margin"] == 1.0 and verdict["mode/by_margin"] == 0.0 and verdict["owns"] == 0.0
+    results["posture"]["sampled"]["abs_angle"] = 0.04  # better than the base, but smooth's torso is straighter still
+    results["smooth"]["sampled"]["abs_angle"] = 0.03
+    assert experts.owns_its_style(results, "posture", env)["sampled/leads"] == 0.0
+    results["speed"]["sampled"]["return"] = 25.0  # faster, at a quarter of the base's return
+    assert experts.owns_its_style(results, "speed", env)["owns"] == 0.0
 
 
 def test_a_worker_process_computes_the_experts_content_keys_of_the_job():
@@ -75,7 +89,7 @@ def test_expert_workers_start_inside_a_joblib_sweep_job():
     from joblib import Parallel, delayed
 
     def square_in_a_spawned_pool(x):  # a local function: cloudpickle sends it by value to the loky worker
-        from styleshot.stages.experts import spawnable
+        from styleshot.store.workers import spawnable
 
         method = multiprocessing.get_start_method(allow_none=True)
         with spawnable(), ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:

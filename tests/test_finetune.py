@@ -127,6 +127,12 @@ def test_eval_is_graded_by_an_independent_discriminator_beside_the_reward_one(mi
         assert {f"{prefix}/return", f"{prefix}/style_cos", f"{prefix}/top2_accuracy"} <= set(m), prefix
     names = {f.path for f in client_for(tmp).list_artifacts(run.info.run_id)}
     assert {"policy.pt", "checkpoint.pt"} <= names
+    # The behaviour beside ẑ: the four statistics of both policies in both views, and the fine-tune's ratio to the base.
+    for view in ("eval", "eval/deterministic"):
+        for stat in ("action_change", "energy", "abs_angle", "x_vel"):
+            base = m[view.replace("eval", "eval/base", 1) + f"/stats/{stat}"]
+            assert m[f"{view}/stats/{stat}_ratio"] == pytest.approx(m[f"{view}/stats/{stat}"] / base)
+    assert m["eval/stats/action_change"] > m["eval/deterministic/stats/action_change"]  # sampling noise moves the actions more
 
 
 def test_a_demo_round_trip_infers_its_target_and_fine_tunes_toward_it(chain, tmp_path):
@@ -247,6 +253,9 @@ def test_a_fine_tune_sweep_reports_the_gain_over_original_rl_beside_the_paper(ch
                                                           "fine-tune (mode)", "target"]
         assert lines[6].split()[1:] == ["0.000", "0.000", "0.500", "0.500"]
         assert lines[7].startswith("Target posture + speed are the top 2 styles of the mean ẑ (sampled): fine-tune: ")
+        assert lines[8].split() == ["behaviour", "action_change", "energy", "abs_angle", "x_vel"]
+        assert [l[:24].strip() for l in lines[9:15]] == ["base (sampled)", "fine-tune (sampled)", "÷ base", "base (mode)",
+                                                           "fine-tune (mode)", "÷ base"]
     out = run_cli([], cwd=tmp, module="styleshot.report")
     assert out.returncode == 0, out.stderr
     section = out.stdout.split("### Fine-tunes beside the Original-RL control")[1]
@@ -272,6 +281,14 @@ def test_a_fine_tune_sweep_reports_the_gain_over_original_rl_beside_the_paper(ch
     (row,) = [cells for cells in rows if cells[0] == "2"]  # n = 2 (only the seed varies)
     climb = row[-1]
     assert climb.startswith(f"{sum(first) / 2:.4g} ± ") and f"→ {sum(last) / 2:.4g} ± " in climb
+    # The behaviour beside ẑ: each statistic ÷ the base's, averaged over the seeds, in both views.
+    section = out.stdout.split("### Behaviour beside ẑ")[1].split("###")[0]
+    header, _, *cells = [[c.strip() for c in l.strip().strip("|").split("|")] for l in section.splitlines() if l.startswith("|")]
+    (row,) = cells
+    at = header.index("action_change ÷ base (sampled)")
+    assert header[at - 1] == "n" and header[at + 4] == "action_change ÷ base (mode)" and row[at - 1] == "2"
+    ratios = [r.data.metrics["eval/deterministic/stats/x_vel_ratio"] for r in children]
+    assert row[header.index("x_vel ÷ base (mode)")].startswith(f"{sum(ratios) / 2:.4g} ± ")
 
 
 def test_stage_evaluate_grades_a_checkpoint_like_the_fine_tune_does(mix_0011):

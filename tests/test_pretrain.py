@@ -238,3 +238,59 @@ def test_an_n_step_base_stores_n_step_transitions(in_tmp, monkeypatch):
     steps = torch.cat([s["steps_to_next_obs"].view(-1) for s in seen])
     assert steps.max() == 5 and steps.min() >= 1 and (steps == 5).float().mean() > 0.5
     assert result["frames"] == cfg.algo.total_frames
+
+
+def test_a_build_is_the_same_whatever_the_thread_count(tmp_path, monkeypatch):
+    """A base trains at one thread whatever `threads` says, so a content key names one set of weights:
+    `make run` (threads=2) and a sweep (threads=1) reuse the same base; the job's threads come back after."""
+    monkeypatch.chdir(tmp_path)
+    before = torch.get_num_threads()
+    try:
+        one = dispatch(compose_cfg(["stage=pretrain", *SMOKE, "tracking=none", "threads=1"]))
+        two = dispatch(compose_cfg(["stage=pretrain", *SMOKE, "tracking=none", "threads=2"]))
+        assert torch.get_num_threads() == 2  # the job's own count, back after its build
+    finally:
+        torch.set_num_threads(before)
+    for k, v in one["actor"].state_dict().items():
+        assert torch.equal(v, two["actor"].state_dict()[k]), k
+
+
+def test_the_base_is_the_best_of_its_candidates_on_fresh_episodes(in_tmp):
+    """`algo.candidates=2`: two seeds' builds, each a pretrain run of its own (built side by side); the
+    base is the one with the higher mode return on the choosing episodes, its policy that candidate's,
+    and its reported returns come from other episodes."""
+    from styleshot.stages import pretrain
+
+    store = store_overrides(in_tmp)
+    cfg = compose_cfg(["stage=pretrain", *SMOKE, *store, "algo.candidates=2", "profile.candidate_jobs=2", "seed=73"])
+    result = dispatch(cfg)
+    client = client_for(in_tmp)
+    runs = {r.data.tags["styleshot.content_key"]: r for r in all_runs(client)}
+    assert len(runs) == 3 and all(r.info.status == "FINISHED" for r in runs.values())
+    base = runs[pretrain.content_key(cfg, 73)]
+    scores = [base.data.metrics[f"candidates/{i}/choose_return"] for i in range(2)]
+    assert scores[0] != scores[1]
+    chosen = int(base.data.metrics["pretrain/chosen"])
+    assert chosen == result["chosen"] == scores.index(max(scores))
+    assert base.data.metrics["pretrain/chosen_seed"] == 73 + pretrain.CANDIDATE_SEED_STRIDE * chosen
+    # Each candidate is the one-candidate build of its seed (the same key), and the base's policy is the chosen one's.
+    candidate = runs[pretrain.content_key(pretrain.candidate_cfg(cfg, 73, chosen), 73 + 1000 * chosen)]
+    kept = torch.load(client.download_artifacts(candidate.info.run_id, "policy.pt", str(in_tmp)), weights_only=True)
+    got = torch.load(client.download_artifacts(base.info.run_id, "policy.pt", str(in_tmp)), weights_only=True)
+    assert all(torch.equal(got["actor"][k], v) for k, v in kept["actor"].items())
+    assert base.data.metrics["eval/return"] != max(scores)  # reported on episodes of their own
+    assert "eval/sampled/return" in base.data.metrics
+    # A job that needs the base reuses it, no candidate trained again; its warm start is the chosen candidate's state.
+    job = compose_cfg([*SMOKE, *store, "algo.candidates=2", "pipeline.seed=73"])
+    state = torch.load(pretrain.ensure(job, "checkpoint.pt"), weights_only=True)
+    assert state["kind"] == "train_state" and state["buffer_len"] == cfg.algo.total_frames
+    assert all(torch.equal(state["policy"]["actor"][k], v) for k, v in kept["actor"].items())
+    assert len(all_runs(client)) == 3
+
+
+def test_layer_normalised_critics():
+    from styleshot.algos.sac import make_qvalue
+
+    plain, normed = (make_qvalue(11, 3, [64, 64], layer_norm=flag) for flag in (False, True))
+    kinds = [type(m).__name__ for m in normed.module.modules()]
+    assert kinds.count("LayerNorm") == 2 and "LayerNorm" not in [type(m).__name__ for m in plain.module.modules()]

@@ -15,11 +15,13 @@ utd_ratio: 1.0          # gradient updates per collected frame
 gamma: 0.99
 n_steps: 1              # the critic's TD target: 1 is TD(0), n sums the next n rewards (gamma^k bootstrap)
 hidden_sizes: [256, 256]
+critic_layer_norm: false  # true: Linear -> LayerNorm -> ReLU in each hidden layer of the Q critics
 batch_size: 256
 buffer_size: 1000000
 max_grad_norm: null
 learning_starts: 0        # frames the current policy collects (after init_random_frames) before the first update
 critic_warmup_frames: 0   # then this many frames' updates train the critics only (the actor and alpha wait)
+candidates: ${oc.select:profile.budget.sac.candidates,1}   # the base: the best of this many seeds' builds on fresh episodes (the profile's budget)
 keep_best: true           # the base keeps its best periodic evaluation's weights, re-evaluated on fresh episodes
 
 loss:
@@ -42,7 +44,7 @@ optim:                    # one optimiser, a parameter group per network (algos.
   optimizer:
     _target_: torch.optim.Adam
     _partial_: true
-    foreach: true         # one kernel per step for all tensors: the same Adam, 7 % more updates/s on CPU
+    fused: true           # one fused kernel for every tensor: a step of the base's Adam 1.19 -> 0.53 ms on this CPU (foreach), 1.97 ms single-tensor
   actor_lr: 3.0e-4
   critic_lr: 1.0e-3
   alpha_lr: 1.0e-3

@@ -18,3 +18,9 @@ shaping:
   energy: {weight: 1.0}          # - w ||a_t||^2 (Hopper's own ctrl cost is 1e-3)
   posture: {angle_weight: 1.0, angle_scale: 0.2, height_weight: 1.0, target_height: 1.45}   # a torso above the others'
   speed: {weight: 1.0}           # + w x_velocity, doubling Hopper's forward reward
+# The behaviour each style names, measured on every graded rollout (eval/stats/<statistic>, both views), and
+# what an expert must show to own its style (stage=experts): the best of the four on its statistic,
+# at least style_margin better than the base (<= 0.75 x, or >= 1.25 x for speed), at >= expert_return_floor x its return.
+statistics: {smooth: action_change, energy: energy, posture: abs_angle, speed: x_vel}
+style_margin: 0.25
+expert_return_floor: 0.3

@@ -11,6 +11,7 @@ budget:
   point_sac: {total_frames: 4000, frames_per_batch: 50, init_random_frames: 1000}   # the learnability test's base (every profile)
 expert_frames: 200000       # per Hopper style, warm-started from the base policy
 expert_jobs: 2           # missing experts built 2 at a time, one process and one thread each
+candidate_jobs: 2        # base candidates (algo.candidates) built 2 at a time, one process and one thread each
 expert_lr: 1.0e-4        # as quick (not measured at this budget)
 expert_learning_starts: 5000       # as the fine-tune's (not measured at this budget)
 expert_critic_warmup_frames: 10000

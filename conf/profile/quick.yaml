@@ -1,17 +1,19 @@
 # A laptop: the whole chain (`make run`) on 2 CPU cores: 100k SAC steps of pretraining (CleanRL's
-# settings, a batch of 100 frames then 100 updates), 10k per expert, a 22k-step fine-tune.
+# settings, a batch of 100 frames then 100 updates) for each of 2 candidates side by side, 10k per expert,
+# a 22k-step fine-tune.
 defaults:
   - /schema/profile/profile@_here_
   - _self_
 
 name: quick
 budget:
-  sac: {total_frames: 100000, frames_per_batch: 100, init_random_frames: 5000}   # 100 updates a batch: the policy collects fresh
+  sac: {total_frames: 100000, frames_per_batch: 100, init_random_frames: 5000, candidates: 2}   # 100 updates a batch: the policy collects fresh; the base: the best of 2 seeds' builds, side by side
   ppo: {total_frames: 200000, frames_per_batch: 2048}
   overcooked_ppo: {total_frames: 600000, frames_per_batch: 4000, num_envs: 250}   # games stepped at once (16 steps each a batch; 1: 3x slower, Table 1 as seed-bound; RESULTS)
   point_sac: {total_frames: 4000, frames_per_batch: 50, init_random_frames: 1000}   # the learnability test's base (every profile)
 expert_frames: 10000       # per Hopper style, warm-started from the base policy
 expert_jobs: 2           # missing experts built 2 at a time, one process and one thread each
+candidate_jobs: 2        # base candidates (algo.candidates) built 2 at a time, one process and one thread each
 expert_lr: 1.0e-4        # every rate of an expert's SAC (at the algo's rates the task collapsed)
 expert_learning_starts: 1000       # the base's own frames before an expert's first update
 expert_critic_warmup_frames: 2000  # then its critics learn the shaped reward before its actor moves

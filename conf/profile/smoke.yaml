@@ -11,6 +11,7 @@ budget:
   point_sac: {total_frames: 4000, frames_per_batch: 50, init_random_frames: 1000}   # the learnability test's base (every profile)
 expert_frames: 1000      # per Hopper style, warm-started from the base policy (enough to tell styles apart)
 expert_jobs: 1           # missing experts built 1 at a time, one process and one thread each
+candidate_jobs: 1        # base candidates (algo.candidates) built 1 at a time, one process and one thread each
 trajectories_per_style: 20   # stage=collect: expert rollouts per style in the dataset
 finetune:                # stage=finetune (an iteration is one collector batch)
   sac: {total_frames: 400, frames_per_batch: 20}

@@ -122,12 +122,14 @@ def episode_metrics(batch: TensorDictBase, prefix: str = "train", group: str | N
 
 
 @torch.no_grad()
-def evaluate_policy(actor, env, episodes: int, max_steps: int, prefix: str = "eval", group: str | None = None) -> dict:
-    """Deterministic rollouts: mean/std of the return and the mean episode length (`prefix/...`);
-    in a multi-agent `group`, the team return (per-agent rewards averaged over the agents)."""
+def evaluate_policy(actor, env, episodes: int, max_steps: int, prefix: str = "eval", group: str | None = None,
+                    deterministic: bool = True) -> dict:
+    """Deterministic rollouts (`deterministic=False`: sampled actions): mean/std of the return and the
+    mean episode length (`prefix/...`); in a multi-agent `group`, the team return (per-agent rewards
+    averaged over the agents)."""
     returns, lengths = [], []
     key = ("next", "reward") if group is None else ("next", group, "reward")
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
+    with set_exploration_type(ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM):
         for _ in range(episodes):
             td = env.rollout(max_steps, actor, break_when_any_done=True, auto_cast_to_device=True)
             returns.append(td[key].reshape(*td.shape, -1).mean(-1).sum().item())

@@ -98,8 +98,11 @@ def make_collection_policy(actor: ProbabilisticActor) -> TensorDictModule:
     return TensorDictModule(sampler, in_keys=[actor_obs_key(actor)], out_keys=["action"])
 
 
-def make_qvalue(obs_dim: int, act_dim: int, hidden_sizes, obs_key: str = "observation") -> ValueOperator:
-    net = MLP(in_features=obs_dim + act_dim, out_features=1, num_cells=list(hidden_sizes), activation_class=nn.ReLU)
+def make_qvalue(obs_dim: int, act_dim: int, hidden_sizes, obs_key: str = "observation",
+                layer_norm: bool = False) -> ValueOperator:
+    """A Q critic on (observation, action); `layer_norm`: a LayerNorm after each hidden layer."""
+    norm = {"norm_class": nn.LayerNorm, "norm_kwargs": [{"normalized_shape": n} for n in hidden_sizes]} if layer_norm else {}
+    net = MLP(in_features=obs_dim + act_dim, out_features=1, num_cells=list(hidden_sizes), activation_class=nn.ReLU, **norm)
     return ValueOperator(net, in_keys=[obs_key, "action"])
 
 
@@ -127,7 +130,8 @@ def make_sac(algo_cfg, env, obs_key: str = "observation"):
     obs_dim = env.observation_spec[obs_key].shape[-1]
     action_spec = env.action_spec_unbatched if hasattr(env, "action_spec_unbatched") else env.action_spec
     actor = make_sac_actor(obs_dim, action_spec, algo_cfg.hidden_sizes, obs_key)
-    qvalue = make_qvalue(obs_dim, action_spec.shape[-1], algo_cfg.hidden_sizes, obs_key)
+    qvalue = make_qvalue(obs_dim, action_spec.shape[-1], algo_cfg.hidden_sizes, obs_key,
+                         layer_norm=algo_cfg.get("critic_layer_norm", False))
     with torch.no_grad():  # fail here, not mid-training, if the actor does not fit the env's specs
         actor(env.fake_tensordict().reshape(-1)[:1].clone())
     loss, target_updater = make_sac_loss(algo_cfg, actor, qvalue, action_spec)

@@ -22,6 +22,36 @@ from styleshot import StyleshotError
 
 Z, ANGLE, X_VEL = 0, 1, 5
 
+# env settings that judge rollouts and never change them (env.statistics names each style's): out of every content key.
+JUDGING_KEYS = ("statistics", "style_margin", "expert_return_floor")
+# The behaviour statistics (`behaviour_statistics`), and whether a lower value is more of the style that names it.
+LOWER_IS_MORE = {"action_change": True, "energy": True, "abs_angle": True, "x_vel": False}
+
+
+def check_judging(env_cfg) -> None:
+    """`env.statistics` names one known statistic per style; the margins are shares from 0 up."""
+    stats = dict(env_cfg.get("statistics") or {})
+    if set(stats) != set(env_cfg.styles):
+        raise StyleshotError(f"env.statistics must name one statistic for each style ({', '.join(env_cfg.styles)}), "
+                             f"got {', '.join(stats) or 'none'}.")
+    for style, stat in stats.items():
+        if stat not in LOWER_IS_MORE:
+            raise StyleshotError(f"env.statistics.{style}='{stat}' is not a behaviour statistic: expected one of "
+                                 f"{', '.join(LOWER_IS_MORE)}.")
+    if not 0 <= env_cfg.style_margin < 1:
+        raise StyleshotError(f"env.style_margin is the share an expert must beat the base by, from 0 up to but not "
+                             f"including 1, got {env_cfg.style_margin}.")
+    if env_cfg.expert_return_floor < 0:
+        raise StyleshotError(f"env.expert_return_floor is a share of the base's return, 0 or more, got {env_cfg.expert_return_floor}.")
+
+
+def behaviour_statistics(action: torch.Tensor, next_obs: torch.Tensor) -> dict:
+    """One episode's statistics (actions [T, 3], next observations [T, 11]): mean |a_t − a_{t−1}| and mean
+    a² over steps and joints, mean |torso angle| and mean forward velocity."""
+    change = (action[1:] - action[:-1]).abs().mean().item() if len(action) > 1 else 0.0
+    return {"action_change": change, "energy": action.pow(2).mean().item(),
+            "abs_angle": next_obs[:, ANGLE].abs().mean().item(), "x_vel": next_obs[:, X_VEL].mean().item()}
+
 
 def style_shaping(style: str, params: dict, next_obs: torch.Tensor, action: torch.Tensor,
                   prev_action: torch.Tensor) -> torch.Tensor:

@@ -28,7 +28,7 @@ from styleshot.algos.registry import load_actor
 from styleshot.algos.sac import make_sac_actor
 from styleshot.data import read_dataset, split_indices
 from styleshot.envs import make_env
-from styleshot.grading import grade, load_policy, log_rollout_video
+from styleshot.grading import grade, load_policy, log_rollout_video, statistic_ratios
 from styleshot.reward.adversarial import check_gail
 from styleshot.reward.conditioned import zero_shot_observer
 from styleshot.stages import collect, discriminator, finetune, multitask, pretrain
@@ -120,6 +120,7 @@ def run(cfg) -> dict:
         seed = cfg.seed + 10_000  # the fine-tune's graded episodes
         final = fit | grade(actor, cfg, graders, target, seed, "eval", observer)
         final |= grade(load_policy(base_policy, cfg, action_spec), cfg, graders, target, seed, "eval/base")
+        final |= statistic_ratios(final)
         log_rollout_video(run, actor, cfg, graders[""], seed, observer)
         run.log_metrics(final, step=int(fit.get("bc/updates", 0)))
         run.log_artifact(policy)

@@ -25,6 +25,7 @@ from styleshot.algos.common import seed_everything
 from styleshot.algos.registry import load_actor
 from styleshot.data import Trajectory, read_dataset, write_dataset
 from styleshot.envs import make_env, max_episode_steps
+from styleshot.envs.hopper import JUDGING_KEYS
 from styleshot.stages import experts, pretrain
 from styleshot.store import cache, tracking
 
@@ -37,6 +38,8 @@ def content_key(cfg) -> str:
         return overcooked_content_key(cfg)
     env = OmegaConf.to_container(cfg.env, resolve=True)
     env.pop("shaping", None)  # already in the experts' keys
+    for key in JUDGING_KEYS:  # how rollouts are judged (stage=experts' margins)
+        env.pop(key, None)
     env.pop("num_envs", None)  # rollouts run one env at a time
     sub = {"env": env, "trajectories_per_style": cfg.profile.trajectories_per_style,
            "exploration": "random", "seed": cfg.pipeline.seed}

@@ -5,19 +5,15 @@ env reward plus its style's shaping term (`styleshot.envs.hopper`) for `profile.
 frames, warm-started from the base checkpoint (actor, critics, α; a fresh optimiser and buffer;
 no random warm-up; with `algo.keep_best`, the better of its evaluations on the shaped reward).
 Missing experts are built `profile.expert_jobs` at a time in worker processes. The job's run logs
-each expert's return and style statistics, measured on the unshaped env with sampled actions (as
-the dataset is collected), beside the base policy's, and whether each expert leads the others on
-its own statistic (`expert/<style>/leads`).
+each expert's return and behaviour statistics on the unshaped env, sampled and in the mode, beside
+the base policy's (`expert/<policy>/<view>/<statistic>`), and whether each owns its style by the
+margins of `env.statistics` / `env.style_margin` / `env.expert_return_floor` (`expert/<style>/owns`).
 """
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import functools
-import multiprocessing
-import operator
-from concurrent.futures import ProcessPoolExecutor
 
 import torch
 from omegaconf import OmegaConf, open_dict
@@ -27,11 +23,10 @@ from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.algos.registry import load_actor
 from styleshot.config import SACConfig, group_option, register_configs, set_learning_rates, set_sac_warm_start
 from styleshot.envs import make_env, max_episode_steps
-from styleshot.envs.hopper import ANGLE, X_VEL, Z
+from styleshot.envs.hopper import LOWER_IS_MORE, Z, behaviour_statistics
 from styleshot.grading import log_rollout_video
-from styleshot.interrupts import catch_interrupts
 from styleshot.stages import pretrain
-from styleshot.store import cache, tracking
+from styleshot.store import cache, tracking, workers
 
 
 
@@ -102,35 +97,9 @@ def ensure_all(cfg) -> dict:
     jobs = min(int(cfg.profile.expert_jobs), len(missing))
     if jobs > 1 and cfg.tracking.enabled:  # without a store a worker's expert could not be found again
         pretrain.ensure(with_sac(cfg), "checkpoint.pt")  # the base first, once, before the workers need it
-        with spawnable():
-            pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"), initializer=catch_interrupts)
-            try:
-                list(pool.map(_ensure_in_worker, [cfg] * len(missing), missing))
-            except BaseException:  # a failed build, Ctrl-C or SIGTERM: stop the other workers, their runs end KILLED
-                for process in list(pool._processes.values()):
-                    process.terminate()
-                raise
-            finally:
-                pool.shutdown(wait=True, cancel_futures=True)
+        workers.map_in_processes(_ensure_in_worker, [(cfg, style) for style in missing], jobs)
     base = base_checkpoint(cfg)
     return {style: ensure(cfg, style, base) for style in styles}
-
-
-@contextlib.contextmanager
-def spawnable():
-    """While open, the process's default start method is a standard one. A spawned child re-applies its
-    parent's default start method before anything else, and inside a joblib worker (a sweep with
-    `hydra/launcher=joblib`) that is 'loky', which the child cannot set up: every expert worker died
-    at birth. The default is put back on exit."""
-    previous = multiprocessing.get_start_method(allow_none=True)
-    if previous in (None, *multiprocessing.get_all_start_methods()):
-        yield
-        return
-    multiprocessing.set_start_method("spawn", force=True)
-    try:
-        yield
-    finally:
-        multiprocessing.set_start_method(previous, force=True)
 
 
 def _ensure_in_worker(cfg, style: str) -> None:
@@ -142,35 +111,73 @@ def _ensure_in_worker(cfg, style: str) -> None:
     ensure(cfg, style)
 
 
-# The statistic each style's shaping targets, and whether its expert should have the lowest or highest.
-OWN_STATISTIC = {"smooth": ("action_change", operator.lt), "energy": ("energy", operator.lt),
-                 "posture": ("abs_angle", operator.lt), "speed": ("x_vel", operator.gt)}
+VIEWS = {"sampled": "random", "mode": "deterministic"}  # an expert is judged acting both ways
 
 
 @torch.no_grad()
 def style_statistics(policy_path, env_cfg, episodes: int, seed: int) -> dict:
-    """Rollouts with sampled actions on the unshaped env: return and the statistic each style shapes
-    (mean ‖a_t − a_{t−1}‖², mean ‖a_t‖², mean |torso angle|, mean torso height, mean forward velocity)."""
+    """Rollouts on the unshaped env, sampled and in the mode (the same start states):
+    {view: {return, the four behaviour statistics, torso height}}, means over the episodes."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     from styleshot.algos.common import seed_everything
 
-    seed_everything(seed)
-    env = make_env(env_cfg, seed=seed, num_envs=1)
-    actor = load_actor(policy_path, env.action_spec_unbatched, "sac")
-    stats = {k: [] for k in ("return", "action_change", "energy", "abs_angle", "height", "x_vel")}
-    with set_exploration_type(ExplorationType.RANDOM):
-        for _ in range(episodes):
-            td = env.rollout(max_episode_steps(env_cfg), actor, break_when_any_done=True)
-            act, nxt = td["action"], td["next", "observation"]
-            stats["return"].append(td["next", "reward"].sum().item())
-            stats["action_change"].append((act[1:] - act[:-1]).pow(2).sum(-1).mean().item() if len(act) > 1 else 0.0)
-            stats["energy"].append(act.pow(2).sum(-1).mean().item())
-            stats["abs_angle"].append(nxt[:, ANGLE].abs().mean().item())
-            stats["height"].append(nxt[:, Z].mean().item())
-            stats["x_vel"].append(nxt[:, X_VEL].mean().item())
-    env.close()
-    return {k: sum(v) / len(v) for k, v in stats.items()}
+    out = {}
+    for view, exploration in VIEWS.items():
+        seed_everything(seed)
+        env = make_env(env_cfg, seed=seed, num_envs=1)
+        actor = load_actor(policy_path, env.action_spec_unbatched, "sac")
+        episodes_stats = []
+        mode = ExplorationType.RANDOM if exploration == "random" else ExplorationType.DETERMINISTIC
+        with set_exploration_type(mode):
+            for _ in range(episodes):
+                td = env.rollout(max_episode_steps(env_cfg), actor, break_when_any_done=True)
+                nxt = td["next", "observation"]
+                episodes_stats.append({"return": td["next", "reward"].sum().item(), "height": nxt[:, Z].mean().item(),
+                                       **behaviour_statistics(td["action"], nxt)})
+        env.close()
+        out[view] = {k: sum(e[k] for e in episodes_stats) / len(episodes_stats) for k in episodes_stats[0]}
+    return out
+
+
+def owns_its_style(results: dict, style: str, env_cfg) -> dict:
+    """Whether `style`'s expert owns its statistic (`env.statistics`), in each view: the best of the
+    experts on it (`leads`), at least `env.style_margin` better than the base (`ratio` to the base),
+    at `env.expert_return_floor` × the base's return or more; `owns`: all of them, in both views."""
+    stat = env_cfg.statistics[style]
+    lower, margin = LOWER_IS_MORE[stat], float(env_cfg.style_margin)
+    out, owns = {}, True
+    for view in VIEWS:
+        mine, base = results[style][view], results["base"][view]
+        others = [results[s][view][stat] for s in env_cfg.styles if s != style]
+        leads = all(mine[stat] < o if lower else mine[stat] > o for o in others)
+        ratio = mine[stat] / base[stat] if base[stat] else float("nan")
+        by_margin = ratio <= 1 - margin if lower else ratio >= 1 + margin
+        return_ratio = mine["return"] / base["return"] if base["return"] else float("nan")
+        keeps = return_ratio >= env_cfg.expert_return_floor
+        out |= {f"{view}/leads": float(leads), f"{view}/ratio": ratio, f"{view}/by_margin": float(by_margin),
+                f"{view}/return_ratio": return_ratio}
+        owns = owns and leads and by_margin and keeps
+    return out | {"owns": float(owns)}
+
+
+def statistics_table(results: dict, env_cfg) -> str:
+    """The experts beside the base, each view: return, the four statistics, each expert's own one ÷ the base's."""
+    keys = list(results["base"]["sampled"])
+    lines = [f"{'policy':9}{'view':>8}" + "".join(f"{k:>14}" for k in keys) + f"{'own ÷ base':>12}{'leads':>7}{'owns':>6}"]
+    for name, views in results.items():
+        for view, row in views.items():
+            if not isinstance(row, dict):
+                continue
+            extra = ""
+            if name != "base":
+                verdict = results[name]
+                extra = (f"{verdict[f'{view}/ratio']:12.2f}{'yes' if verdict[f'{view}/leads'] else 'no':>7}"
+                         f"{'yes' if verdict['owns'] else 'no':>6}")
+            lines.append(f"{name:9}{view:>8}" + "".join(f"{row[k]:14.3f}" for k in keys) + extra)
+    lines.append(f"An expert owns its style: the best on its statistic ({', '.join(f'{s}: {v}' for s, v in env_cfg.statistics.items())}), "
+                 f"{env_cfg.style_margin:.0%} better than the base, at >= {env_cfg.expert_return_floor} x its return, in both views.")
+    return "\n".join(lines)
 
 
 def run(cfg) -> dict:
@@ -186,23 +193,14 @@ def run(cfg) -> dict:
         results["base"] = style_statistics(pretrain.ensure(with_sac(cfg)), cfg.env, cfg.profile.eval_episodes,
                                            cfg.seed + 10_000)
         for style in cfg.env.styles:
-            results[style] |= owns_its_style(results, style, cfg.env.styles)
-            run.log_metrics({f"expert/{style}/{k}": v for k, v in results[style].items()}, step=0)
-        run.log_metrics({f"expert/base/{k}": v for k, v in results["base"].items()}, step=0)
-    keys = list(results["base"])
-    print("policy   " + "".join(f"{k:>14}" for k in keys) + f"{'leads':>8}{'÷ base':>9}")
-    for name, r in results.items():
-        extra = f"{'yes' if r.get('leads') else 'no':>8}{r['return_ratio']:9.2f}" if name != "base" else ""
-        print(f"{name:<9}" + "".join(f"{r[k]:14.3f}" for k in keys) + extra)
+            results[style] |= owns_its_style(results, style, cfg.env)
+        metrics = {}
+        for name, views in results.items():
+            for view, row in views.items():
+                metrics |= {f"expert/{name}/{view}/{k}": v for k, v in row.items()} if isinstance(row, dict) \
+                    else {f"expert/{name}/{view}": row}
+        metrics["expert/owned"] = float(sum(results[s]["owns"] for s in cfg.env.styles))
+        run.log_metrics(metrics, step=0)
+    print(statistics_table(results, cfg.env))
     return results
 
-
-def owns_its_style(results: dict, style: str, styles) -> dict:
-    """Whether `style`'s expert leads the other experts on its own statistic (posture: also a torso at
-    least as high as theirs), and its return as a fraction of the base policy's."""
-    key, better = OWN_STATISTIC[style]
-    others = [results[s] for s in styles if s != style]
-    leads = all(better(results[style][key], o[key]) for o in others)
-    if style == "posture":
-        leads = leads and all(results[style]["height"] >= o["height"] for o in others)
-    return {"leads": float(leads), "return_ratio": results[style]["return"] / results["base"]["return"]}

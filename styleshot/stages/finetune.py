@@ -29,7 +29,7 @@ from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.algos.common import evaluate_policy, seed_everything
 from styleshot.algos.registry import trainer
 from styleshot.envs import make_env, max_episode_steps
-from styleshot.grading import TaskFloorSelector, grade, load_policy, log_rollout_video
+from styleshot.grading import TaskFloorSelector, grade, load_policy, log_rollout_video, statistic_ratios
 from styleshot.reward.build import build_style_training
 from styleshot.stages import discriminator, multitask, pretrain
 from styleshot.stages.finetune_setup import base_replay, finetune_cfg
@@ -185,6 +185,7 @@ def run(cfg, expert_pairs=None, stage: str = "finetune") -> dict:
         final = grade(result["actor"], cfg, graders, target, seed, "eval", observer)
         base_actor = load_policy(base_ckpt, cfg, action_spec)
         final |= grade(base_actor, cfg, graders, target, seed, "eval/base")
+        final |= statistic_ratios(final)
         log_rollout_video(run, result["actor"], cfg, eval_disc, seed, observer)
         converged = convergence_round([v for _, v in run.metric_history("train/total_reward")])
         if converged is not None:
@@ -228,4 +229,19 @@ def summary_table(final: dict, target: np.ndarray, styles: list[str], name: str 
     what = "the top style" if len(wanted) == 1 else f"the top {len(wanted)} styles"
     lines.append(f"Target {' + '.join(wanted)} {'is' if len(wanted) == 1 else 'are'} {what} of the mean ẑ "
                  f"(sampled): {', '.join(verdicts)}.")
-    return "\n".join(lines)
+    return "\n".join(lines + statistics_table(final, name))
+
+
+def statistics_table(final: dict, name: str) -> list[str]:
+    """The behaviour beside ẑ (Hopper): each statistic of base and fine-tune in both views, and the
+    fine-tune's ratio to the base."""
+    stats = [k.removeprefix("eval/stats/") for k in final if k.startswith("eval/stats/") and not k.endswith("_ratio")]
+    if not stats:
+        return []
+    lines = [f"{'behaviour':24}" + "".join(f"{s:>14}" for s in stats)]
+    for label, prefix in (("base (sampled)", "eval/base"), (f"{name} (sampled)", "eval"), ("  ÷ base", "eval"),
+                          ("base (mode)", "eval/base/deterministic"), (f"{name} (mode)", "eval/deterministic"),
+                          ("  ÷ base", "eval/deterministic")):
+        suffix = "_ratio" if label == "  ÷ base" else ""
+        lines.append(f"{label:24}" + "".join(f"{final.get(f'{prefix}/stats/{s}{suffix}', float('nan')):14.3f}" for s in stats))
+    return lines

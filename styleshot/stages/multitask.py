@@ -62,7 +62,8 @@ def train(cfg, run, out_dir: Path) -> dict:
     env = make_env(ft.env, seed=cfg.seed, style_reward=style.transform)
     eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1, style_reward=style.observer())
     try:
-        result = trainer("sac")(ft, env, eval_env, run, out_dir, None, init_state=base_state, style=style, **replay)
+        with pretrain.one_thread():  # a build: its weights depend on its key alone
+            result = trainer("sac")(ft, env, eval_env, run, out_dir, None, init_state=base_state, style=style, **replay)
     finally:
         env.close()
         eval_env.close()

@@ -34,7 +34,7 @@ PACKAGE_DIR = Path(__file__).resolve().parents[1]  # the styleshot package
 # Modules whose code cannot change a stage's output.
 OUTPUT_NEUTRAL = ("styleshot.store.tracking", "styleshot.store.cache", "styleshot.console", "styleshot.media.plots",
                   "styleshot.discriminator.plots", "styleshot.report", "styleshot.config", "styleshot.run",
-                  "styleshot.interrupts", "styleshot.media.frames")  # media: the frames a run draws, never what it trains
+                  "styleshot.interrupts", "styleshot.media.frames", "styleshot.store.workers")  # media: the frames a run draws, never what it trains
 OTHER_ENV_MODULES = {"hopper": ("styleshot.envs.overcooked", "styleshot.envs.agents"),
                      "overcooked": ("styleshot.envs.hopper",)}
 

@@ -329,3 +329,11 @@ def test_the_multitask_summary_takes_both_means_over_the_targets_both_were_grade
     assert lines["cos"][1] == "2" and lines["cos"][3] == f"{mean:.4g} [{low:.4g}, {high:.4g}]"
     assert lines["cos"][5] == "1 of 3 (33 %)"
     assert "counted as no win: mix_1010." in summary
+
+
+def test_the_behaviour_table_names_every_hopper_statistic():
+    """The report reads the statistics by name without importing the env: its list is the env's."""
+    from styleshot.envs.hopper import LOWER_IS_MORE
+    from styleshot.report import BEHAVIOUR
+
+    assert BEHAVIOUR == tuple(LOWER_IS_MORE)

@@ -62,7 +62,7 @@ def test_the_package_registers_every_bench_and_re_exports_compose():
     import styleshot.config
 
     assert set(bench.BENCHES) == {"sac_update", "collector", "discriminator_infer", "discriminator_fit",
-                                  "reward_overhead", "overcooked_env"}
+                                  "reward_overhead", "rollout", "overcooked_env"}
     assert bench.compose is styleshot.config.compose and bench.BENCHES["sac_update"] is bench_sac_update
 
 

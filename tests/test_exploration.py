@@ -7,7 +7,7 @@ import torch
 from torch import nn
 
 from styleshot.algos.exploration import CorrelatedTanhGaussianSampler
-from styleshot.algos.sac import TanhGaussianSampler
+from styleshot.algos.common import TanhGaussianSampler
 
 
 class FixedGaussian(nn.Module):

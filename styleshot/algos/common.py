@@ -12,11 +12,13 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal
+from torchrl.modules.distributions.utils import safetanh_noeps
 from tqdm import tqdm
 
 from styleshot import StyleshotError
-from styleshot.algos.checkpoint import atomic_torch_save, policy_state
+from styleshot.algos.checkpoint import actor_obs_key, atomic_torch_save, policy_state
 from styleshot.envs import max_episode_steps
+from styleshot.envs.hopper import EpisodeBatch
 
 
 def make_tanh_gaussian_actor(obs_dim: int, action_spec, hidden_sizes, activation=nn.ReLU,
@@ -121,16 +123,54 @@ def episode_metrics(batch: TensorDictBase, prefix: str = "train", group: str | N
     return {f"{prefix}/episode_return": returns.mean().item(), f"{prefix}/episode_length": lengths.mean().item()}
 
 
+class TanhGaussianSampler(nn.Module):
+    """Draws an action from the actor's own tanh-Gaussian, without building a distribution object;
+    `mode=True`: its deterministic action (the tanh of the mean), as under ExplorationType.DETERMINISTIC.
+
+    The same parameters and the same random draws as `ProbabilisticActor` + `TanhNormal` (tests
+    check the actions are bit-identical); collection and evaluation only need the action, and
+    skipping the distribution and tensordict plumbing makes a step about 1.7x cheaper.
+    """
+
+    def __init__(self, net: nn.Module, low: torch.Tensor, high: torch.Tensor, mode: bool = False):
+        super().__init__()
+        self.net = net
+        self.mode = mode
+        self.register_buffer("center", (high + low) / 2)
+        self.register_buffer("half_range", (high - low) / 2)
+        self.affine = bool((high != 1).any() or (low != -1).any())
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        loc, scale = self.net(observation)
+        action = safetanh_noeps(loc if self.mode else torch.distributions.Normal(loc, scale).rsample())
+        return self.center + self.half_range * action if self.affine else action
+
+
+def action_sampler(actor: ProbabilisticActor, mode: bool = False) -> TanhGaussianSampler:
+    """`actor`'s network as a `TanhGaussianSampler` (observations in, actions out)."""
+    if actor_obs_key(actor) != "observation":
+        raise StyleshotError(f"An action sampler reads the plain observation; this actor reads '{actor_obs_key(actor)}'.")
+    spec = actor.spec["action"]
+    return TanhGaussianSampler(actor.module[0].module, spec.space.low, spec.space.high, mode=mode)
+
+
 @torch.no_grad()
 def evaluate_policy(actor, env, episodes: int, max_steps: int, prefix: str = "eval", group: str | None = None,
                     deterministic: bool = True) -> dict:
     """Deterministic rollouts (`deterministic=False`: sampled actions): mean/std of the return and the
     mean episode length (`prefix/...`); in a multi-agent `group`, the team return (per-agent rewards
-    averaged over the agents)."""
+    averaged over the agents). `env`: a TorchRL env playing the episodes in turn, or a Hopper
+    `EpisodeBatch` (`envs.make_eval_env`) playing them side by side."""
     returns, lengths = [], []
     key = ("next", "reward") if group is None else ("next", group, "reward")
     with set_exploration_type(ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM):
-        for _ in range(episodes):
+        if isinstance(env, EpisodeBatch):  # Hopper: its episodes side by side, in batches of its size
+            policy = action_sampler(actor, mode=deterministic)
+            while len(returns) < episodes:
+                for episode in env.play(policy, max_steps)[:episodes - len(returns)]:
+                    returns.append(episode["return"])
+                    lengths.append(episode["length"])
+        for _ in range(episodes - len(returns)):
             td = env.rollout(max_steps, actor, break_when_any_done=True, auto_cast_to_device=True)
             returns.append(td[key].reshape(*td.shape, -1).mean(-1).sum().item())
             lengths.append(td.shape[-1])

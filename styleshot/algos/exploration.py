@@ -17,7 +17,7 @@ import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 
-from styleshot.algos.sac import TanhGaussianSampler, safetanh_noeps
+from styleshot.algos.common import TanhGaussianSampler, safetanh_noeps
 
 
 class CorrelatedTanhGaussianSampler(nn.Module):

@@ -14,12 +14,11 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
-from torchrl.modules.distributions.utils import safetanh_noeps
 from torchrl.objectives import ValueEstimators
 
 from styleshot.algos.checkpoint import actor_obs_key, atomic_torch_save, policy_state
-from styleshot.algos.common import (episode_metrics, evaluate_policy, finish_training, load_init_state,
-                                    make_tanh_gaussian_actor, progress_bar)
+from styleshot.algos.common import (TanhGaussianSampler, episode_metrics, evaluate_policy, finish_training,
+                                    load_init_state, make_tanh_gaussian_actor, progress_bar)
 from styleshot.envs import max_episode_steps
 from styleshot.interrupts import interrupts_held
 
@@ -68,27 +67,6 @@ def n_step_transitions(batch: TensorDict, n_steps: int, gamma: float, reward_key
 def make_sac_actor(obs_dim: int, action_spec, hidden_sizes, obs_key: str = "observation") -> ProbabilisticActor:
     """Gaussian policy squashed by tanh into the action bounds."""
     return make_tanh_gaussian_actor(obs_dim, action_spec, hidden_sizes, activation=nn.ReLU, obs_key=obs_key)
-
-
-class TanhGaussianSampler(nn.Module):
-    """Draws an action from the actor's own tanh-Gaussian, without building a distribution object.
-
-    The same parameters and the same random draws as `ProbabilisticActor` + `TanhNormal` (a test
-    checks the actions are bit-identical); collection only needs the sample, and skipping the
-    distribution and tensordict plumbing makes a collected step about 1.7x cheaper.
-    """
-
-    def __init__(self, net: nn.Module, low: torch.Tensor, high: torch.Tensor):
-        super().__init__()
-        self.net = net
-        self.register_buffer("center", (high + low) / 2)
-        self.register_buffer("half_range", (high - low) / 2)
-        self.affine = bool((high != 1).any() or (low != -1).any())
-
-    def forward(self, observation: torch.Tensor) -> torch.Tensor:
-        loc, scale = self.net(observation)
-        action = safetanh_noeps(torch.distributions.Normal(loc, scale).rsample())
-        return self.center + self.half_range * action if self.affine else action
 
 
 def make_collection_policy(actor: ProbabilisticActor) -> TensorDictModule:

@@ -20,13 +20,14 @@ from styleshot.bench.discriminator_infer import bench_discriminator_infer
 from styleshot.bench.harness import interleaved  # noqa: F401 (the harness, re-exported)
 from styleshot.bench.overcooked_env import bench_overcooked_env
 from styleshot.bench.reward_overhead import bench_reward_overhead
+from styleshot.bench.rollout import bench_rollout
 from styleshot.bench.sac_update import bench_sac_update
 from styleshot.bench.synthetic import style_windows  # noqa: F401 (re-exported: tests use bench.style_windows)
 from styleshot.config import compose
 
 BENCHES = {"sac_update": bench_sac_update, "collector": bench_collector,
            "discriminator_infer": bench_discriminator_infer, "discriminator_fit": bench_discriminator_fit,
-           "reward_overhead": bench_reward_overhead, "overcooked_env": bench_overcooked_env}
+           "reward_overhead": bench_reward_overhead, "rollout": bench_rollout, "overcooked_env": bench_overcooked_env}
 
 
 def main(argv: list[str] | None = None) -> int:

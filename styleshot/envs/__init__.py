@@ -32,6 +32,16 @@ def make_env(env_cfg, seed: int, num_envs: int | None = None, shaping: str | Non
     raise StyleshotError(f"Unknown env '{env_cfg.name}': expected hopper, overcooked or point.")
 
 
+def make_eval_env(env_cfg, seed: int, episodes: int, shaping: str | None = None):
+    """An env for `algos.common.evaluate_policy`: on Hopper, `episodes` episodes played side by side
+    (`hopper.EpisodeBatch`); elsewhere one TorchRL env playing them in turn."""
+    if env_cfg.name == "hopper":
+        from styleshot.envs.hopper import EpisodeBatch
+
+        return EpisodeBatch(env_cfg, seed=seed, n=episodes, shaping=shaping)
+    return make_env(env_cfg, seed=seed, num_envs=1, shaping=shaping)
+
+
 def max_episode_steps(env_cfg) -> int:
     """Steps in the env's longest episode (Hopper: its episode limit; Overcooked: its horizon)."""
     if env_cfg.name == "overcooked":

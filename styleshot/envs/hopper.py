@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 from torchrl.data import Unbounded
 from torchrl.envs import Compose, DoubleToFloat, GymEnv, RewardSum, StepCounter, Transform, TransformedEnv
@@ -135,6 +136,74 @@ def make_hopper_env(env_cfg, seed: int, num_envs: int | None = None, shaping: st
     env = TransformedEnv(base, Compose(*transforms, RewardSum()))
     env.set_seed(seed)
     return env
+
+
+class EpisodeBatch:
+    """`n` Hopper-v5 episodes played side by side, for evaluation: each step one batched actor call
+    over the episodes still running; each env plays its first episode only. It stands in for a
+    one-env TorchRL eval env in `algos.common.evaluate_policy` (the same float observations and
+    `shaping=STYLE` reward as `make_hopper_env`'s transforms), at about a sixth of its cost a step.
+
+    Env i is seeded as `make_env(seed=seed + i)` seeds its env, and plays the same episodes; later
+    batches continue each env's own generator, so every evaluation plays fresh episodes.
+    """
+
+    def __init__(self, env_cfg, seed: int, n: int, shaping: str | None = None):
+        import gymnasium as gym
+        from torchrl.data import Bounded
+
+        if shaping is not None and shaping not in env_cfg.shaping:
+            raise StyleshotError(f"No shaping for style '{shaping}' in env.shaping: expected one of {', '.join(env_cfg.shaping)}.")
+        self.envs = [gym.make(env_cfg.gym_id, **gym_kwargs(env_cfg)) for _ in range(n)]
+        self.shaping = (shaping, dict(env_cfg.shaping[shaping])) if shaping is not None else None
+        for i, env in enumerate(self.envs):
+            env.reset(seed=seed + i)  # as TorchRL's `set_seed` seeds a GymEnv: env i plays what make_env(seed + i) would
+        space = self.envs[0].action_space
+        self.action_spec_unbatched = Bounded(low=torch.as_tensor(space.low), high=torch.as_tensor(space.high),
+                                             shape=space.shape, dtype=torch.float32)
+
+    @torch.no_grad()
+    def play(self, policy, max_steps: int, record: bool = False) -> list[dict]:
+        """One episode per env, `policy` mapping observations [N, 11] to actions [N, 3] (e.g.
+        `algos.common.action_sampler`): each episode's `return` and `length` (`record`: its `action`
+        [T, 3] and `next_observation` [T, 11] too)."""
+        obs = torch.as_tensor(np.stack([env.reset()[0] for env in self.envs]), dtype=torch.float32)
+        prev = torch.full((len(self.envs), 3), math.nan)
+        episodes = [{"return": 0.0, "length": 0, "action": [], "next_observation": []} for _ in self.envs]
+        live = list(range(len(self.envs)))
+        for _ in range(max_steps):
+            action = policy(obs[live])
+            next_obs, reward, still = [], [], []
+            for j, i in enumerate(live):
+                o, r, terminated, truncated, _ = self.envs[i].step(action[j].numpy())
+                next_obs.append(o)
+                reward.append(r)
+                if not (terminated or truncated):
+                    still.append(j)
+            next_obs = torch.as_tensor(np.stack(next_obs), dtype=torch.float32)
+            reward = torch.as_tensor(reward, dtype=torch.float32)
+            if self.shaping is not None:
+                reward = reward + style_shaping(*self.shaping, next_obs, action, prev[live]).squeeze(-1)
+                prev[live] = action
+            for j, i in enumerate(live):
+                episode = episodes[i]
+                episode["return"] += reward[j].item()
+                episode["length"] += 1
+                if record:
+                    episode["action"].append(action[j])
+                    episode["next_observation"].append(next_obs[j])
+            obs[live] = next_obs
+            live = [live[j] for j in still]
+            if not live:
+                break
+        for episode in episodes:
+            for key in ("action", "next_observation"):
+                episode[key] = torch.stack(episode[key]) if record else None
+        return episodes
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
 
 
 def max_episode_steps(env_cfg) -> int:

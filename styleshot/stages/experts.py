@@ -22,8 +22,8 @@ from styleshot import StyleshotError
 from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.algos.registry import load_actor
 from styleshot.config import SACConfig, group_option, register_configs, set_learning_rates, set_sac_warm_start
-from styleshot.envs import make_env, max_episode_steps
-from styleshot.envs.hopper import LOWER_IS_MORE, Z, behaviour_statistics
+from styleshot.envs import max_episode_steps
+from styleshot.envs.hopper import LOWER_IS_MORE, Z, EpisodeBatch, behaviour_statistics
 from styleshot.grading import log_rollout_video
 from styleshot.stages import pretrain
 from styleshot.store import cache, tracking, workers
@@ -118,24 +118,17 @@ VIEWS = {"sampled": "random", "mode": "deterministic"}  # an expert is judged ac
 def style_statistics(policy_path, env_cfg, episodes: int, seed: int) -> dict:
     """Rollouts on the unshaped env, sampled and in the mode (the same start states):
     {view: {return, the four behaviour statistics, torso height}}, means over the episodes."""
-    from torchrl.envs.utils import ExplorationType, set_exploration_type
-
-    from styleshot.algos.common import seed_everything
+    from styleshot.algos.common import action_sampler, seed_everything
 
     out = {}
     for view, exploration in VIEWS.items():
         seed_everything(seed)
-        env = make_env(env_cfg, seed=seed, num_envs=1)
+        env = EpisodeBatch(env_cfg, seed=seed, n=episodes)
         actor = load_actor(policy_path, env.action_spec_unbatched, "sac")
-        episodes_stats = []
-        mode = ExplorationType.RANDOM if exploration == "random" else ExplorationType.DETERMINISTIC
-        with set_exploration_type(mode):
-            for _ in range(episodes):
-                td = env.rollout(max_episode_steps(env_cfg), actor, break_when_any_done=True)
-                nxt = td["next", "observation"]
-                episodes_stats.append({"return": td["next", "reward"].sum().item(), "height": nxt[:, Z].mean().item(),
-                                       **behaviour_statistics(td["action"], nxt)})
+        played = env.play(action_sampler(actor, mode=exploration == "deterministic"), max_episode_steps(env_cfg), record=True)
         env.close()
+        episodes_stats = [{"return": e["return"], "height": e["next_observation"][:, Z].mean().item(),
+                           **behaviour_statistics(e["action"], e["next_observation"])} for e in played]
         out[view] = {k: sum(e[k] for e in episodes_stats) / len(episodes_stats) for k in episodes_stats[0]}
     return out
 

@@ -20,11 +20,11 @@ from omegaconf import OmegaConf, open_dict
 
 from styleshot import StyleshotError
 from styleshot.algos.checkpoint import atomic_torch_save, load_checkpoint
-from styleshot.algos.common import evaluate_policy, seed_everything
+from styleshot.algos.common import eval_episodes, evaluate_policy, seed_everything
 from styleshot.algos.registry import load_actor, trainer
 from styleshot.config import register_configs
 from styleshot.console import say
-from styleshot.envs import make_env, max_episode_steps
+from styleshot.envs import make_env, make_eval_env, max_episode_steps
 from styleshot.envs.hopper import JUDGING_KEYS
 from styleshot.store import cache, tracking, workers
 
@@ -87,7 +87,7 @@ def train(cfg, run, out_dir: Path, resume_state: dict | None = None, init_state:
     """
     seed_everything(cfg.seed)
     env = make_env(cfg.env, seed=cfg.seed, shaping=shaping)
-    eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1, shaping=shaping)
+    eval_env = make_eval_env(cfg.env, seed=cfg.seed + 10_000, episodes=eval_episodes(cfg), shaping=shaping)
     try:
         with one_thread():
             result = trainer(cfg.algo.name)(cfg, env, eval_env, run, out_dir, resume_state, init_state)
@@ -166,7 +166,7 @@ def choose(cfg, checkpoints: list[Path]) -> tuple[int, dict]:
     same ones for each (env seed `seed` + CHOOSE_SEED), and every candidate's score."""
     scores = []
     for path in checkpoints:
-        env = make_env(cfg.env, seed=cfg.seed + CHOOSE_SEED, num_envs=1)
+        env = make_eval_env(cfg.env, seed=cfg.seed + CHOOSE_SEED, episodes=cfg.profile.eval_episodes)
         try:
             actor = load_actor(path, env.action_spec_unbatched, cfg.algo.name)
             scores.append(evaluate_policy(actor, env, cfg.profile.eval_episodes, max_episode_steps(cfg.env), "choose")["choose/return"])
@@ -185,7 +185,7 @@ def train_best(cfg, run, out_dir: Path) -> dict:
     out_dir.mkdir(parents=True, exist_ok=True)
     checkpoint = Path(shutil.copyfile(checkpoints[chosen], out_dir / "checkpoint.pt"))
     policy = atomic_torch_save(load_checkpoint(checkpoint, cfg.algo.name)["policy"], out_dir / "policy.pt")
-    env = make_env(cfg.env, seed=cfg.seed + REPORT_SEED, num_envs=1)
+    env = make_eval_env(cfg.env, seed=cfg.seed + REPORT_SEED, episodes=cfg.profile.eval_episodes)
     try:
         actor = load_actor(policy, env.action_spec_unbatched, cfg.algo.name)
         steps, episodes = max_episode_steps(cfg.env), cfg.profile.eval_episodes

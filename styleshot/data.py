@@ -255,8 +255,11 @@ def _read_open(f: h5py.File, path: Path, env: str | None, styles: Sequence[str] 
             obs_dim = traj.observations.shape[-1] if traj.observations.ndim == 2 else -1
             act_dim = traj.actions.shape[-1] if traj.actions.ndim == 2 else -1
         problem = _problem(traj, file_styles, obs_dim, act_dim)
-        if problem is None and file_styles.index(traj.style) != int(group.attrs["style_index"]):
-            problem = f"has style_index {int(group.attrs['style_index'])} that disagrees with its style {traj.style!r}"
+        index = group.attrs["style_index"]
+        if problem is None and not (np.ndim(index) == 0 and np.issubdtype(np.asarray(index).dtype, np.integer)):
+            problem = f"has a style_index {index!r} that is not a whole number"
+        elif problem is None and file_styles.index(traj.style) != int(index):
+            problem = f"has style_index {int(index)} that disagrees with its style {traj.style!r}"
         if problem:
             raise fail(f"is invalid: trajectory {i} {problem}")
         trajectories.append(traj)

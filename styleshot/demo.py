@@ -111,11 +111,13 @@ def main(argv: list[str] | None = None) -> int:
     if [a for a in rest if a.startswith("-") or "=" not in a]:
         parser.parse_args(argv)  # argparse's own message for what is neither an option nor an override
     args.overrides = [*args.overrides, *rest]
+    from styleshot.atomic import check_writable
     from styleshot.config import compose
 
     try:
         # --expert reads the chain from the MLflow store (the default one, or tracking.uri=...)
         cfg = compose((["tracking=mlflow"] if getattr(args, "expert", None) else []) + list(args.overrides))
+        check_writable(args.out, "--out")
         if args.command == "show":
             path = show(args.demo, args.out, cfg.env, args.every, args.strip)
         else:

@@ -518,11 +518,16 @@ def log_method_figures(client, parent, frame: pd.DataFrame, out: str | None) -> 
 
 
 def main(argv: list[str] | None = None) -> int:
-    from mlflow.tracking import MlflowClient
+    from omegaconf import OmegaConf
+
+    from styleshot.atomic import check_writable
+    from styleshot.store.tracking import open_client
 
     try:
         args = parse_args(sys.argv[1:] if argv is None else argv)
-        client = MlflowClient(tracking_uri=args.opts["tracking.uri"])
+        if args.out:
+            check_writable(args.out, "--out")
+        client = open_client(OmegaConf.create({"uri": args.opts["tracking.uri"]}))
         parents = [find_sweep(client, sweep.strip()) for sweep in args.opts["sweep"].split(",")]
         exps = [e.experiment_id for e in client.search_experiments()]
         children = [client.search_runs(exps, filter_string=f"tags.`mlflow.parentRunId` = '{p.info.run_id}'") for p in parents]

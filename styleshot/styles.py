@@ -21,6 +21,7 @@ put 0.95 on the target and 0.05 elsewhere (App. D); pairs are the sum of two one
 from __future__ import annotations
 
 import math
+import zipfile
 from pathlib import Path
 from typing import Optional, Sequence
 
@@ -129,7 +130,7 @@ def read_demo(path, env_cfg, window: int) -> tuple[np.ndarray, np.ndarray]:
         try:
             with np.load(path) as f:
                 obs, act = np.asarray(f["observations"], np.float32), np.asarray(f["actions"], np.float32)
-        except (KeyError, ValueError, OSError) as exc:
+        except (KeyError, ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:  # a truncated file is a BadZipFile
             raise StyleshotError(f"Demo file {path} is not an .npz with `observations` and `actions` ({exc}).") from None
     else:
         data = read_dataset(path, env=env_cfg.name)

@@ -232,6 +232,15 @@ def test_hdf5_of_another_format(tmp_path, written):
     one_line_naming(exc, path)
 
 
+def test_a_style_index_that_is_not_a_whole_number(written):
+    path, _ = written
+    with h5py.File(path, "r+") as f:
+        f["trajectories/000003"].attrs["style_index"] = "two"
+    with pytest.raises(StyleshotError, match="trajectory 3 has a style_index 'two' that is not a whole number") as exc:
+        read_dataset(path)
+    one_line_naming(exc, path)
+
+
 def test_other_env(written):
     path, _ = written
     with pytest.raises(StyleshotError, match="holds hopper trajectories, not overcooked") as exc:

@@ -140,16 +140,26 @@ def test_a_typo_in_a_key_is_hydras_schema_error(tmp_path):
     assert "Traceback" not in out.stderr
 
 
-def test_resume_from_a_policy_or_a_broken_file_is_one_sentence(tmp_path):
+def test_resume_from_a_policy_another_stages_state_or_a_broken_file_is_one_sentence(tmp_path):
     import torch
 
     policy = tmp_path / "policy.pt"
     torch.save({"kind": "policy", "algo": "sac"}, policy)
     broken = tmp_path / "broken.pt"
     broken.write_bytes(b"not a checkpoint")
+    base_state = tmp_path / "base_checkpoint.pt"
+    torch.save({"kind": "train_state", "algo": "sac", "styled": False}, base_state)
+    finetune_state = tmp_path / "finetune_checkpoint.pt"
+    torch.save({"kind": "train_state", "algo": "sac", "styled": True}, finetune_state)
     for path, message, extra in [(policy, "holds a policy, not a training state", []), (broken, "could not be read", []),
                                  (policy, "resume= continues one training state, but algo.candidates=2 builds several",
-                                  ["algo.candidates=2"])]:
+                                  ["algo.candidates=2"]),
+                                 (finetune_state, "is the training state of a style fine-tune; this command is a base "
+                                  "or expert build", []),
+                                 # a fine-tune checks its resume= before building anything (none of its chain is here)
+                                 (policy, "holds a policy, not a training state", ["stage=finetune"]),
+                                 (base_state, "is the training state of a base or expert build; this command is a "
+                                  "style fine-tune", ["stage=finetune"])]:
         out = run_cli([*BASE, "tracking=none", f"resume={path}", *extra], cwd=tmp_path)
         lines = [line for line in out.stderr.splitlines() if line.strip()]
         assert out.returncode == 2 and len(lines) == 1 and message in lines[0], out.stderr

@@ -160,6 +160,7 @@ def test_a_demo_round_trip_infers_its_target_and_fine_tunes_toward_it(chain, tmp
     (lambda p: np.savez(p, observations=np.zeros((10, 11)), actions=np.zeros((10, 3))), "shorter than the 40-step"),
     (lambda p: np.savez(p, observations=np.zeros((50, 17)), actions=np.zeros((50, 6))), "recorded on another env"),
     (lambda p: np.savez(p, observations=np.full((50, 11), np.nan), actions=np.zeros((50, 3))), "NaN or inf"),
+    (lambda p: p.write_bytes(b"PK\x03\x04 cut short"), "is not an .npz with `observations` and `actions`"),  # truncated
 ])
 def test_bad_demos_get_one_sentence_before_anything_runs(tmp_path, make_demo, message):
     path = tmp_path / "demo.npz"
@@ -688,3 +689,4 @@ def test_demo_show_replays_a_demo_file_as_a_gif_and_a_strip(tmp_path):
     assert Image.open(tmp_path / "strip.png").size == (6 * 240 + 5 * 4, 180)  # six frames, 4-pixel gaps
     assert main(["show", str(tmp_path / "demo.npz"), "--out", str(tmp_path / "demo.mp4")]) == 2
     assert not (tmp_path / "demo.mp4").exists()
+    assert main(["show", str(tmp_path / "demo.npz"), "--out", str(tmp_path / "demo.gif" / "x.gif")]) == 2  # under a file

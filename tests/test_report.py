@@ -337,3 +337,16 @@ def test_the_behaviour_table_names_every_hopper_statistic():
     from styleshot.report import BEHAVIOUR
 
     assert BEHAVIOUR == tuple(LOWER_IS_MORE)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["tracking.uri=bogus://x"], "error: tracking.uri 'bogus://x' cannot be opened"),
+    (["--out", "{blocker}/table.md"], "error: --out {blocker}/table.md cannot be written: {blocker} is a file, not a folder."),
+])
+def test_a_store_that_cannot_be_opened_or_an_out_that_cannot_be_written_is_one_sentence(tmp_path, capsys, args, message):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    args = [a.format(blocker=blocker) for a in args]
+    assert report.main([f"tracking.uri=sqlite:///{tmp_path}/mlruns/mlflow.db", *args]) == 2
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith(message.format(blocker=blocker)), lines

@@ -51,6 +51,20 @@ def load_checkpoint(path: str | os.PathLike, algo: str | None = None) -> dict:
     return state
 
 
+def load_train_state(path: str | os.PathLike, algo: str, styled: bool) -> dict:
+    """The training state a `resume=` continues: a checkpoint.pt of `algo`'s loop, written by a run with a
+    style reward (a fine-tune, `styled`) or without one (a base, an expert), in one sentence if not."""
+    state = load_checkpoint(path, algo)
+    if state["kind"] != "train_state":
+        raise StyleshotError(f"Checkpoint '{path}' holds a policy, not a training state: resume from checkpoint.pt.")
+    if state.get("styled", styled) != styled:  # a checkpoint written before `styled` was recorded: not checked
+        builds = ("a style fine-tune", "a base or expert build")
+        written, wanted = builds if state["styled"] else builds[::-1]
+        raise StyleshotError(f"Checkpoint '{path}' is the training state of {written}; this command is {wanted}: "
+                             f"resume from the checkpoint.pt its own run wrote.")
+    return state
+
+
 def saved_policy(path: str | os.PathLike, algo: str | None = None) -> dict:
     """The policy part of a policy.pt or checkpoint.pt (a training state holds one under `policy`)."""
     state = load_checkpoint(path, algo)

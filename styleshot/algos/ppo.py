@@ -167,7 +167,7 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
 
     def save_checkpoint():
         atomic_torch_save({
-            "kind": "train_state", "algo": "ppo", "frames": frames, "batches": batches,
+            "kind": "train_state", "algo": "ppo", "styled": style is not None, "frames": frames, "batches": batches,
             "loss": loss.state_dict(), "optim": optim.state_dict(), "torch_rng": torch.get_rng_state(),
             "run_id": tracker.run_id, "policy": policy_state(actor, algo, obs_dim, act_dim),
         }, ckpt_path)

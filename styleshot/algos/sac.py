@@ -200,7 +200,7 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
         # so the slice alone would write the buffer's full preallocated capacity (algo.buffer_size rows).
         data = buffer.storage[:len(buffer)].clone() if len(buffer) else None
         atomic_torch_save({
-            "kind": "train_state", "algo": "sac", "frames": frames, "batches": batches,
+            "kind": "train_state", "algo": "sac", "styled": style is not None, "frames": frames, "batches": batches,
             "loss": loss.state_dict(), "optim": optim.state_dict(), "torch_rng": torch.get_rng_state(),
             "buffer": data.to_dict() if data is not None else {}, "buffer_len": len(buffer),
             "run_id": tracker.run_id, "policy": policy_state(actor, algo, obs_dim, act_dim), "best": best,

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from omegaconf import open_dict
 
-from styleshot.algos.checkpoint import load_checkpoint
+from styleshot.algos.checkpoint import load_checkpoint, load_train_state
 from styleshot.algos.common import evaluate_policy, seed_everything
 from styleshot.algos.registry import trainer
 from styleshot.envs import make_env, max_episode_steps
@@ -148,14 +148,14 @@ def run(cfg, expert_pairs=None, stage: str = "finetune") -> dict:
     """The `stage=finetune` job (the default): fine-tune the base policy toward the style target.
     `expert_pairs` (observations, actions) put GAIL's reward in the style reward's place (`baseline=gail`), the
     run logged as `stage`; everything else, the grading included, is the fine-tune's."""
+    ft = finetune_cfg(cfg)
+    resume_state = load_train_state(cfg.resume, ft.algo.name, styled=True) if cfg.resume else None  # before any build
     reward_disc = discriminator.ensure(cfg)
     target, target_info = target_vector(cfg, reward_disc)  # a demo's target: ẑ of reward.window-step windows
     scoring = scoring_discriminator(cfg, reward_disc)
     eval_disc = discriminator.ensure_grader(cfg)
     base_ckpt = pretrain.ensure(cfg, "checkpoint.pt")
     base_state = load_checkpoint(base_ckpt, cfg.algo.name)
-    ft = finetune_cfg(cfg)
-    resume_state = load_checkpoint(cfg.resume, ft.algo.name) if cfg.resume else None
     with tracking.start_run(cfg, stage, resume_run_id=resume_state.get("run_id") if resume_state else None) as run:
         run.log_metrics({f"target/{s}": float(v) for s, v in zip(cfg.env.styles, target)} | target_info, step=0)
         init_state = multitask.init_state(cfg, base_state)

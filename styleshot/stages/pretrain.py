@@ -19,7 +19,7 @@ import torch
 from omegaconf import OmegaConf, open_dict
 
 from styleshot import StyleshotError
-from styleshot.algos.checkpoint import atomic_torch_save, load_checkpoint
+from styleshot.algos.checkpoint import atomic_torch_save, load_checkpoint, load_train_state
 from styleshot.algos.common import eval_episodes, evaluate_policy, seed_everything
 from styleshot.algos.registry import load_actor, trainer
 from styleshot.config import register_configs
@@ -122,9 +122,7 @@ def run(cfg) -> dict:
         print(f"pretrain: best of {candidates(cfg)} candidates, #{result['chosen']}, eval/return "
               f"{result['metrics']['eval/return']:.1f}, policy at {result['policy']}")
         return result
-    resume_state = load_checkpoint(cfg.resume, cfg.algo.name) if cfg.resume else None
-    if resume_state is not None and resume_state.get("kind") != "train_state":
-        raise StyleshotError(f"Checkpoint '{cfg.resume}' holds a policy, not a training state: resume from checkpoint.pt.")
+    resume_state = load_train_state(cfg.resume, cfg.algo.name, styled=False) if cfg.resume else None
     run_id = resume_state.get("run_id") if resume_state else None
     key = content_key(cfg, cfg.seed)
     with cache.key_lock(cfg.tracking, key) if cfg.tracking.enabled else contextlib.nullcontext():

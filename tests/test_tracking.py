@@ -22,6 +22,21 @@ def test_content_key_is_a_merkle_hash_of_its_inputs():
         assert cache.content_key(**{**base, **change}) != key, change
 
 
+def test_a_key_changes_with_the_versions_of_the_libraries_that_compute_it(monkeypatch):
+    """A torch or MuJoCo upgrade rebuilds Hopper's stages; an Overcooked upgrade does not."""
+    base = dict(stage="pretrain", sub_config={"a": 1}, upstream=[], env_name="hopper", profile="smoke")
+    key = cache.content_key(**base)
+    assert {"torch", "torchrl", "mujoco", "gymnasium"} <= set(cache.library_versions("hopper"))
+    real = tracking.package_version.__wrapped__
+    for package, changes in [("torch", True), ("mujoco", True), ("overcooked", False)]:
+        cache.library_versions.cache_clear()
+        monkeypatch.setattr(cache, "package_version", lambda name, p=package: "9.9" if name == p else real(name))
+        assert (cache.content_key(**base) != key) == changes, package
+    cache.library_versions.cache_clear()
+    monkeypatch.undo()
+    assert cache.content_key(**base) == key
+
+
 def test_prerequisite_key_uses_pipeline_seed_not_job_seed():
     a = compose_cfg(["seed=1", *SMOKE])
     b = compose_cfg(["seed=2", *SMOKE])
@@ -48,6 +63,10 @@ def test_second_identical_request_reuses_the_first_run(in_tmp):
     (run,) = all_runs(client)
     assert run.data.tags["styleshot.content_key"] == pretrain.content_key(cfg, cfg.pipeline.seed)
     assert run.data.params["seed"] == "42"  # built with pipeline.seed, not the job's seed
+    # Provenance: the libraries' versions, the commit and whether its tree had uncommitted changes.
+    assert run.data.tags["styleshot.version.torch"] == torch.__version__
+    assert {f"styleshot.version.{p}" for p in tracking.RECORDED_PACKAGES} <= set(run.data.tags)
+    assert run.data.tags["styleshot.git.dirty"] == str(tracking.git_dirty()).lower() in ("true", "false")
     assert "mlflow.parentRunId" not in run.data.tags
     second = pretrain.ensure(compose_cfg(["seed=6", *SMOKE, *store_overrides(in_tmp)]))
     assert len(all_runs(client)) == 1

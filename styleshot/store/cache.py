@@ -27,8 +27,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from styleshot.console import say
 from styleshot.store.tracking import (KEY_TAG, LEASE_HOST_TAG, LEASE_PID_TAG, RESUME_DIR, LostLease, NullRun, Run,
-                                close_dead_runs, experiment_id, lease_alive, open_client, retry, sqlite_path,
-                                start_run)
+                                close_dead_runs, experiment_id, lease_alive, open_client, package_version, retry,
+                                sqlite_path, start_run)
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]  # the styleshot package
 # Modules whose code cannot change a stage's output.
@@ -89,13 +89,26 @@ def code_fingerprint(module: str, env_name: str, root: Path = PACKAGE_DIR) -> st
     return digest.hexdigest()[:16]
 
 
+# The libraries whose version can change a stage's output (numerics, envs, estimators), per env; in every key.
+OUTPUT_LIBRARIES = ("torch", "torchrl", "tensordict", "numpy", "scikit-learn")
+ENV_LIBRARIES = {"hopper": ("gymnasium", "mujoco"), "overcooked": ("overcooked", "pettingzoo"), "point": ()}
+
+
+@functools.cache
+def library_versions(env_name: str) -> dict:
+    """{package: version} of the libraries that can change an output on `env_name`."""
+    return {name: package_version(name) for name in (*OUTPUT_LIBRARIES, *ENV_LIBRARIES.get(env_name, ()))}
+
+
 def content_key(stage: str, sub_config: Any, upstream: list[str], env_name: str, profile: str) -> str:
-    """Merkle hash of a stage's own sub-config, its upstream keys, its code and the profile."""
+    """Merkle hash of a stage's own sub-config, its upstream keys, its code, the profile and the
+    versions of the libraries that compute it (`library_versions`)."""
     if isinstance(sub_config, DictConfig):
         sub_config = OmegaConf.to_container(sub_config, resolve=True, enum_to_str=True)
     code = code_fingerprint(f"styleshot.stages.{stage}", env_name)
     payload = json.dumps({"stage": stage, "config": sub_config, "upstream": sorted(upstream),
-                          "code": code, "profile": profile}, sort_keys=True, default=str)
+                          "code": code, "profile": profile, "libraries": library_versions(env_name)},
+                         sort_keys=True, default=str)
     return hashlib.sha256(payload.encode()).hexdigest()[:20]
 
 

@@ -258,11 +258,39 @@ def sweep_parent_id(info: dict) -> str | None:
     return os.environ.get("STYLESHOT_PARENT_RUN_ID")
 
 
+# The packages whose versions every run records (`styleshot.version.<package>` tags).
+RECORDED_PACKAGES = ("torch", "torchrl", "tensordict", "gymnasium", "mujoco", "mlflow", "hydra-core", "overcooked",
+                     "numpy", "scikit-learn", "pettingzoo")
+
+
+@functools.cache
+def package_version(name: str) -> str:
+    """An installed package's version, or "absent"."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(name)
+    except PackageNotFoundError:
+        return "absent"
+
+
+def git_dirty() -> bool | None:
+    """Whether the styleshot checkout that runs has uncommitted changes to tracked files (None: not a checkout)."""
+    try:
+        out = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=Path(__file__).resolve().parent,
+                             capture_output=True, text=True, timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return bool(out.stdout.strip()) if out.returncode == 0 else None
+
+
 def run_tags(cfg, stage: str, info: dict, content_key: str | None) -> dict:
     tags = {STAGE_TAG: stage, "styleshot.profile": cfg.profile.name, "styleshot.seed": cfg.seed}
+    tags |= {f"styleshot.version.{name}": package_version(name) for name in RECORDED_PACKAGES}
     commit = git_commit()
     if commit:
         tags["mlflow.source.git.commit"] = commit
+        tags["styleshot.git.dirty"] = str(git_dirty()).lower()
     if info:
         tags["hydra.overrides"] = " ".join(info["overrides"]) or "(none)"
         tags.update({f"choices.{k}": v for k, v in info["choices"].items()})

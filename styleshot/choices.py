@@ -35,3 +35,9 @@ class Scoring(StrEnum):
 class Exploration(StrEnum):
     random = "random"                # sampled actions, as the experts' dataset was collected
     deterministic = "deterministic"  # the policy's mode
+
+
+class ActionRegime(StrEnum):
+    """How a Hopper rollout that is collected or graded for style samples its actions (the sampled view)."""
+    policy = "policy"          # the policy's own draws (the paper's): a policy's entropy is in its windows
+    mode_noise = "mode_noise"  # its mode plus i.i.d. Gaussian noise of env.regime_noise, the same for every policy

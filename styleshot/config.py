@@ -15,7 +15,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, OmegaConf
 
 from styleshot import StyleshotError
-from styleshot.choices import Exploration, RewardKind, Scoring, Stage, StyleKind
+from styleshot.choices import ActionRegime, Exploration, RewardKind, Scoring, Stage, StyleKind
 
 HOPPER_STYLES = ["smooth", "energy", "posture", "speed"]
 OVERCOOKED_STYLES = ["selfish", "cooperative", "enjoyable", "efficient"]
@@ -39,6 +39,10 @@ class HopperEnvConfig:
     statistics: Dict[str, str] = field(default_factory=dict)
     style_margin: float = 0.25
     expert_return_floor: float = 0.3
+    # How a rollout collected or graded for style acts in its sampled view, and a styled SAC loop collects
+    # (the dataset, the reward's windows, the grader, the experts' statistics): styleshot.choices.ActionRegime.
+    action_regime: ActionRegime = ActionRegime.policy
+    regime_noise: float = 0.05  # mode_noise: the noise's standard deviation, in action units (torques in [-1, 1])
 
 
 @dataclass

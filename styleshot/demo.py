@@ -32,6 +32,7 @@ def record(policy_path, out, env_cfg, seed: int = 0, style: str | None = None, a
     (`exploration="random"`, as the experts' dataset was collected) or the policy's mode."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+    from styleshot.algos.common import regime_policy
     from styleshot.algos.registry import load_actor
     from styleshot.envs import make_env, max_episode_steps
 
@@ -50,7 +51,7 @@ def record(policy_path, out, env_cfg, seed: int = 0, style: str | None = None, a
     torch.manual_seed(seed)
     mode = ExplorationType.RANDOM if exploration == "random" else ExplorationType.DETERMINISTIC
     with set_exploration_type(mode):
-        td = env.rollout(max_episode_steps(env_cfg), actor, break_when_any_done=True)
+        td = env.rollout(max_episode_steps(env_cfg), regime_policy(actor, env_cfg, exploration), break_when_any_done=True)
     env.close()
     label = style or "unknown"
     traj = Trajectory(td["observation"].numpy(), td["action"].numpy(), td["next", "reward"].squeeze(-1).numpy(),

@@ -15,7 +15,7 @@ import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from styleshot import StyleshotError
-from styleshot.algos.common import seed_everything
+from styleshot.algos.common import regime_policy, seed_everything
 from styleshot.algos.registry import load_actor
 from styleshot.choices import Exploration
 from styleshot.data import WINDOW_STRIDE
@@ -46,9 +46,10 @@ def rollout_windows(actor, env_cfg, episodes: int, seed: int, window: int, explo
 
         set_shaping_factor(env, 0.0)  # graded on deliveries
     returns, obs, act, stats = [], [], [], []
+    policy = regime_policy(actor, env_cfg, exploration)  # the sampled view acts in the env's action regime
     with set_exploration_type(ExplorationType.DETERMINISTIC if exploration == Exploration.deterministic else ExplorationType.RANDOM):
         for _ in range(episodes):
-            td = env.rollout(max_episode_steps(env_cfg), actor, break_when_any_done=True)
+            td = env.rollout(max_episode_steps(env_cfg), policy, break_when_any_done=True)
             episode_obs, episode_act, episode_return = episode_pairs(td, env_cfg)
             returns.append(episode_return)
             if env_cfg.name == "hopper":
@@ -70,7 +71,7 @@ def one_episode(actor, env_cfg, seed: int, exploration: str = "random", style_re
     env = make_env(env_cfg, seed=seed, num_envs=1, style_reward=style_reward)
     mode = ExplorationType.DETERMINISTIC if exploration == Exploration.deterministic else ExplorationType.RANDOM
     with set_exploration_type(mode):
-        td = env.rollout(max_episode_steps(env_cfg), actor, break_when_any_done=True)
+        td = env.rollout(max_episode_steps(env_cfg), regime_policy(actor, env_cfg, exploration), break_when_any_done=True)
     env.close()
     obs, act, _ = episode_pairs(td, env_cfg)
     return obs, act

@@ -34,6 +34,7 @@ ONE_SENTENCE = [
     (["env.statistics.speed=height"], "env.statistics.speed='height' is not a behaviour statistic: expected one of action_change, energy, abs_angle, x_vel."),
     (["env.style_margin=-0.1"], "env.style_margin is the share an expert must beat the base by, from 0 up to but not including 1, got -0.1."),
     (["env.expert_return_floor=-1"], "env.expert_return_floor is a share of the base's return, 0 or more, got -1.0."),
+    (["env.regime_noise=0"], "env.regime_noise is the mode_noise regime's standard deviation in action units, above 0, got 0.0."),
     (["algo.candidates=0"], "algo.candidates must be a whole number, 1 or more, got 0."),
     (["profile.candidate_jobs=0"], "profile.candidate_jobs must be a whole number, 1 or more, got 0."),
     (["threads=-1"], "threads must be a whole number of torch threads, 0 (torch's default) or more, got -1."),
@@ -127,7 +128,8 @@ def test_unknown_group_option_is_named_with_the_valid_ones(args, group, valid, t
 
 
 @pytest.mark.parametrize("override,valid", [("reward.kind=cosine", "[cos2, distance]"),
-                                             ("stage=pretrian", "[pretrain, experts, collect")])
+                                             ("stage=pretrian", "[pretrain, experts, collect"),
+                                             ("env.action_regime=noisy", "[policy, mode_noise]")])
 def test_a_choice_outside_its_enum_is_rejected_at_compose_time(override, valid, tmp_path):
     out = run_cli([*BASE, override], cwd=tmp_path)
     assert out.returncode == 1 and f"expected one of {valid}" in out.stderr and "Traceback" not in out.stderr

@@ -228,6 +228,8 @@ def test_the_fine_tune_keeps_its_own_target_entropy_not_the_bases(chain):
     (["env=overcooked", "algo=ppo", "finetune.probe.task_constraint=true"], "finetune.probe.task_constraint reads one agent's episode return"),
     (["finetune.base_buffer_frames=-1"], "finetune.base_buffer_frames must be a whole number of frames, 0 or more"),
     (["finetune.base_buffer_frames=100", "finetune.algo=ppo"], "finetune.base_buffer_frames replays a SAC base's replay buffer"),
+    (["finetune.probe.noise_correlation=0.9", "env.action_regime=mode_noise"], "finetune.probe.noise_correlation correlates "
+     "the policy's own draws, and env.action_regime=mode_noise collects at the mode plus fixed noise"),
 ])
 def test_bad_fine_tune_settings_get_one_sentence_before_anything_runs(overrides, message):
     cfg = compose_cfg(["stage=finetune", *SMOKE, "tracking=none", *overrides])
@@ -356,6 +358,25 @@ def test_noise_correlation_collects_actions_that_change_less_and_logs_it(chain):
     assert correlated < 0.6 * white
     runs = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params.get("seed") == "11"]
     assert sorted(float(r.data.params["finetune.probe.noise_correlation"]) for r in runs) == [0.0, 0.95]
+
+
+def test_under_mode_noise_a_fine_tune_collects_at_its_mode_plus_the_regimes_noise(chain):
+    """env.action_regime=mode_noise: the same fine-tune (seed, base) collects at its mode plus fixed noise, so its
+    buffered actions change far less from step to step than with the smoke base's own (wide) draws; the regime's
+    chain collects its own dataset in that regime."""
+    tmp = chain[0]
+
+    def action_change(regime):
+        cfg, result = in_store(tmp, ["style=mix_0011", "finetune.total_frames=200", "seed=13", f"env.action_regime={regime}"])
+        buffer = load_checkpoint(result["checkpoint"])["buffer"]
+        action, done = buffer["action"], buffer["next"]["done"].reshape(-1)
+        same_episode = ~done[:-1]
+        return (action[1:] - action[:-1]).abs().mean(-1)[same_episode].mean().item()
+
+    own, regime = action_change("policy"), action_change("mode_noise")
+    assert regime < 0.5 * own
+    collects = {r.data.params.get("env.action_regime") for r in runs_by_stage(client_for(tmp))["collect"]}
+    assert collects == {"policy", "mode_noise"}
 
 
 def test_a_credited_fine_tune_logs_the_papers_score_and_the_credit_it_adds(chain):

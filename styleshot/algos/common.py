@@ -16,6 +16,7 @@ from torchrl.modules.distributions.utils import safetanh_noeps
 from tqdm import tqdm
 
 from styleshot import StyleshotError
+from styleshot.choices import ActionRegime, Exploration
 from styleshot.algos.checkpoint import actor_obs_key, atomic_torch_save, policy_state
 from styleshot.envs import max_episode_steps
 from styleshot.envs.hopper import EpisodeBatch
@@ -146,12 +147,46 @@ class TanhGaussianSampler(nn.Module):
         return self.center + self.half_range * action if self.affine else action
 
 
-def action_sampler(actor: ProbabilisticActor, mode: bool = False) -> TanhGaussianSampler:
-    """`actor`'s network as a `TanhGaussianSampler` (observations in, actions out)."""
-    if actor_obs_key(actor) != "observation":
-        raise StyleshotError(f"An action sampler reads the plain observation; this actor reads '{actor_obs_key(actor)}'.")
+class ModeNoiseSampler(TanhGaussianSampler):
+    """The actor's mode plus i.i.d. Gaussian noise of standard deviation `noise` in action units, clipped
+    to the bounds: the `mode_noise` action regime, the same noise whatever the policy's own entropy."""
+
+    def __init__(self, net: nn.Module, low: torch.Tensor, high: torch.Tensor, noise: float):
+        super().__init__(net, low, high, mode=True)
+        self.noise = float(noise)
+        self.register_buffer("low", low.clone())
+        self.register_buffer("high", high.clone())
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        mode = super().forward(observation)
+        return torch.clamp(mode + self.noise * torch.randn_like(mode), self.low, self.high)
+
+
+def action_sampler(actor: ProbabilisticActor, mode: bool = False, noise: float | None = None,
+                   obs_key: str = "observation") -> TanhGaussianSampler:
+    """`actor`'s network (reading `obs_key`) as a sampler, observations in and actions out: its own
+    draws, its mode (`mode`), or its mode plus `noise` (`ModeNoiseSampler`)."""
+    if actor_obs_key(actor) != obs_key:
+        raise StyleshotError(f"An action sampler reads '{obs_key}'; this actor reads '{actor_obs_key(actor)}'.")
     spec = actor.spec["action"]
-    return TanhGaussianSampler(actor.module[0].module, spec.space.low, spec.space.high, mode=mode)
+    net, low, high = actor.module[0].module, spec.space.low, spec.space.high
+    return ModeNoiseSampler(net, low, high, noise) if noise is not None else TanhGaussianSampler(net, low, high, mode=mode)
+
+
+def regime_noise(env_cfg) -> float | None:
+    """The noise of the env's action regime (`env.action_regime=mode_noise`), or None: the policy's own draws."""
+    return float(env_cfg.regime_noise) if env_cfg.get("action_regime") == ActionRegime.mode_noise else None
+
+
+def regime_policy(actor: ProbabilisticActor, env_cfg, exploration: str):
+    """What a rollout collected or graded for style acts with, as a TorchRL policy: `actor` itself in its
+    mode (`exploration=deterministic`, under the caller's exploration type) or sampling with the policy
+    regime; with `mode_noise`, a `ModeNoiseSampler` on the actor's network in the sampled view."""
+    noise = regime_noise(env_cfg)
+    if exploration == Exploration.deterministic or noise is None:
+        return actor
+    key = actor_obs_key(actor)
+    return TensorDictModule(action_sampler(actor, noise=noise, obs_key=key), in_keys=[key], out_keys=["action"])
 
 
 @torch.no_grad()

@@ -17,8 +17,8 @@ from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 from torchrl.objectives import ValueEstimators
 
 from styleshot.algos.checkpoint import actor_obs_key, atomic_torch_save, policy_state
-from styleshot.algos.common import (TanhGaussianSampler, episode_metrics, evaluate_policy, finish_training,
-                                    load_init_state, make_tanh_gaussian_actor, progress_bar)
+from styleshot.algos.common import (action_sampler, episode_metrics, evaluate_policy, finish_training,
+                                    load_init_state, make_tanh_gaussian_actor, progress_bar, regime_noise)
 from styleshot.envs import max_episode_steps
 from styleshot.interrupts import interrupts_held
 
@@ -69,11 +69,11 @@ def make_sac_actor(obs_dim: int, action_spec, hidden_sizes, obs_key: str = "obse
     return make_tanh_gaussian_actor(obs_dim, action_spec, hidden_sizes, activation=nn.ReLU, obs_key=obs_key)
 
 
-def make_collection_policy(actor: ProbabilisticActor) -> TensorDictModule:
-    """The exploration policy the collector runs: `actor`'s network, sampled directly."""
-    spec = actor.spec["action"]
-    sampler = TanhGaussianSampler(actor.module[0].module, spec.space.low, spec.space.high)
-    return TensorDictModule(sampler, in_keys=[actor_obs_key(actor)], out_keys=["action"])
+def make_collection_policy(actor: ProbabilisticActor, noise: float | None = None) -> TensorDictModule:
+    """The exploration policy the collector runs: `actor`'s network, sampled directly; with `noise`, its
+    mode plus that much Gaussian noise (a styled loop under `env.action_regime=mode_noise`)."""
+    key = actor_obs_key(actor)
+    return TensorDictModule(action_sampler(actor, noise=noise, obs_key=key), in_keys=[key], out_keys=["action"])
 
 
 def make_qvalue(obs_dim: int, act_dim: int, hidden_sizes, obs_key: str = "observation",
@@ -241,7 +241,8 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
     if remaining > 0:
         collector = instantiate(algo.collector, total_frames=remaining,
                                 init_random_frames=max(0, algo.init_random_frames - frames))(
-            create_env_fn=env, policy=make_collection_policy(actor))
+            # A styled loop collects in the env's action regime: its reward's windows are read as the dataset was.
+            create_env_fn=env, policy=make_collection_policy(actor, regime_noise(cfg.env) if style is not None else None))
         bar = progress_bar(algo.total_frames, frames, cfg.profile.progress, "sac")
         start, start_frames = time.perf_counter(), frames
         for batch in collector:

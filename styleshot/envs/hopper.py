@@ -25,6 +25,8 @@ Z, ANGLE, X_VEL = 0, 1, 5
 
 # env settings that judge rollouts and never change them (env.statistics names each style's): out of every content key.
 JUDGING_KEYS = ("statistics", "style_margin", "expert_return_floor")
+# env settings of how style rollouts act (collected, graded, a styled loop's collection): out of the base's key.
+REGIME_KEYS = ("action_regime", "regime_noise")
 # The behaviour statistics (`behaviour_statistics`), and whether a lower value is more of the style that names it.
 LOWER_IS_MORE = {"action_change": True, "energy": True, "abs_angle": True, "x_vel": False}
 
@@ -44,6 +46,9 @@ def check_judging(env_cfg) -> None:
                              f"including 1, got {env_cfg.style_margin}.")
     if env_cfg.expert_return_floor < 0:
         raise StyleshotError(f"env.expert_return_floor is a share of the base's return, 0 or more, got {env_cfg.expert_return_floor}.")
+    if not env_cfg.regime_noise > 0:
+        raise StyleshotError(f"env.regime_noise is the mode_noise regime's standard deviation in action units, above 0, "
+                             f"got {env_cfg.regime_noise}.")
 
 
 def behaviour_statistics(action: torch.Tensor, next_obs: torch.Tensor) -> dict:

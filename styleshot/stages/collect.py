@@ -21,8 +21,9 @@ import torch
 from omegaconf import OmegaConf
 
 from styleshot import StyleshotError
-from styleshot.algos.common import seed_everything
+from styleshot.algos.common import regime_policy, seed_everything
 from styleshot.algos.registry import load_actor
+from styleshot.choices import Exploration
 from styleshot.data import Trajectory, read_dataset, write_dataset
 from styleshot.envs import make_env, max_episode_steps
 from styleshot.envs.hopper import JUDGING_KEYS
@@ -49,16 +50,17 @@ def content_key(cfg) -> str:
 
 @torch.no_grad()
 def rollouts(policy_path, env_cfg, episodes: int, seed: int, style: str) -> list[Trajectory]:
-    """`episodes` stochastic rollouts of the policy at `policy_path` on the unshaped env."""
+    """`episodes` sampled rollouts of the policy at `policy_path` on the unshaped env, in the env's action regime
+    (`algos.common.regime_policy`)."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     seed_everything(seed)
     env = make_env(env_cfg, seed=seed, num_envs=1)
     actor = load_actor(policy_path, env.action_spec_unbatched, "sac")
-    out = []
+    out, policy = [], regime_policy(actor, env_cfg, Exploration.random)  # sampled in the env's action regime
     with set_exploration_type(ExplorationType.RANDOM):
         for _ in range(episodes):
-            td = env.rollout(max_episode_steps(env_cfg), actor, break_when_any_done=True)
+            td = env.rollout(max_episode_steps(env_cfg), policy, break_when_any_done=True)
             nxt = td["next"]
             out.append(Trajectory(observations=td["observation"].numpy(), actions=td["action"].numpy(),
                                   rewards=nxt["reward"].squeeze(-1).numpy(),

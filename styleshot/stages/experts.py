@@ -118,14 +118,16 @@ VIEWS = {"sampled": "random", "mode": "deterministic"}  # an expert is judged ac
 def style_statistics(policy_path, env_cfg, episodes: int, seed: int) -> dict:
     """Rollouts on the unshaped env, sampled and in the mode (the same start states):
     {view: {return, the four behaviour statistics, torso height}}, means over the episodes."""
-    from styleshot.algos.common import action_sampler, seed_everything
+    from styleshot.algos.common import action_sampler, regime_noise, seed_everything
 
     out = {}
     for view, exploration in VIEWS.items():
         seed_everything(seed)
         env = EpisodeBatch(env_cfg, seed=seed, n=episodes)
         actor = load_actor(policy_path, env.action_spec_unbatched, "sac")
-        played = env.play(action_sampler(actor, mode=exploration == "deterministic"), max_episode_steps(env_cfg), record=True)
+        sampler = action_sampler(actor, mode=True) if exploration == "deterministic" else \
+            action_sampler(actor, noise=regime_noise(env_cfg))  # the sampled view in the env's action regime
+        played = env.play(sampler, max_episode_steps(env_cfg), record=True)
         env.close()
         episodes_stats = [{"return": e["return"], "height": e["next_observation"][:, Z].mean().item(),
                            **behaviour_statistics(e["action"], e["next_observation"])} for e in played]

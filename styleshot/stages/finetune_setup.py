@@ -121,6 +121,9 @@ def check_finetune(cfg) -> None:
     if cfg.finetune.probe.noise_correlation and cfg.finetune.algo != "sac":
         raise StyleshotError(f"finetune.probe.noise_correlation correlates SAC's collection noise; a finetune.algo="
                              f"{cfg.finetune.algo} fine-tune samples its own: set finetune.probe.noise_correlation=0.")
+    if cfg.finetune.probe.noise_correlation and cfg.env.get("action_regime") == "mode_noise":
+        raise StyleshotError("finetune.probe.noise_correlation correlates the policy's own draws, and env.action_regime="
+                             "mode_noise collects at the mode plus fixed noise: set one of them back (0, or policy).")
     check_base_buffer(cfg)
     for name, n in steps.items():
         if n is not None and n < 1:

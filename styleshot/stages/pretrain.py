@@ -25,7 +25,7 @@ from styleshot.algos.registry import load_actor, trainer
 from styleshot.config import register_configs
 from styleshot.console import say
 from styleshot.envs import make_env, make_eval_env, max_episode_steps
-from styleshot.envs.hopper import JUDGING_KEYS
+from styleshot.envs.hopper import JUDGING_KEYS, REGIME_KEYS
 from styleshot.store import cache, tracking, workers
 
 CANDIDATE_SEED_STRIDE = 1000  # candidate i of seed s trains with seed s + 1000 i (candidate 0: the one-candidate build)
@@ -42,7 +42,7 @@ def content_key(cfg, seed: int) -> str:
     seed, code version and profile; with K candidates, their keys are its upstream."""
     env = OmegaConf.to_container(cfg.env, resolve=True)
     env.pop("shaping", None)  # only the experts use it
-    for key in JUDGING_KEYS:  # how rollouts are judged (stage=experts' margins)
+    for key in (*JUDGING_KEYS, *REGIME_KEYS):  # how rollouts are judged, and how style rollouts act
         env.pop(key, None)
     sub = {"env": env,
            "algo": OmegaConf.to_container(cfg.algo, resolve=True), "seed": seed}

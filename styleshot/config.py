@@ -43,6 +43,13 @@ class HopperEnvConfig:
     # (the dataset, the reward's windows, the grader, the experts' statistics): styleshot.choices.ActionRegime.
     action_regime: ActionRegime = ActionRegime.policy
     regime_noise: float = 0.05  # mode_noise: the noise's standard deviation, in action units (torques in [-1, 1])
+    # stage=experts: each expert held to its own statistic by a multiplier (stages.experts.ConstrainedExpert)
+    # in place of the fixed shaping weights; its target is style_margin + expert_constraint_margin past the base.
+    expert_constraint: bool = False
+    expert_constraint_margin: float = 0.1
+    expert_constraint_lr: float = 0.1     # log λ per batch, per unit of the statistic's relative miss
+    expert_constraint_init: float = 0.3   # λ's start: the style term at this share of the base's env reward a step
+    expert_constraint_max: float = 1000.0
 
 
 @dataclass

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 from omegaconf import OmegaConf
 
@@ -99,3 +100,79 @@ def test_expert_workers_start_inside_a_joblib_sweep_job():
     out = Parallel(n_jobs=2, backend="loky")(delayed(square_in_a_spawned_pool)(x) for x in (3, 4))
     assert [r for _, r, _ in out] == [9, 16]
     assert all(before == after == "loky" for before, _, after in out)  # put back for the rest of the job
+
+
+def constrained(statistic: str, reference: float = 0.4, **env):
+    cfg = compose_cfg([*SMOKE, "env.expert_constraint=true", *[f"env.{k}={v}" for k, v in env.items()]])
+    return experts.ConstrainedExpert(statistic, reference, reward_per_step=3.0, env_cfg=cfg.env)
+
+
+def batch_of(style_reward: float):
+    from tensordict import TensorDict
+
+    return TensorDict({"next": {"style_reward": torch.full((10, 1), style_reward), "env_reward": torch.ones(10, 1)}},
+                      batch_size=[10])
+
+
+def test_a_constrained_experts_multiplier_rises_while_it_misses_its_target_and_falls_past_it():
+    """The target is style_margin + expert_constraint_margin past the base (0.35: ×0.65, or ×1.35 for speed);
+    λ starts with the style term at expert_constraint_init of the env reward a step, and stays in [1e-3 λ0, max]."""
+    smooth = constrained("action_change", reference=0.4)
+    assert smooth.target == pytest.approx(0.4 * 0.65) and smooth.multiplier == pytest.approx(0.3 * 3.0 / 0.4)
+    start = smooth.multiplier
+    weight, metrics = smooth.start_iteration(1, batch_of(-0.4))  # |Δa| still at the base's: above its target
+    assert weight > start and metrics["train/expert_statistic"] == pytest.approx(0.4) and metrics["train/expert_multiplier"] == weight
+    for _ in range(3):
+        weight, _ = smooth.start_iteration(2, batch_of(-0.1))  # well below the target
+    assert weight < start
+    speed = constrained("x_vel", reference=2.0)
+    assert speed.target == pytest.approx(2.0 * 1.35)
+    slow, _ = speed.start_iteration(1, batch_of(2.0))
+    fast, _ = constrained("x_vel", reference=2.0).start_iteration(1, batch_of(3.5))
+    assert fast < 0.3 * 3.0 / 2.0 < slow  # slower than the target raises λ, faster lowers it
+    capped = constrained("energy", reference=0.5, expert_constraint_max=0.5)
+    for _ in range(50):
+        weight, _ = capped.start_iteration(1, batch_of(-0.9))
+    assert weight == 0.5
+    mixed = smooth.mix(torch.tensor([3.0]), torch.tensor([-0.2]), 2.0)
+    assert mixed.item() == pytest.approx(3.0 - 0.4)
+
+
+def test_the_statistic_reward_sums_to_the_graded_statistic():
+    """StatisticReward's per-step shares, signed, average over an episode to `behaviour_statistics`
+    (|Δa|: T − 1 changes over T steps)."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from styleshot.algos.sac import make_sac_actor
+    from styleshot.envs import make_env
+    from styleshot.envs.hopper import LOWER_IS_MORE, StatisticReward, behaviour_statistics
+
+    cfg = compose_cfg(SMOKE)
+    for statistic, lower in LOWER_IS_MORE.items():
+        env = make_env(cfg.env, seed=1, style_reward=StatisticReward(statistic))
+        torch.manual_seed(0)
+        actor = make_sac_actor(11, env.action_spec_unbatched, [32, 32])
+        with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+            td = env.rollout(30, actor, break_when_any_done=True)
+        steps = td.shape[0]
+        graded = behaviour_statistics(td["action"], td["next", "observation"])[statistic]
+        share = td["next", "style_reward"].mean().item() * (-1 if lower else 1)
+        expected = graded * (steps - 1) / steps if statistic == "action_change" else graded
+        assert share == pytest.approx(expected, rel=1e-4), statistic
+        assert torch.equal(td["next", "env_reward"], td["next", "reward"])
+
+
+def test_constrained_experts_train_on_their_multiplier_and_have_keys_of_their_own(in_tmp):
+    cfg = compose_cfg(["stage=experts", *SMOKE, "profile.expert_frames=200", "env.expert_constraint=true",
+                       *store_overrides(in_tmp)])
+    plain = compose_cfg(["stage=experts", *SMOKE, "profile.expert_frames=200", *store_overrides(in_tmp)])
+    assert experts.content_key(cfg, "smooth") != experts.content_key(plain, "smooth")
+    assert pretrain.content_key(cfg, 42) == pretrain.content_key(plain, 42)  # the same base
+    dispatch(cfg)
+    client = client_for(in_tmp)
+    built = [r for r in all_runs(client) if "expert.style" in r.data.params]
+    assert sorted(r.data.params["expert.style"] for r in built) == sorted(STYLES)
+    for run in built:
+        history = sorted(client.get_metric_history(run.info.run_id, "train/expert_multiplier"), key=lambda m: m.step)
+        assert len(history) >= 2 and len({m.value for m in history}) > 1  # λ moves with each batch
+        assert run.data.metrics["train/expert_target"] > 0

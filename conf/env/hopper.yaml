@@ -30,3 +30,10 @@ expert_return_floor: 0.3
 # the mode in both. Builds (the base, the experts) always train on their own draws.
 action_regime: policy
 regime_noise: 0.05
+# stage=experts with expert_constraint=true: each expert is SAC on env reward + λ × its own statistic (signed), λ
+# raised while a batch's statistic misses a target style_margin + expert_constraint_margin past the base's.
+expert_constraint: false
+expert_constraint_margin: 0.1
+expert_constraint_lr: 0.1
+expert_constraint_init: 0.3
+expert_constraint_max: 1000.0

@@ -27,6 +27,9 @@ Z, ANGLE, X_VEL = 0, 1, 5
 JUDGING_KEYS = ("statistics", "style_margin", "expert_return_floor")
 # env settings of how style rollouts act (collected, graded, a styled loop's collection): out of the base's key.
 REGIME_KEYS = ("action_regime", "regime_noise")
+# env settings of the constrained experts (`stages.experts.ConstrainedExpert`): in the experts' keys, not the base's.
+CONSTRAINT_KEYS = ("expert_constraint", "expert_constraint_margin", "expert_constraint_lr", "expert_constraint_init",
+                   "expert_constraint_max")
 # The behaviour statistics (`behaviour_statistics`), and whether a lower value is more of the style that names it.
 LOWER_IS_MORE = {"action_change": True, "energy": True, "abs_angle": True, "x_vel": False}
 
@@ -46,6 +49,12 @@ def check_judging(env_cfg) -> None:
                              f"including 1, got {env_cfg.style_margin}.")
     if env_cfg.expert_return_floor < 0:
         raise StyleshotError(f"env.expert_return_floor is a share of the base's return, 0 or more, got {env_cfg.expert_return_floor}.")
+    for key in ("expert_constraint_margin", "expert_constraint_lr", "expert_constraint_init", "expert_constraint_max"):
+        if not env_cfg[key] > 0:
+            raise StyleshotError(f"env.{key} must be a number above 0, got {env_cfg[key]}.")
+    if env_cfg.expert_constraint and env_cfg.style_margin + env_cfg.expert_constraint_margin >= 1:
+        raise StyleshotError(f"env.style_margin + env.expert_constraint_margin is the share a constrained expert's statistic "
+                             f"moves from the base's, below 1, got {env_cfg.style_margin + env_cfg.expert_constraint_margin:.2f}.")
     if not env_cfg.regime_noise > 0:
         raise StyleshotError(f"env.regime_noise is the mode_noise regime's standard deviation in action units, above 0, "
                              f"got {env_cfg.regime_noise}.")
@@ -57,6 +66,56 @@ def behaviour_statistics(action: torch.Tensor, next_obs: torch.Tensor) -> dict:
     change = (action[1:] - action[:-1]).abs().mean().item() if len(action) > 1 else 0.0
     return {"action_change": change, "energy": action.pow(2).mean().item(),
             "abs_angle": next_obs[:, ANGLE].abs().mean().item(), "x_vel": next_obs[:, X_VEL].mean().item()}
+
+
+def statistic_steps(statistic: str, next_obs: torch.Tensor, action: torch.Tensor, prev_action: torch.Tensor) -> torch.Tensor:
+    """Each step's share of a behaviour statistic (`behaviour_statistics`), shape [...]: its mean over an
+    episode's steps is the statistic (|a_t − a_t−1| is 0 on an episode's first step, NaN `prev_action`)."""
+    if statistic == "action_change":
+        return torch.nan_to_num((action - prev_action).abs(), nan=0.0).mean(-1)
+    if statistic == "energy":
+        return action.pow(2).mean(-1)
+    if statistic == "abs_angle":
+        return next_obs[..., ANGLE].abs()
+    if statistic == "x_vel":
+        return next_obs[..., X_VEL]
+    raise StyleshotError(f"Unknown behaviour statistic '{statistic}': expected one of {', '.join(LOWER_IS_MORE)}.")
+
+
+class StatisticReward(Transform):
+    """A constrained expert's reward keys: `env_reward` (Hopper's own) and `style_reward`, each step's share of
+    `statistic`, signed so that more of the style is more reward (−|Δa| for smooth, +ẋ for speed); the loop
+    mixes them with its multiplier (`stages.experts.ConstrainedExpert`)."""
+
+    def __init__(self, statistic: str):
+        super().__init__(in_keys=[], out_keys=[])
+        statistic_steps(statistic, torch.zeros(1, 11), torch.zeros(1, 3), torch.zeros(1, 3))  # validate
+        self.statistic, self.sign = statistic, -1.0 if LOWER_IS_MORE[statistic] else 1.0
+        self._prev_action = None
+
+    def _reset(self, tensordict, tensordict_reset):
+        mask = tensordict.get("_reset", None) if tensordict is not None else None
+        if self._prev_action is not None:
+            self._prev_action = torch.full_like(self._prev_action, math.nan) if mask is None else \
+                torch.where(mask.expand_as(self._prev_action), math.nan, self._prev_action)
+        for key in ("env_reward", "style_reward"):
+            tensordict_reset.set(key, torch.zeros(*tensordict_reset.batch_size, 1))
+        return tensordict_reset
+
+    def _step(self, tensordict, next_tensordict):
+        action = tensordict["action"]
+        prev = self._prev_action if self._prev_action is not None else torch.full_like(action, math.nan)
+        share = statistic_steps(self.statistic, next_tensordict["observation"], action, prev).unsqueeze(-1)
+        next_tensordict.set("env_reward", next_tensordict["reward"].clone())
+        next_tensordict.set("style_reward", self.sign * share)
+        self._prev_action = action.detach().clone()
+        return next_tensordict
+
+    def transform_observation_spec(self, observation_spec):
+        for key in ("env_reward", "style_reward"):
+            observation_spec[key] = Unbounded(shape=(*observation_spec.shape, 1), dtype=torch.float32,
+                                              device=observation_spec.device)
+        return observation_spec
 
 
 def style_shaping(style: str, params: dict, next_obs: torch.Tensor, action: torch.Tensor,

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import math
 
 import torch
 from omegaconf import OmegaConf, open_dict
@@ -23,7 +24,7 @@ from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.algos.registry import load_actor
 from styleshot.config import SACConfig, group_option, register_configs, set_learning_rates, set_sac_warm_start
 from styleshot.envs import max_episode_steps
-from styleshot.envs.hopper import LOWER_IS_MORE, Z, EpisodeBatch, behaviour_statistics
+from styleshot.envs.hopper import CONSTRAINT_KEYS, LOWER_IS_MORE, Z, EpisodeBatch, behaviour_statistics
 from styleshot.grading import log_rollout_video
 from styleshot.stages import pretrain
 from styleshot.store import cache, tracking, workers
@@ -62,8 +63,60 @@ def content_key(cfg, style: str) -> str:
     ecfg = expert_cfg(cfg, style)
     sub = {"style": style, "shaping": OmegaConf.to_container(cfg.env.shaping[style]),
            "algo": OmegaConf.to_container(ecfg.algo, resolve=True), "seed": ecfg.seed}
+    if cfg.env.expert_constraint:  # its statistic's target, its multiplier, and the regime it collects in
+        sub["shaping"] = {k: cfg.env[k] for k in (*CONSTRAINT_KEYS, "action_regime", "regime_noise")} | \
+            {"statistic": cfg.env.statistics[style], "margin": cfg.env.style_margin}
     base = pretrain.content_key(pretrain.prerequisite_cfg(cfg), cfg.pipeline.seed)
     return cache.content_key("experts", sub, [base], cfg.env.name, cfg.profile.name)
+
+
+class ConstrainedExpert:
+    """An expert held to its own statistic (`env.expert_constraint`): SAC on env reward + λ · the statistic's
+    per-step share (`envs.hopper.StatisticReward`, signed so that more style is more reward), with λ > 0 set by
+    the statistic of each collected batch: log λ += lr · (statistic / target − 1) (for speed, target /
+    statistic − 1), clipped to [1e-3 · λ₀, max]. The target is the base's statistic moved by
+    `style_margin + expert_constraint_margin` (×(1 − m), or ×(1 + m) for speed), so the expert owns its style
+    by more than the margin it is judged by; λ₀ puts the style term at `expert_constraint_init` of the base's
+    env reward per step. It collects in the env's action regime, as it is judged. Stands in for
+    `reward.training.StyleTraining` in `algos.sac.train_sac`."""
+
+    obs_key, selector, observer = "observation", None, None
+
+    def __init__(self, statistic: str, reference: float, reward_per_step: float, env_cfg):
+        self.statistic, self.lower = statistic, LOWER_IS_MORE[statistic]
+        self.sign = -1.0 if self.lower else 1.0  # style_reward = sign × the statistic's per-step share
+        shift = float(env_cfg.style_margin) + float(env_cfg.expert_constraint_margin)
+        self.reference = max(abs(float(reference)), 1e-6)
+        self.target = self.reference * (1 - shift if self.lower else 1 + shift)
+        self.lr, self.max = float(env_cfg.expert_constraint_lr), float(env_cfg.expert_constraint_max)
+        self.multiplier = min(float(env_cfg.expert_constraint_init) * abs(reward_per_step) / self.reference, self.max)
+        self.floor = 1e-3 * self.multiplier
+
+    def start_iteration(self, iteration: int, batch) -> tuple[float, dict]:
+        """Update λ from the batch's statistic, then weight the batch's minibatches with it."""
+        value = self.sign * batch["next", "style_reward"].mean().item()
+        error = value / self.target - 1 if self.lower else 1 - value / self.target
+        self.multiplier = min(max(self.multiplier * math.exp(self.lr * error), self.floor), self.max)
+        return self.multiplier, {"train/expert_statistic": value, "train/expert_target": self.target,
+                                 "train/expert_multiplier": self.multiplier,
+                                 "train/env_reward": batch["next", "env_reward"].mean().item()}
+
+    def mix(self, env_reward, style_reward, weight: float):
+        return env_reward + weight * style_reward
+
+
+def constrained_expert(cfg, style: str, base_policy) -> tuple:
+    """The `ConstrainedExpert` of `style` and its env transform, referenced to the base's statistic and env
+    reward per step on its own episodes in the regime's sampled view."""
+    from styleshot.envs.hopper import StatisticReward
+
+    statistic = cfg.env.statistics[style]
+    base = style_statistics(base_policy, cfg.env, cfg.profile.eval_episodes, cfg.seed + CONSTRAINT_SEED)["sampled"]
+    per_step = base["return"] / max(base["length"], 1.0)
+    return ConstrainedExpert(statistic, base[statistic], per_step, cfg.env), StatisticReward(statistic)
+
+
+CONSTRAINT_SEED = 40_000  # the base's reference episodes, away from training, evaluation and collection
 
 
 def base_checkpoint(cfg):
@@ -77,7 +130,12 @@ def ensure(cfg, style: str, base=None):
     ecfg = expert_cfg(cfg, style)
 
     def build(run, out_dir, resume_state=None):  # a killed build resumes its own training state, not the base's
-        result = pretrain.train(ecfg, run, out_dir, resume_state, init_state=None if resume_state else base(), shaping=style)
+        init = None if resume_state else base()
+        if cfg.env.expert_constraint:
+            training, transform = constrained_expert(ecfg, style, pretrain.ensure(with_sac(cfg)))
+            result = pretrain.train(ecfg, run, out_dir, resume_state, init_state=init, style=training, style_reward=transform)
+        else:
+            result = pretrain.train(ecfg, run, out_dir, resume_state, init_state=init, shaping=style)
         log_rollout_video(run, result["actor"], ecfg, None, ecfg.seed + 10_000)  # unshaped, as it is graded
         return result["policy"]
 
@@ -129,7 +187,7 @@ def style_statistics(policy_path, env_cfg, episodes: int, seed: int) -> dict:
             action_sampler(actor, noise=regime_noise(env_cfg))  # the sampled view in the env's action regime
         played = env.play(sampler, max_episode_steps(env_cfg), record=True)
         env.close()
-        episodes_stats = [{"return": e["return"], "height": e["next_observation"][:, Z].mean().item(),
+        episodes_stats = [{"return": e["return"], "length": float(e["length"]), "height": e["next_observation"][:, Z].mean().item(),
                            **behaviour_statistics(e["action"], e["next_observation"])} for e in played]
         out[view] = {k: sum(e[k] for e in episodes_stats) / len(episodes_stats) for k in episodes_stats[0]}
     return out

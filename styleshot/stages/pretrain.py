@@ -25,7 +25,7 @@ from styleshot.algos.registry import load_actor, trainer
 from styleshot.config import register_configs
 from styleshot.console import say
 from styleshot.envs import make_env, make_eval_env, max_episode_steps
-from styleshot.envs.hopper import JUDGING_KEYS, REGIME_KEYS
+from styleshot.envs.hopper import CONSTRAINT_KEYS, JUDGING_KEYS, REGIME_KEYS
 from styleshot.store import cache, tracking, workers
 
 CANDIDATE_SEED_STRIDE = 1000  # candidate i of seed s trains with seed s + 1000 i (candidate 0: the one-candidate build)
@@ -42,7 +42,7 @@ def content_key(cfg, seed: int) -> str:
     seed, code version and profile; with K candidates, their keys are its upstream."""
     env = OmegaConf.to_container(cfg.env, resolve=True)
     env.pop("shaping", None)  # only the experts use it
-    for key in (*JUDGING_KEYS, *REGIME_KEYS):  # how rollouts are judged, and how style rollouts act
+    for key in (*JUDGING_KEYS, *REGIME_KEYS, *CONSTRAINT_KEYS):  # how rollouts are judged, style rollouts act, experts train
         env.pop(key, None)
     sub = {"env": env,
            "algo": OmegaConf.to_container(cfg.algo, resolve=True), "seed": seed}
@@ -79,18 +79,20 @@ def one_thread():
 
 
 def train(cfg, run, out_dir: Path, resume_state: dict | None = None, init_state: dict | None = None,
-          shaping: str | None = None) -> dict:
+          shaping: str | None = None, style=None, style_reward=None) -> dict:
     """Seed, build the envs, run the chosen algorithm's loop, log the checkpoint and policy.
 
-    `shaping=STYLE` trains on that style's shaped reward (the experts) and evaluates on it too.
-    It trains at one thread (`one_thread`), whatever `threads` says.
+    `shaping=STYLE` trains on that style's shaped reward (the experts) and evaluates on it too;
+    `style` (what the loop mixes its reward with) and `style_reward` (its env transform) train a
+    constrained expert (`stages.experts.ConstrainedExpert`). It trains at one thread (`one_thread`),
+    whatever `threads` says.
     """
     seed_everything(cfg.seed)
-    env = make_env(cfg.env, seed=cfg.seed, shaping=shaping)
+    env = make_env(cfg.env, seed=cfg.seed, shaping=shaping, style_reward=style_reward)
     eval_env = make_eval_env(cfg.env, seed=cfg.seed + 10_000, episodes=eval_episodes(cfg), shaping=shaping)
     try:
         with one_thread():
-            result = trainer(cfg.algo.name)(cfg, env, eval_env, run, out_dir, resume_state, init_state)
+            result = trainer(cfg.algo.name)(cfg, env, eval_env, run, out_dir, resume_state, init_state, style=style)
     finally:
         env.close()
         eval_env.close()

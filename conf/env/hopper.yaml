@@ -27,7 +27,7 @@ expert_return_floor: 0.3
 # How every rollout collected or graded for style acts in its sampled view, and how a styled SAC loop (a
 # fine-tune, GAIL, the multi-task policy) collects: policy (its own draws, the paper's) or mode_noise (its mode
 # plus i.i.d. Gaussian noise of regime_noise, clipped to [-1, 1]: the same noise for every policy). The mode view is
-# the mode in both. Builds (the base, the experts) always train on their own draws.
+# the mode in both. The base and the shaped experts train on their own draws.
 action_regime: policy
 regime_noise: 0.05
 # stage=experts with expert_constraint=true: each expert is SAC on env reward + λ × its own statistic (signed), λ

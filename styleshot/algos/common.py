@@ -16,8 +16,8 @@ from torchrl.modules.distributions.utils import safetanh_noeps
 from tqdm import tqdm
 
 from styleshot import StyleshotError
-from styleshot.choices import ActionRegime, Exploration
 from styleshot.algos.checkpoint import actor_obs_key, atomic_torch_save, policy_state
+from styleshot.choices import ActionRegime, Exploration
 from styleshot.envs import max_episode_steps
 from styleshot.envs.hopper import EpisodeBatch
 

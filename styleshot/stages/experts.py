@@ -24,7 +24,8 @@ from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.algos.registry import load_actor
 from styleshot.config import SACConfig, group_option, register_configs, set_learning_rates, set_sac_warm_start
 from styleshot.envs import max_episode_steps
-from styleshot.envs.hopper import CONSTRAINT_KEYS, LOWER_IS_MORE, Z, EpisodeBatch, behaviour_statistics
+from styleshot.envs.hopper import (CONSTRAINT_KEYS, LOWER_IS_MORE, Z, EpisodeBatch, StatisticReward,
+                                   behaviour_statistics)
 from styleshot.grading import log_rollout_video
 from styleshot.stages import pretrain
 from styleshot.store import cache, tracking, workers
@@ -73,8 +74,8 @@ def content_key(cfg, style: str) -> str:
 class ConstrainedExpert:
     """An expert held to its own statistic (`env.expert_constraint`): SAC on env reward + λ · the statistic's
     per-step share (`envs.hopper.StatisticReward`, signed so that more style is more reward), with λ > 0 set by
-    the statistic of each collected batch: log λ += lr · (statistic / target − 1) (for speed, target /
-    statistic − 1), clipped to [1e-3 · λ₀, max]. The target is the base's statistic moved by
+    the statistic of each collected batch: log λ += lr · (statistic / target − 1) (for speed, 1 − statistic /
+    target), clipped to [1e-3 · λ₀, max]. The target is the base's statistic moved by
     `style_margin + expert_constraint_margin` (×(1 − m), or ×(1 + m) for speed), so the expert owns its style
     by more than the margin it is judged by; λ₀ puts the style term at `expert_constraint_init` of the base's
     env reward per step. It collects in the env's action regime, as it is judged. Stands in for
@@ -108,8 +109,6 @@ class ConstrainedExpert:
 def constrained_expert(cfg, style: str, base_policy) -> tuple:
     """The `ConstrainedExpert` of `style` and its env transform, referenced to the base's statistic and env
     reward per step on its own episodes in the regime's sampled view."""
-    from styleshot.envs.hopper import StatisticReward
-
     statistic = cfg.env.statistics[style]
     base = style_statistics(base_policy, cfg.env, cfg.profile.eval_episodes, cfg.seed + CONSTRAINT_SEED)["sampled"]
     per_step = base["return"] / max(base["length"], 1.0)

@@ -15,12 +15,13 @@ import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from styleshot import StyleshotError
-from styleshot.algos.common import regime_policy, seed_everything
+from styleshot.algos.checkpoint import actor_obs_key
+from styleshot.algos.common import action_sampler, regime_noise, regime_policy, seed_everything
 from styleshot.algos.registry import load_actor
 from styleshot.choices import Exploration
 from styleshot.data import WINDOW_STRIDE
 from styleshot.envs import make_env, max_episode_steps
-from styleshot.envs.hopper import behaviour_statistics
+from styleshot.envs.hopper import EpisodeBatch, behaviour_statistics
 from styleshot.features import ACT_DIM, OBS_DIM, sliding_windows
 
 
@@ -38,8 +39,11 @@ def rollout_windows(actor, env_cfg, episodes: int, seed: int, window: int, explo
     """Episodes of `actor` (its mode, or sampled actions with exploration="random"): returns, their
     `window`-step windows (stride 10) and, on Hopper, their behaviour statistics (means over the
     episodes, `styleshot.envs.hopper.behaviour_statistics`). `style_reward`: the `StyleReward` an
-    observe_style actor reads its running ẑ from."""
+    observe_style actor reads its running ẑ from (without one, Hopper's episodes play side by side:
+    `batched_windows`). The sampled view acts in the env's action regime."""
     seed_everything(seed)
+    if env_cfg.name == "hopper" and style_reward is None and actor_obs_key(actor) == "observation":
+        return batched_windows(actor, env_cfg, episodes, seed, window, exploration)
     env = make_env(env_cfg, seed=seed, num_envs=1, style_reward=style_reward)
     if env_cfg.name == "overcooked":
         from styleshot.envs.overcooked import set_shaping_factor
@@ -62,6 +66,24 @@ def rollout_windows(actor, env_cfg, episodes: int, seed: int, window: int, explo
     if not obs:
         return returns, None, None, statistics
     return returns, torch.cat(obs), torch.cat(act), statistics
+
+
+def batched_windows(actor, env_cfg, episodes: int, seed: int, window: int, exploration: str):
+    """`rollout_windows` on Hopper for an actor of the plain observation: the episodes side by side
+    (`envs.hopper.EpisodeBatch`, episode i from env seed `seed + i`)."""
+    batch = EpisodeBatch(env_cfg, seed=seed, n=episodes)
+    deterministic = exploration == Exploration.deterministic
+    sampler = action_sampler(actor, mode=True) if deterministic else action_sampler(actor, noise=regime_noise(env_cfg))
+    played = batch.play(sampler, max_episode_steps(env_cfg), record=True)
+    batch.close()
+    full = [e for e in played if e["length"] >= window]
+    stats = [behaviour_statistics(e["action"], e["next_observation"]) for e in played]
+    statistics = {k: float(np.mean([s[k] for s in stats])) for k in stats[0]}
+    returns = [e["return"] for e in played]
+    if not full:
+        return returns, None, None, statistics
+    return (returns, torch.cat([sliding_windows(e["observation"], window, WINDOW_STRIDE) for e in full]),
+            torch.cat([sliding_windows(e["action"], window, WINDOW_STRIDE) for e in full]), statistics)
 
 
 @torch.no_grad()

@@ -149,7 +149,7 @@ def test_the_gail_discriminator_scores_expert_pairs_above_the_bases_after_a_smok
         val = expert_pairs(cfg, "smooth", "val")
         base = pretrain.ensure(cfg, "policy.pt")
     pairs = lambda trajs: [torch.as_tensor(np.concatenate([getattr(t, k) for t in trajs])) for k in ("observations", "actions")]  # noqa: E731
-    base_fit, base_fresh = pairs(rollouts(base, cfg.env, 10, 1, "base")), pairs(rollouts(base, cfg.env, 5, 2, "base"))
+    base_fit, base_fresh = pairs(rollouts(base, cfg.env, 10, 1, "base")), pairs(rollouts(base, cfg.env, 5, 100, "base"))  # fresh start states
     gail = GAILReward(obs, act, [1.0, 0, 0, 0], alpha=0.4, hidden_sizes=[64, 64], lr=1e-3, updates_per_batch=1,
                       warmup_updates=300, batch_size=128, grad_penalty=10.0, seed=0)
     done = torch.zeros(len(base_fit[0]), dtype=torch.bool)

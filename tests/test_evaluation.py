@@ -82,3 +82,20 @@ def test_rollout_bench_times_the_batch_against_a_plain_vector_loop():
     assert out["name"] == "rollout" and out["episodes"] == 2 and out["episode_steps"] == 50
     assert out["value"] > 0 and out["baseline"] > 0
     assert out["ratio"] == pytest.approx(out["value"] / out["baseline"], rel=1e-2)
+
+
+def test_a_recorded_episode_is_a_trajectory_step_by_step():
+    """record=True: each step's observation is the last step's next observation, the rewards sum to the
+    return, and only the last step ends the episode (terminated, or truncated at the env's limit)."""
+    cfg = compose_cfg([*SMOKE, "env.terminate_when_unhealthy=true", "env.max_episode_steps=200"])
+    batch = make_eval_env(cfg.env, seed=2, episodes=3)
+    torch.manual_seed(0)
+    played = batch.play(action_sampler(fresh_actor(batch)), 500, record=True)
+    for episode in played:
+        length = episode["length"]
+        assert episode["observation"].shape == (length, 11) and episode["action"].shape == (length, 3)
+        assert torch.equal(episode["observation"][1:], episode["next_observation"][:-1])
+        assert episode["reward"].sum().item() == pytest.approx(episode["return"], rel=1e-5)
+        ends = episode["terminated"] | episode["truncated"]
+        assert ends[-1] and not ends[:-1].any()
+    assert any(e["terminated"][-1] for e in played)  # a fresh actor falls before the 200-step limit

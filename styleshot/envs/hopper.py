@@ -202,6 +202,10 @@ def make_hopper_env(env_cfg, seed: int, num_envs: int | None = None, shaping: st
     return env
 
 
+RECORDED = ("observation", "action", "next_observation", "reward", "terminated", "truncated")  # EpisodeBatch.play(record=True)
+STACKED = ("observation", "action", "next_observation", "reward")
+
+
 class EpisodeBatch:
     """`n` Hopper-v5 episodes played side by side, for evaluation: each step one batched actor call
     over the episodes still running; each env plays its first episode only. It stands in for a
@@ -229,21 +233,21 @@ class EpisodeBatch:
     @torch.no_grad()
     def play(self, policy, max_steps: int, record: bool = False) -> list[dict]:
         """One episode per env, `policy` mapping observations [N, 11] to actions [N, 3] (e.g.
-        `algos.common.action_sampler`): each episode's `return` and `length` (`record`: its `action`
-        [T, 3] and `next_observation` [T, 11] too)."""
+        `algos.common.action_sampler`): each episode's `return` and `length` (`record`: each step's
+        `observation` and `next_observation` [T, 11], `action` [T, 3], `reward`, `terminated` and
+        `truncated` [T] too)."""
         obs = torch.as_tensor(np.stack([env.reset()[0] for env in self.envs]), dtype=torch.float32)
         prev = torch.full((len(self.envs), 3), math.nan)
-        episodes = [{"return": 0.0, "length": 0, "action": [], "next_observation": []} for _ in self.envs]
+        episodes = [{"return": 0.0, "length": 0, **{key: [] for key in RECORDED}} for _ in self.envs]
         live = list(range(len(self.envs)))
         for _ in range(max_steps):
             action = policy(obs[live])
-            next_obs, reward, still = [], [], []
+            next_obs, reward, ends = [], [], []
             for j, i in enumerate(live):
                 o, r, terminated, truncated, _ = self.envs[i].step(action[j].numpy())
                 next_obs.append(o)
                 reward.append(r)
-                if not (terminated or truncated):
-                    still.append(j)
+                ends.append((terminated, truncated))
             next_obs = torch.as_tensor(np.stack(next_obs), dtype=torch.float32)
             reward = torch.as_tensor(reward, dtype=torch.float32)
             if self.shaping is not None:
@@ -254,15 +258,16 @@ class EpisodeBatch:
                 episode["return"] += reward[j].item()
                 episode["length"] += 1
                 if record:
-                    episode["action"].append(action[j])
-                    episode["next_observation"].append(next_obs[j])
+                    for key, value in zip(RECORDED, (obs[i].clone(), action[j], next_obs[j], reward[j], *ends[j])):
+                        episode[key].append(value)
             obs[live] = next_obs
-            live = [live[j] for j in still]
+            live = [i for i, (terminated, truncated) in zip(live, ends) if not (terminated or truncated)]
             if not live:
                 break
         for episode in episodes:
-            for key in ("action", "next_observation"):
-                episode[key] = torch.stack(episode[key]) if record else None
+            for key in RECORDED:
+                episode[key] = (torch.stack(episode[key]) if key in STACKED else torch.as_tensor(episode[key])) \
+                    if record else None
         return episodes
 
     def close(self) -> None:

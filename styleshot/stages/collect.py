@@ -5,8 +5,8 @@ PPO team's player 1 (sampled), the same partner the fine-tune uses; a trajectory
 `info["record"]` per step as its observations and its action index as its action.
 
 Each Hopper expert (found or built through its content key) plays
-`profile.trajectories_per_style` episodes on the unshaped env, sampling its actions from its
-stochastic policy (ExplorationType.RANDOM): deterministic rollouts of one policy differ only by
+`profile.trajectories_per_style` episodes side by side on the unshaped env, sampling its actions in
+the env's action regime (its own draws, or its mode plus `env.regime_noise`): deterministic rollouts of one policy differ only by
 Hopper's tiny reset noise, so they would give near-duplicate trajectories and a test split that
 repeats the train split. Episodes end as the profile says (at smoke: 60 steps, no early
 termination). The file's schema is in `styleshot.data`.
@@ -21,12 +21,11 @@ import torch
 from omegaconf import OmegaConf
 
 from styleshot import StyleshotError
-from styleshot.algos.common import regime_policy, seed_everything
+from styleshot.algos.common import action_sampler, regime_noise, seed_everything
 from styleshot.algos.registry import load_actor
-from styleshot.choices import Exploration
 from styleshot.data import Trajectory, read_dataset, write_dataset
 from styleshot.envs import make_env, max_episode_steps
-from styleshot.envs.hopper import JUDGING_KEYS
+from styleshot.envs.hopper import JUDGING_KEYS, EpisodeBatch
 from styleshot.stages import experts, pretrain
 from styleshot.store import cache, tracking
 
@@ -50,24 +49,17 @@ def content_key(cfg) -> str:
 
 @torch.no_grad()
 def rollouts(policy_path, env_cfg, episodes: int, seed: int, style: str) -> list[Trajectory]:
-    """`episodes` sampled rollouts of the policy at `policy_path` on the unshaped env, in the env's action regime
-    (`algos.common.regime_policy`)."""
-    from torchrl.envs.utils import ExplorationType, set_exploration_type
-
+    """`episodes` sampled rollouts of the policy at `policy_path` on the unshaped env, side by side
+    (`envs.hopper.EpisodeBatch`, episode i from env seed `seed + i`), in the env's action regime: the
+    policy's own draws, or its mode plus `env.regime_noise` (`algos.common.action_sampler`)."""
     seed_everything(seed)
-    env = make_env(env_cfg, seed=seed, num_envs=1)
+    env = EpisodeBatch(env_cfg, seed=seed, n=episodes)
     actor = load_actor(policy_path, env.action_spec_unbatched, "sac")
-    out, policy = [], regime_policy(actor, env_cfg, Exploration.random)  # sampled in the env's action regime
-    with set_exploration_type(ExplorationType.RANDOM):
-        for _ in range(episodes):
-            td = env.rollout(max_episode_steps(env_cfg), policy, break_when_any_done=True)
-            nxt = td["next"]
-            out.append(Trajectory(observations=td["observation"].numpy(), actions=td["action"].numpy(),
-                                  rewards=nxt["reward"].squeeze(-1).numpy(),
-                                  terminated=nxt["terminated"].squeeze(-1).numpy(),
-                                  truncated=nxt["truncated"].squeeze(-1).numpy(), style=style))
+    played = env.play(action_sampler(actor, noise=regime_noise(env_cfg)), max_episode_steps(env_cfg), record=True)
     env.close()
-    return out
+    return [Trajectory(observations=e["observation"].numpy(), actions=e["action"].numpy(), rewards=e["reward"].numpy(),
+                       terminated=e["terminated"].numpy(), truncated=e["truncated"].numpy(), style=style)
+            for e in played]
 
 
 def overcooked_content_key(cfg) -> str:

@@ -16,7 +16,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from styleshot import StyleshotError
 from styleshot.algos.checkpoint import actor_obs_key
-from styleshot.algos.common import action_sampler, regime_noise, regime_policy, seed_everything
+from styleshot.algos.common import regime_policy, seed_everything, view_sampler
 from styleshot.algos.registry import load_actor
 from styleshot.choices import Exploration
 from styleshot.data import WINDOW_STRIDE
@@ -72,9 +72,7 @@ def batched_windows(actor, env_cfg, episodes: int, seed: int, window: int, explo
     """`rollout_windows` on Hopper for an actor of the plain observation: the episodes side by side
     (`envs.hopper.EpisodeBatch`, episode i from env seed `seed + i`)."""
     batch = EpisodeBatch(env_cfg, seed=seed, n=episodes)
-    deterministic = exploration == Exploration.deterministic
-    sampler = action_sampler(actor, mode=True) if deterministic else action_sampler(actor, noise=regime_noise(env_cfg))
-    played = batch.play(sampler, max_episode_steps(env_cfg), record=True)
+    played = batch.play(view_sampler(actor, env_cfg, exploration), max_episode_steps(env_cfg), record=True)
     batch.close()
     full = [e for e in played if e["length"] >= window]
     stats = [behaviour_statistics(e["action"], e["next_observation"]) for e in played]

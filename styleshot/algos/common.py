@@ -154,12 +154,11 @@ class ModeNoiseSampler(TanhGaussianSampler):
     def __init__(self, net: nn.Module, low: torch.Tensor, high: torch.Tensor, noise: float):
         super().__init__(net, low, high, mode=True)
         self.noise = float(noise)
-        self.register_buffer("low", low.clone())
-        self.register_buffer("high", high.clone())
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         mode = super().forward(observation)
-        return torch.clamp(mode + self.noise * torch.randn_like(mode), self.low, self.high)
+        noisy = mode + self.noise * torch.randn_like(mode)
+        return torch.clamp(noisy, self.center - self.half_range, self.center + self.half_range)
 
 
 def action_sampler(actor: ProbabilisticActor, mode: bool = False, noise: float | None = None,
@@ -176,6 +175,14 @@ def action_sampler(actor: ProbabilisticActor, mode: bool = False, noise: float |
 def regime_noise(env_cfg) -> float | None:
     """The noise of the env's action regime (`env.action_regime=mode_noise`), or None: the policy's own draws."""
     return float(env_cfg.regime_noise) if env_cfg.get("action_regime") == ActionRegime.mode_noise else None
+
+
+def view_sampler(actor: ProbabilisticActor, env_cfg, exploration: str) -> TanhGaussianSampler:
+    """`action_sampler` of one view of a rollout collected or graded for style: the mode
+    (`exploration=deterministic`), or the sampled view in the env's action regime."""
+    if exploration == Exploration.deterministic:
+        return action_sampler(actor, mode=True)
+    return action_sampler(actor, noise=regime_noise(env_cfg))
 
 
 def regime_policy(actor: ProbabilisticActor, env_cfg, exploration: str):

@@ -170,6 +170,13 @@ class StyleShaping(Transform):
         return observation_spec
 
 
+def shaping_params(env_cfg, shaping: str) -> dict:
+    """The coefficients of style `shaping`'s expert reward (`env.shaping.STYLE`), or one sentence."""
+    if shaping not in env_cfg.shaping:
+        raise StyleshotError(f"No shaping for style '{shaping}' in env.shaping: expected one of {', '.join(env_cfg.shaping)}.")
+    return dict(env_cfg.shaping[shaping])
+
+
 def gym_kwargs(env_cfg) -> dict:
     """gymnasium.make kwargs from the env config (episode limits are set by the profile)."""
     kwargs = dict(env_cfg.gym_kwargs or {})
@@ -192,9 +199,7 @@ def make_hopper_env(env_cfg, seed: int, num_envs: int | None = None, shaping: st
     base = GymEnv(env_cfg.gym_id, num_envs=n, **kwargs) if n > 1 else GymEnv(env_cfg.gym_id, **kwargs)
     transforms = [DoubleToFloat(), StepCounter()]
     if shaping is not None:
-        if shaping not in env_cfg.shaping:
-            raise StyleshotError(f"No shaping for style '{shaping}' in env.shaping: expected one of {', '.join(env_cfg.shaping)}.")
-        transforms.append(StyleShaping(shaping, env_cfg.shaping[shaping]))
+        transforms.append(StyleShaping(shaping, shaping_params(env_cfg, shaping)))
     if style_reward is not None:
         transforms.append(style_reward)
     env = TransformedEnv(base, Compose(*transforms, RewardSum()))
@@ -220,10 +225,8 @@ class EpisodeBatch:
         import gymnasium as gym
         from torchrl.data import Bounded
 
-        if shaping is not None and shaping not in env_cfg.shaping:
-            raise StyleshotError(f"No shaping for style '{shaping}' in env.shaping: expected one of {', '.join(env_cfg.shaping)}.")
+        self.shaping = (shaping, shaping_params(env_cfg, shaping)) if shaping is not None else None
         self.envs = [gym.make(env_cfg.gym_id, **gym_kwargs(env_cfg)) for _ in range(n)]
-        self.shaping = (shaping, dict(env_cfg.shaping[shaping])) if shaping is not None else None
         for i, env in enumerate(self.envs):
             env.reset(seed=seed + i)  # as TorchRL's `set_seed` seeds a GymEnv: env i plays what make_env(seed + i) would
         space = self.envs[0].action_space

@@ -21,8 +21,9 @@ import torch
 from omegaconf import OmegaConf
 
 from styleshot import StyleshotError
-from styleshot.algos.common import action_sampler, regime_noise, seed_everything
+from styleshot.algos.common import seed_everything, view_sampler
 from styleshot.algos.registry import load_actor
+from styleshot.choices import Exploration
 from styleshot.data import Trajectory, read_dataset, write_dataset
 from styleshot.envs import make_env, max_episode_steps
 from styleshot.envs.hopper import JUDGING_KEYS, EpisodeBatch
@@ -55,7 +56,7 @@ def rollouts(policy_path, env_cfg, episodes: int, seed: int, style: str) -> list
     seed_everything(seed)
     env = EpisodeBatch(env_cfg, seed=seed, n=episodes)
     actor = load_actor(policy_path, env.action_spec_unbatched, "sac")
-    played = env.play(action_sampler(actor, noise=regime_noise(env_cfg)), max_episode_steps(env_cfg), record=True)
+    played = env.play(view_sampler(actor, env_cfg, Exploration.random), max_episode_steps(env_cfg), record=True)
     env.close()
     return [Trajectory(observations=e["observation"].numpy(), actions=e["action"].numpy(), rewards=e["reward"].numpy(),
                        terminated=e["terminated"].numpy(), truncated=e["truncated"].numpy(), style=style)

@@ -175,16 +175,14 @@ VIEWS = {"sampled": "random", "mode": "deterministic"}  # an expert is judged ac
 def style_statistics(policy_path, env_cfg, episodes: int, seed: int) -> dict:
     """Rollouts on the unshaped env, sampled and in the mode (the same start states):
     {view: {return, the four behaviour statistics, torso height}}, means over the episodes."""
-    from styleshot.algos.common import action_sampler, regime_noise, seed_everything
+    from styleshot.algos.common import seed_everything, view_sampler
 
     out = {}
     for view, exploration in VIEWS.items():
         seed_everything(seed)
         env = EpisodeBatch(env_cfg, seed=seed, n=episodes)
         actor = load_actor(policy_path, env.action_spec_unbatched, "sac")
-        sampler = action_sampler(actor, mode=True) if exploration == "deterministic" else \
-            action_sampler(actor, noise=regime_noise(env_cfg))  # the sampled view in the env's action regime
-        played = env.play(sampler, max_episode_steps(env_cfg), record=True)
+        played = env.play(view_sampler(actor, env_cfg, exploration), max_episode_steps(env_cfg), record=True)
         env.close()
         episodes_stats = [{"return": e["return"], "length": float(e["length"]), "height": e["next_observation"][:, Z].mean().item(),
                            **behaviour_statistics(e["action"], e["next_observation"])} for e in played]

@@ -287,3 +287,32 @@ def test_the_fine_tunes_run_holds_a_grid_drawing_of_a_game(team_finetune):
     assert len(frames) == 10 and len({f.tobytes() for f in frames}) > 1  # smoke: 60 steps, every 6th
     blue = [((f[..., 2] > 150) & (f[..., 0] < 80)).sum() for f in frames]  # player 0's disc
     assert min(blue) > 100
+
+
+def test_the_fine_tuned_team_is_its_runs_mlflow_model_that_acts_as_its_actor(team_finetune):
+    """A team's policy as an MLflow Model: `predict` takes [games, chefs, features] and returns each chef's
+    deterministic action, the actor's own."""
+    import mlflow
+    import numpy as np
+    import torch
+    from tensordict import TensorDict
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from styleshot.algos.ppo import load_team_actor
+    from styleshot.envs import make_env
+
+    tmp, result, run, _, _ = team_finetune
+    mlflow.set_tracking_uri(f"sqlite:///{tmp}/mlruns/mlflow.db")
+    model = mlflow.pyfunc.load_model(client_for(tmp).get_run(run.info.run_id).data.tags["styleshot.model_uri"])
+    cfg = compose_cfg(["env=overcooked", "algo=ppo", *SMOKE, "env.horizon=100"])
+    env = make_env(cfg.env, seed=0, num_envs=1)
+    actor = load_team_actor(result["policy"], env)
+    key = actor.in_keys[0]
+    shape = env.observation_spec_unbatched[key].shape
+    obs = env.rollout(30)[key].reshape(-1, *shape)  # states of a game, random moves
+    env.close()
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        expected = actor(TensorDict({key: obs}, batch_size=obs.shape[:1]))[(*key[:-1], "action")].numpy()
+    actions = model.predict(obs.numpy())
+    assert actions.shape[:2] == (30, shape[0]) and np.array_equal(actions, expected)
+    assert len(np.unique(obs.numpy(), axis=0)) > 1  # the states differ

@@ -423,6 +423,39 @@ def test_a_discriminator_run_names_the_dataset_it_was_fitted_on_as_an_mlflow_inp
         assert all(not client.get_run(r.info.run_id).inputs.dataset_inputs for r in runs[stage]), stage
 
 
+def test_every_trained_policy_is_its_runs_mlflow_model_that_predicts_the_actors_mode(chain):
+    """The base, its candidates and each expert log their policy as an MLflow Model (the UI's Models column): the
+    run's output, tagged with its models:/ URI, with a signature; `mlflow.pyfunc.load_model(uri).predict(obs)` returns
+    the policy.pt actor's deterministic actions. Runs that train no policy (collect, discriminator) log none."""
+    import mlflow
+    import numpy as np
+    import torch
+
+    from styleshot.algos.common import action_sampler
+    from styleshot.algos.registry import load_actor
+    from styleshot.envs import make_env
+
+    tmp, cfg, _ = chain
+    client = client_for(tmp)
+    runs = runs_by_stage(client, before=(tmp / "chain_end").read_text())
+    obs = np.random.default_rng(0).normal(size=(5, 11)).astype(np.float32)
+    env = make_env(cfg.env, seed=0)
+    mlflow.set_tracking_uri(cfg.tracking.uri)
+    for run in runs["pretrain"] + runs["experts"]:
+        outputs = client.get_run(run.info.run_id).outputs.model_outputs
+        uri = run.data.tags["styleshot.model_uri"]
+        assert [f"models:/{o.model_id}" for o in outputs] == [uri]
+        model = mlflow.pyfunc.load_model(uri)
+        assert model.metadata.get_input_schema().inputs[0].shape == (-1, 11)
+        policy = cache.cached_artifact(client, cfg.tracking, run.info.run_id, "policy.pt")
+        mode = action_sampler(load_actor(policy, env.action_spec_unbatched), mode=True)
+        with torch.no_grad():
+            assert np.allclose(model.predict(obs), mode(torch.as_tensor(obs)).numpy(), atol=1e-6)
+    for stage in ("collect", "discriminator"):
+        assert all(not client.get_run(r.info.run_id).outputs.model_outputs for r in runs[stage]), stage
+    assert len(runs["experts"]) == 4
+
+
 
 def grader_run(tmp):
     """The chain store's grader run (built here if no fine-tune has built it yet)."""

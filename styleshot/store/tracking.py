@@ -44,6 +44,8 @@ LEASE_PID_TAG = "styleshot.lease.pid"
 HEARTBEAT_TAG = "styleshot.lease.heartbeat"
 RESUME_DIR = "resume"  # a resumable run's periodic training state: resume/checkpoint.pt
 PARENT_FILE = "mlflow_parent_run_id"
+POLICY_FILE = "policy.pt"  # a run's trained policy: logged as its MLflow Model too
+MODEL_TAG = "styleshot.model_uri"  # that model's models:/ URI (mlflow.pyfunc.load_model)
 # (tracking uri, parent run id, lease timeout, the parent's heartbeat) of the sweeps opened in this process
 _OPEN_SWEEPS: list[tuple[str, str, float, contextlib.ExitStack]] = []
 CHILD_EXIT_WAIT_S = 10.0  # an interrupted sweep waits this long for its killed workers' processes to be gone
@@ -152,8 +154,9 @@ class Run:
     holds metrics past the last checkpoint, so a resumed run continues its steps with nothing twice.
     """
 
-    def __init__(self, client, run_id: str, resumable: bool = False):
+    def __init__(self, client, run_id: str, resumable: bool = False, uri: str | None = None, env_cfg=None):
         self.client, self.run_id, self.resumable = client, run_id, resumable
+        self.uri, self.env_cfg = uri, env_cfg  # with both, a logged policy.pt is also the run's MLflow Model
         self._held: list = []
 
     def log_metrics(self, metrics: dict, step: int) -> None:
@@ -194,7 +197,13 @@ class Run:
         retry(lambda: self.client.log_batch(self.run_id, tags=items))
 
     def log_artifact(self, path, artifact_path: str | None = None) -> None:
+        """Upload `path`; the run's own policy.pt is logged as its MLflow Model too (`store.models`)."""
         retry(lambda: self.client.log_artifact(self.run_id, str(path), artifact_path))
+        if Path(path).name == POLICY_FILE and artifact_path is None and self.env_cfg is not None:
+            from styleshot.store.models import log_policy_model
+
+            info = log_policy_model(self.uri, self.run_id, path, self.env_cfg)
+            self.set_tags({MODEL_TAG: info.model_uri})
 
     def log_artifacts(self, path, artifact_path: str | None = None) -> None:
         retry(lambda: self.client.log_artifacts(self.run_id, str(path), artifact_path))
@@ -436,7 +445,7 @@ def start_run(cfg, stage: str, content_key: str | None = None, resume_run_id: st
             retry(lambda: client.get_run(resume_run_id))
         except Exception:  # noqa: BLE001
             raise StyleshotError(f"The checkpoint's MLflow run {resume_run_id} is not in tracking.uri '{cfg.tracking.uri}'.") from None
-        run = Run(client, resume_run_id, resumable)
+        run = Run(client, resume_run_id, resumable, cfg.tracking.uri, cfg.env)
         run.set_tags(lease_tags())  # before it is RUNNING again, so no other process reads it as dead
         retry(lambda: client.update_run(resume_run_id, status="RUNNING"))
     else:
@@ -453,7 +462,7 @@ def start_run(cfg, stage: str, content_key: str | None = None, resume_run_id: st
             tags |= {f"styleshot.{k}": v for k, v in prerequisite.items()}
         run_name = name or _run_name(stage, info, cfg)
         mlflow_run = retry(lambda: client.create_run(exp_id, run_name=run_name, tags={k: str(v) for k, v in tags.items()}))
-        run = Run(client, mlflow_run.info.run_id, resumable)
+        run = Run(client, mlflow_run.info.run_id, resumable, cfg.tracking.uri, cfg.env)
         run.log_params(params)
     status = "FAILED"
     try:

@@ -205,6 +205,8 @@ class TrackingConfig:
     # the next job that needs it resumes it from that checkpoint.
     lease_timeout_s: float = 1800.0
     lease_poll_s: float = 15.0  # how often a job waiting for another process's build looks again
+    build_wait_s: float = 86400.0  # the longest a job waits for another process's build of a key it needs
+    unreachable_s: float = 120.0  # a tracking server unreachable for longer than this fails the job (FAILED run)
     lock_dir: Optional[str] = None  # the per-key file locks; null: beside an sqlite store, else ~/.cache/styleshot
 
 
@@ -520,7 +522,7 @@ def check_process(cfg) -> None:
     interval above 0, or a wait for another builder would spin."""
     if isinstance(cfg.threads, bool) or cfg.threads < 0:
         raise StyleshotError(f"threads must be a whole number of torch threads, 0 (torch's default) or more, got {cfg.threads}.")
-    for name in ("lease_timeout_s", "lease_poll_s"):
+    for name in ("lease_timeout_s", "lease_poll_s", "build_wait_s", "unreachable_s"):
         if not cfg.tracking[name] > 0:
             raise StyleshotError(f"tracking.{name} must be a number of seconds above 0, got {cfg.tracking[name]}.")
 

@@ -121,6 +121,58 @@ def pytest_collection_modifyitems(items):
         item.add_marker(pytest.mark.xdist_group("chain" if uses_session_chain else item.path.name))
 
 
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@contextlib.contextmanager
+def mlflow_server(root: Path, port: int | None = None):
+    """`mlflow server` (the package's CLI) on loopback, sqlite under `root`, its own artifact root, until the
+    block ends: yields (URL, process)."""
+    import time
+    import urllib.request
+
+    port = port or free_port()
+    env = os.environ | {"MLFLOW_DISABLE_TELEMETRY": "true"}
+    with open(root / "server.log", "a") as log:
+        proc = subprocess.Popen([sys.executable, "-m", "mlflow", "server", "--backend-store-uri", f"sqlite:///{root}/mlflow.db",
+                                 "--artifacts-destination", str(root / "artifacts"), "--host", "127.0.0.1", "--port", str(port),
+                                 "--workers", "1"],
+                                cwd=root, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        url = f"http://127.0.0.1:{port}"
+        deadline = time.time() + 120
+        try:
+            while True:
+                try:
+                    with urllib.request.urlopen(f"{url}/health", timeout=5) as response:
+                        if response.read().strip() == b"OK":
+                            break
+                except OSError:
+                    pass
+                assert proc.poll() is None and time.time() < deadline, (root / "server.log").read_text()[-3000:]
+                time.sleep(0.5)
+            yield url, proc
+        finally:
+            stop_server(proc)
+
+
+def stop_server(proc) -> None:
+    """End an `mlflow_server` and its workers (its own process group)."""
+    import signal
+
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGTERM)
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
 REWARD_KEYS = (("next", "reward"), ("next", "env_reward"), ("next", "style_reward"))
 
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -19,16 +18,10 @@ import urllib.request
 
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, mlflow_server
 
 CHROMIUM, CHROMEDRIVER = "/usr/bin/chromium", "/usr/bin/chromedriver"
 SCREENSHOT = ROOT / "test-artifacts" / "mlflow-ui.png"
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 def rest(url: str, path: str, body: dict | None = None, **query) -> dict:
@@ -43,31 +36,8 @@ def rest(url: str, path: str, body: dict | None = None, **query) -> dict:
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     """`mlflow server` on a free loopback port, serving its artifacts from its own root; its URL."""
-    root = tmp_path_factory.mktemp("server")
-    port = free_port()
-    env = os.environ | {"MLFLOW_DISABLE_TELEMETRY": "true"}
-    log = open(root / "server.log", "w")
-    proc = subprocess.Popen([sys.executable, "-m", "mlflow", "server", "--backend-store-uri", f"sqlite:///{root}/mlflow.db",
-                             "--artifacts-destination", str(root / "artifacts"), "--host", "127.0.0.1", "--port", str(port)],
-                            cwd=root, env=env, stdout=log, stderr=subprocess.STDOUT)
-    url = f"http://127.0.0.1:{port}"
-    deadline = time.time() + 120
-    while True:
-        try:
-            with urllib.request.urlopen(f"{url}/health", timeout=5) as response:
-                if response.read().strip() == b"OK":
-                    break
-        except OSError:
-            pass
-        assert proc.poll() is None and time.time() < deadline, (root / "server.log").read_text()[-3000:]
-        time.sleep(0.5)
-    yield url
-    proc.terminate()
-    try:
-        proc.wait(timeout=30)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-    log.close()
+    with mlflow_server(tmp_path_factory.mktemp("server")) as (url, _):
+        yield url
 
 
 @pytest.fixture(scope="module")

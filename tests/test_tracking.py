@@ -151,16 +151,17 @@ def test_a_stage_key_changes_with_the_code_it_runs_not_with_its_docstrings(tmp_p
     cache.code_fingerprint.cache_clear()
 
 
-def _launch_and_terminate(args: list[str], cwd, wait_for, signum=None) -> tuple[int, str]:
-    """Start `python -m styleshot.run ARGS`, send `signum` (SIGTERM) once `wait_for(client)` holds,
-    return (exit code, stderr)."""
+def _launch_and_terminate(args: list[str], cwd, wait_for, signum=None, client=None, act=None) -> tuple[int, str]:
+    """Start `python -m styleshot.run ARGS`, send `signum` (SIGTERM) once `wait_for(client)` holds (the store at
+    `cwd`, or `client`'s), or call `act()` in its place; return (exit code, stderr)."""
     import os
     import signal
     import subprocess
     import sys
     import time
 
-    client_for(cwd).search_experiments()  # the store exists before the job, so no two processes create it
+    client = client or client_for(cwd)
+    client.search_experiments()  # the store exists before the job, so no two processes create it
     env = {k: v for k, v in os.environ.items() if not k.startswith("STYLESHOT_")}
     # A shell's background jobs ignore SIGINT, and an ignored signal stays ignored in the child: the job
     # gets Ctrl-C's default, as from a terminal.
@@ -169,11 +170,11 @@ def _launch_and_terminate(args: list[str], cwd, wait_for, signum=None) -> tuple[
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 120
     while time.time() < deadline and proc.poll() is None:
-        if wait_for(client_for(cwd)):
+        if wait_for(client):
             break
         time.sleep(0.5)
     assert proc.poll() is None, "the job ended before it could be terminated"
-    proc.send_signal(signal.SIGTERM if signum is None else signum)
+    act() if act is not None else proc.send_signal(signal.SIGTERM if signum is None else signum)
     _, stderr = proc.communicate(timeout=120)
     return proc.returncode, stderr
 
@@ -195,12 +196,12 @@ def _checkpointed(client) -> bool:
                               for f in client.list_artifacts(runs[0].info.run_id, "resume"))
 
 
-def _resumed_once(tmp_path, stderr: str) -> None:
+def _resumed_once(tmp_path, stderr: str, client=None) -> None:
     """One pretrain run, FINISHED, the same one that was interrupted; each training step logged once,
     up to the budget; the final state counts the budget's frames once."""
     import torch
 
-    client = client_for(tmp_path)
+    client = client or client_for(tmp_path)
     (run,) = [r for r in all_runs(client) if r.data.tags.get("styleshot.stage") == "pretrain"]
     assert run.info.status == "FINISHED", stderr[-2000:]
     assert f"resuming run {run.info.run_id[:8]} from its checkpoint at" in stderr
@@ -239,18 +240,73 @@ def test_ctrl_c_ends_the_base_killed_and_the_same_command_resumes_it(tmp_path):
     _resumed_once(tmp_path, out.stderr)
 
 
-def test_a_lease_is_alive_while_its_process_is_or_its_heartbeat_is_recent():
+def test_a_tracking_server_gone_for_unreachable_s_fails_the_job_in_one_sentence_and_the_rerun_resumes_it(tmp_path):
+    """A real `mlflow server` stopped mid-build: the job waits tracking.unreachable_s, then exits 2 with one
+    sentence and no traceback (its run cannot be ended: it stays RUNNING). With the server back, the same command
+    closes that run KILLED (its pid is gone) and resumes it: one FINISHED run, each step logged once."""
+    from mlflow.tracking import MlflowClient
+
+    from conftest import free_port, mlflow_server, stop_server
+
+    root, port = tmp_path / "server", free_port()
+    root.mkdir()
+    args = [*KILLED_BASE, f"tracking.uri=http://127.0.0.1:{port}", "tracking.unreachable_s=3"]
+    with mlflow_server(root, port) as (url, server):
+        code, stderr = _launch_and_terminate(args, tmp_path, _checkpointed, client=MlflowClient(url),
+                                             act=lambda: stop_server(server))
+    assert code == 2 and "Traceback" not in stderr, stderr[-2000:]
+    assert stderr.strip().splitlines()[-1].startswith(
+        f"error: The tracking server at {url} could not be reached for 3 s (tracking.unreachable_s): ")
+    (left,) = all_runs(MlflowClient(f"sqlite:///{root}/mlflow.db"))  # the server's own database, read while it is down
+    assert left.info.status == "RUNNING"
+    with mlflow_server(root, port):
+        out = run_cli(args, cwd=tmp_path)
+        assert out.returncode == 0, out.stderr[-2000:]
+        assert f"run {left.info.run_id[:8]} was left RUNNING by a process that is gone: closed as KILLED" in out.stderr
+        _resumed_once(tmp_path, out.stderr, client=MlflowClient(url))
+
+
+def test_a_lease_is_alive_while_its_heartbeat_is_recent_and_on_this_host_its_process_lives():
+    """A live pid with a stale heartbeat is dead (hung, or the pid reused); a claim names host and pid."""
     import os
     import socket
     import time
 
-    here = {tracking.LEASE_HOST_TAG: socket.gethostname(), tracking.HEARTBEAT_TAG: "0"}
+    here = {tracking.LEASE_HOST_TAG: socket.gethostname(), tracking.HEARTBEAT_TAG: f"{time.time() - 30:.0f}"}
     assert tracking.lease_alive(here | {tracking.LEASE_PID_TAG: str(os.getpid())}, timeout_s=60)
     assert not tracking.lease_alive(here | {tracking.LEASE_PID_TAG: str(2 ** 22 + 12345)}, timeout_s=60)  # above pid_max
+    stale = here | {tracking.HEARTBEAT_TAG: f"{time.time() - 90:.0f}", tracking.LEASE_PID_TAG: str(os.getpid())}
+    assert not tracking.lease_alive(stale, timeout_s=60)
+    assert tracking.holds_lease(here | {tracking.LEASE_PID_TAG: str(os.getpid())})
+    assert not tracking.holds_lease({tracking.LEASE_HOST_TAG: "another-node", tracking.LEASE_PID_TAG: str(os.getpid())})
     there = {tracking.LEASE_HOST_TAG: "another-node", tracking.LEASE_PID_TAG: str(os.getpid())}
     assert tracking.lease_alive(there | {tracking.HEARTBEAT_TAG: f"{time.time() - 30:.0f}"}, timeout_s=60)
     assert not tracking.lease_alive(there | {tracking.HEARTBEAT_TAG: f"{time.time() - 90:.0f}"}, timeout_s=60)
     assert not tracking.lease_alive({}, timeout_s=60)  # a run from before leases: no process claims it
+
+
+def test_a_wait_for_another_builder_ends_after_build_wait_s_naming_it(tmp_path):
+    """A key whose build another live process holds: the job waits, says whom for, and after
+    tracking.build_wait_s stops in one sentence naming that run, its host and its pid; it builds nothing."""
+    import os
+    import socket
+    import time
+
+    cfg = compose_cfg(["profile=smoke", *store_overrides(tmp_path), "tracking.build_wait_s=1", "tracking.lease_poll_s=0.2"])
+    client = tracking.open_client(cfg.tracking)
+    key = "w" * 20
+    exp = tracking.experiment_id(client, cfg.tracking, cfg.env.name)
+    rival = client.create_run(exp, tags={tracking.KEY_TAG: key, tracking.LEASE_HOST_TAG: socket.gethostname(),
+                                         tracking.LEASE_PID_TAG: str(os.getpid()), tracking.HEARTBEAT_TAG: f"{time.time():.0f}"})
+    built = []
+    started = time.monotonic()
+    with pytest.raises(StyleshotError) as err:
+        cache.build_once(cfg, client, "pretrain", key, lambda run, out: built.append(out), {}, resumable=False)
+    assert 1 <= time.monotonic() - started < 10 and not built
+    assert str(err.value) == (f"pretrain wwwwwwww: run {rival.info.run_id[:8]} on {socket.gethostname()} (pid {os.getpid()}) "
+                              "has been building it for longer than tracking.build_wait_s (1 s): stop that process, "
+                              "or wait longer with a larger tracking.build_wait_s.")
+    assert [r.info.run_id for r in all_runs(client)] == [rival.info.run_id]
 
 
 def test_a_claim_made_after_a_rival_finished_the_build_is_dropped(tmp_path):
@@ -378,6 +434,8 @@ def test_a_run_left_running_by_a_dead_process_is_closed_by_the_next_run_started(
     leases = {"dead pid": host | {tracking.LEASE_PID_TAG: str(2 ** 22 + 12345)},  # above pid_max
               "stale heartbeat": far | {tracking.HEARTBEAT_TAG: f"{time.time() - 120:.0f}"},
               "live pid": host | {tracking.LEASE_PID_TAG: str(os.getpid())},
+              "live pid, stale heartbeat": host | {tracking.LEASE_PID_TAG: str(os.getpid()),
+                                                   tracking.HEARTBEAT_TAG: f"{time.time() - 120:.0f}"},
               "recent heartbeat": far | {tracking.HEARTBEAT_TAG: f"{time.time() - 10:.0f}"},
               "no lease": {}}
     ids = {name: client.create_run(exp, tags=tags).info.run_id for name, tags in leases.items()}
@@ -385,7 +443,7 @@ def test_a_run_left_running_by_a_dead_process_is_closed_by_the_next_run_started(
         tags = client.get_run(run.run_id).data.tags
         assert tags[tracking.LEASE_PID_TAG] == str(os.getpid()) and tracking.HEARTBEAT_TAG in tags
     status = {name: client.get_run(run_id).info.status for name, run_id in ids.items()}
-    assert status == {"dead pid": "KILLED", "stale heartbeat": "KILLED", "live pid": "RUNNING",
+    assert status == {"dead pid": "KILLED", "stale heartbeat": "KILLED", "live pid": "RUNNING", "live pid, stale heartbeat": "KILLED",
                       "recent heartbeat": "RUNNING", "no lease": "RUNNING"}
 
 

@@ -25,10 +25,11 @@ from typing import Any, Callable
 
 from omegaconf import DictConfig, OmegaConf
 
+from styleshot import StyleshotError
 from styleshot.console import say
 from styleshot.store.tracking import (KEY_TAG, LEASE_HOST_TAG, LEASE_PID_TAG, RESUME_DIR, LostLease, NullRun, Run,
-                                close_dead_runs, experiment_id, lease_alive, open_client, package_version, retry,
-                                sqlite_path, start_run)
+                                      close_dead_runs, experiment_id, holds_lease, lease_alive, open_client,
+                                      package_version, retry, sqlite_path, start_run)
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]  # the styleshot package
 # Modules whose code cannot change a stage's output.
@@ -197,7 +198,7 @@ def claim(client, tcfg, env_name: str, key: str, run, resumed: bool) -> None:
     rival = live_builder(client, tcfg, env_name, key, other_than=run.run_id)
     if rival is not None and (rival.info.start_time, rival.info.run_id) < (own.info.start_time, own.info.run_id):
         raise LostLease(rival.info.run_id)
-    if own.data.tags.get(LEASE_PID_TAG) != str(os.getpid()):
+    if not holds_lease(own.data.tags):
         raise LostLease(run.run_id)
 
 
@@ -235,7 +236,7 @@ def build_once(cfg, client, stage: str, key: str, build: Callable[..., Path], de
     """The finished run with `key`: found, or built here (resumed, if a killed build left a checkpoint).
     Every build is leased: while another process's build of `key` is alive (a machine that does not
     share this one's file lock), this one waits for it rather than building it twice."""
-    tcfg, waiting = cfg.tracking, None
+    tcfg, waiting, since = cfg.tracking, None, time.monotonic()
     while True:
         found = find_finished(client, tcfg, cfg.env.name, key)
         if found is not None:
@@ -243,11 +244,16 @@ def build_once(cfg, client, stage: str, key: str, build: Callable[..., Path], de
             return found
         rival = live_builder(client, tcfg, cfg.env.name, key)
         if rival is not None:
+            who = (f"run {rival.info.run_id[:8]} on {rival.data.tags.get(LEASE_HOST_TAG, '?')} "
+                   f"(pid {rival.data.tags.get(LEASE_PID_TAG, '?')})")
             if waiting != rival.info.run_id:
-                say(f"{stage} {key[:8]}: being built by run {rival.info.run_id[:8]} on "
-                    f"{rival.data.tags.get(LEASE_HOST_TAG, '?')}: waiting for it")
+                say(f"{stage} {key[:8]}: being built by {who}: waiting for it")
                 waiting = rival.info.run_id
-            time.sleep(tcfg.lease_poll_s)
+            if time.monotonic() - since > tcfg.build_wait_s:
+                raise StyleshotError(f"{stage} {key[:8]}: {who} has been building it for longer than tracking.build_wait_s "
+                                     f"({tcfg.build_wait_s:.0f} s): stop that process, or wait longer with a larger "
+                                     "tracking.build_wait_s.")
+            time.sleep(min(tcfg.lease_poll_s, tcfg.build_wait_s))
             continue
         previous = resumable_run(client, tcfg, cfg.env.name, key)  # also closes a dead builder's run as KILLED
         previous = previous if resumable else None

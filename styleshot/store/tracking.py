@@ -59,15 +59,44 @@ def warn(message: str) -> None:
 
 # ---------------------------------------------------------------- store
 
-def retry(fn: Callable, attempts: int = 12):
-    """Call `fn`, retrying with backoff while sqlite reports a lock (parallel jobs on one file)."""
-    for i in range(attempts):
+class TrackingUnreachable(StyleshotError):
+    """The tracking server did not answer for longer than `tracking.unreachable_s`."""
+
+
+# Messages of a tracking server that cannot be reached (refused, reset, timed out, a proxy's 502-504).
+UNREACHABLE_MARKS = ("connection refused", "max retries exceeded", "failed to establish a new connection",
+                     "timed out", "connection aborted", "connection reset", "remote end closed",
+                     "bad gateway", "service unavailable", "gateway timeout")
+# (uri, seconds) of the server this process logs to, set by `open_client`: how long `retry` waits for it
+_SERVER: dict = {"uri": None, "unreachable_s": 120.0}
+
+
+def unreachable(exc: BaseException) -> bool:
+    return any(mark in str(exc).lower() for mark in UNREACHABLE_MARKS)
+
+
+def retry(fn: Callable, attempts: int = 12, patient: bool = True):
+    """Call `fn`, retrying with backoff while sqlite reports a lock (parallel jobs on one file) and, `patient`,
+    while the tracking server cannot be reached, for `tracking.unreachable_s` in all: then one sentence
+    (`TrackingUnreachable`)."""
+    locked, deadline, pause = 0, None, 1.0
+    while True:
         try:
             return fn()
-        except Exception as exc:  # noqa: BLE001 - only lock errors are retried
-            if "locked" not in str(exc).lower() or i == attempts - 1:
+        except Exception as exc:  # noqa: BLE001 - only lock errors and an unreachable server are retried
+            if "locked" in str(exc).lower() and locked < attempts - 1:
+                time.sleep(min(0.05 * 2**locked, 2.0))
+                locked += 1
+                continue
+            if not unreachable(exc) or _SERVER["uri"] is None:
                 raise
-            time.sleep(min(0.05 * 2**i, 2.0))
+            deadline = deadline or time.monotonic() + (_SERVER["unreachable_s"] if patient else 0.0)
+            if time.monotonic() >= deadline:
+                reason = str(exc).strip().splitlines()[0][:160]
+                raise TrackingUnreachable(f"The tracking server at {_SERVER['uri']} could not be reached for "
+                                          f"{_SERVER['unreachable_s']:.0f} s (tracking.unreachable_s): {reason}") from None
+            time.sleep(min(pause, max(0.0, deadline - time.monotonic())))
+            pause = min(pause * 2, 15.0)
 
 
 def open_client(tcfg):
@@ -100,6 +129,10 @@ def open_client(tcfg):
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+    if uri.startswith(("http://", "https://")):  # a server: `retry` waits for it, with MLflow's own retries off
+        os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")
+        os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "30")
+        _SERVER.update(uri=uri, unreachable_s=float(tcfg.get("unreachable_s", 120.0)))
     return client
 
 
@@ -202,7 +235,7 @@ class Run:
         if Path(path).name == POLICY_FILE and artifact_path is None and self.env_cfg is not None:
             from styleshot.store.models import log_policy_model
 
-            info = log_policy_model(self.uri, self.run_id, path, self.env_cfg)
+            info = retry(lambda: log_policy_model(self.uri, self.run_id, path, self.env_cfg))
             self.set_tags({MODEL_TAG: info.model_uri})
 
     def log_artifacts(self, path, artifact_path: str | None = None) -> None:
@@ -213,8 +246,8 @@ class Run:
         self.flush_metrics()
         return sorted((m.step, m.value) for m in retry(lambda: self.client.get_metric_history(self.run_id, key)))
 
-    def end(self, status: str) -> None:
-        retry(lambda: self.client.set_terminated(self.run_id, status))
+    def end(self, status: str, patient: bool = True) -> None:
+        retry(lambda: self.client.set_terminated(self.run_id, status), patient=patient)
 
 
 def flatten(cfg: DictConfig | dict, prefix: str = "") -> dict:
@@ -377,10 +410,14 @@ def heartbeat(run, every_s: float) -> Iterator[None]:
 
 
 def lease_alive(tags: dict, timeout_s: float) -> bool:
-    """Whether the process holding a RUNNING run's lease may still be alive: on this host, its pid
-    exists; elsewhere, its last heartbeat is younger than `timeout_s` (a run without a lease: dead)."""
+    """Whether the process holding a RUNNING run's lease may still be alive: its last heartbeat is younger
+    than `timeout_s` and, on this host, its pid exists too (a hung process, or a pid reused by another
+    one, stops beating; a run without a lease: dead)."""
     import socket
 
+    heartbeat = float(tags.get(HEARTBEAT_TAG, "0") or 0)
+    if time.time() - heartbeat >= timeout_s:
+        return False
     if tags.get(LEASE_HOST_TAG) == socket.gethostname():
         try:
             os.kill(int(tags.get(LEASE_PID_TAG, "0")), 0)
@@ -389,8 +426,14 @@ def lease_alive(tags: dict, timeout_s: float) -> bool:
         except PermissionError:  # another user's live process
             return True
         return int(tags.get(LEASE_PID_TAG, "0")) > 0
-    heartbeat = float(tags.get(HEARTBEAT_TAG, "0") or 0)
-    return time.time() - heartbeat < timeout_s
+    return True
+
+
+def holds_lease(tags: dict) -> bool:
+    """Whether a run's lease names this process: this host and this pid."""
+    import socket
+
+    return tags.get(LEASE_HOST_TAG) == socket.gethostname() and tags.get(LEASE_PID_TAG) == str(os.getpid())
 
 
 def close_dead_runs(client, runs: list, timeout_s: float) -> list[str]:
@@ -464,7 +507,7 @@ def start_run(cfg, stage: str, content_key: str | None = None, resume_run_id: st
         mlflow_run = retry(lambda: client.create_run(exp_id, run_name=run_name, tags={k: str(v) for k, v in tags.items()}))
         run = Run(client, mlflow_run.info.run_id, resumable, cfg.tracking.uri, cfg.env)
         run.log_params(params)
-    status = "FAILED"
+    status, reachable = "FAILED", True
     try:
         if stage == "finetune" and cfg.style.get("kind") == "demo" and cfg.style.get("demo"):
             log_dataset_input(cfg.style.demo, "demo", run)  # the one demonstration the target is inferred from
@@ -479,14 +522,21 @@ def start_run(cfg, stage: str, content_key: str | None = None, resume_run_id: st
     except LostLease:  # the run is another process's (resumed) or an empty claim the caller deletes
         status = None
         raise
+    except TrackingUnreachable:  # one more try to end it FAILED, not another wait
+        reachable = False
+        raise
     finally:
-        if info.get("output_dir") and (Path(info["output_dir"]) / ".hydra").is_dir():
+        if reachable and info.get("output_dir") and (Path(info["output_dir"]) / ".hydra").is_dir():
             try:
                 run.log_artifacts(Path(info["output_dir"]) / ".hydra", ".hydra")
             except Exception as exc:  # noqa: BLE001 - the run's status matters more than its config copy
                 warn(f"could not log the job's .hydra folder to run {run.run_id}: {exc}")
         if status is not None:
-            run.end(status)
+            try:
+                run.end(status, patient=reachable)
+            except TrackingUnreachable:
+                warn(f"run {run.run_id} could not be ended {status}: the next job started on this store closes it "
+                     "KILLED once its lease is dead")
 
 
 def _run_name(stage: str, info: dict, cfg) -> str:

@@ -192,8 +192,7 @@ KILLED_BASE = ["stage=pretrain", "profile=smoke", f"profile.budget.sac.total_fra
 def _checkpointed(client) -> bool:
     """The base's run has logged a training state to resume from (and so its first metrics)."""
     runs = [r for r in all_runs(client) if r.data.tags.get("styleshot.stage") == "pretrain"]
-    return bool(runs) and any(f.path == "resume/checkpoint.pt"
-                              for f in client.list_artifacts(runs[0].info.run_id, "resume"))
+    return bool(runs) and tracking.RESUME_TAG in runs[0].data.tags
 
 
 def _resumed_once(tmp_path, stderr: str, client=None) -> None:
@@ -307,6 +306,38 @@ def test_a_wait_for_another_builder_ends_after_build_wait_s_naming_it(tmp_path):
                               "has been building it for longer than tracking.build_wait_s (1 s): stop that process, "
                               "or wait longer with a larger tracking.build_wait_s.")
     assert [r.info.run_id for r in all_runs(client)] == [rival.info.run_id]
+
+
+def test_checkpoints_alternate_slots_named_with_their_metrics_and_an_unreadable_one_is_rebuilt_not_retried(tmp_path, capsys):
+    """Each checkpoint goes to the slot the last complete one is not in; its held metrics and the tag naming it
+    land together. A named state that cannot be read: one sentence naming the run, a fresh build, and the
+    damaged run is never picked again."""
+    cfg = compose_cfg(["profile=smoke", *store_overrides(tmp_path)])
+    client = tracking.open_client(cfg.tracking)
+    key, state = "c" * 20, tmp_path / "checkpoint.pt"
+    torch.save({"kind": "train_state", "frames": 100}, state)
+    with pytest.raises(RuntimeError):
+        with tracking.start_run(cfg, "pretrain", content_key=key, prerequisite={}, resumable=True) as run:
+            run.log_metrics({"train/x": 1.0}, step=100)
+            assert not client.get_run(run.run_id).data.metrics  # held for its checkpoint
+            run.log_checkpoint(state)
+            first = client.get_run(run.run_id).data
+            run.log_checkpoint(state)
+            raise RuntimeError("the build fails")
+    assert first.tags[tracking.RESUME_TAG] == "a" and first.metrics == {"train/x": 1.0}
+    assert client.get_run(run.run_id).data.tags[tracking.RESUME_TAG] == "b"
+    assert {f.path for f in client.list_artifacts(run.run_id, "resume")} == {"resume/a", "resume/b"}
+    (tmp_path / "damaged").mkdir()
+    (tmp_path / "damaged" / "checkpoint.pt").write_bytes(b"PK\x03\x04 truncated")
+    client.log_artifact(run.run_id, str(tmp_path / "damaged" / "checkpoint.pt"), "resume/b")
+    assert cache.resumable_run(client, cfg.tracking, cfg.env.name, key).info.run_id == run.run_id
+    seen = []
+    cache.build_once(cfg, client, "pretrain", key, lambda r, out, resume: seen.append((r.run_id, resume)), {}, resumable=True)
+    assert f"run {run.run_id[:8]}'s checkpoint resume/b/checkpoint.pt cannot be read (" in capsys.readouterr().err
+    ((built, resume),) = seen
+    assert resume is None and built != run.run_id and client.get_run(built).info.status == "FINISHED"
+    assert tracking.UNREADABLE_TAG in client.get_run(run.run_id).data.tags
+    assert cache.resumable_run(client, cfg.tracking, cfg.env.name, key) is None
 
 
 def test_a_claim_made_after_a_rival_finished_the_build_is_dropped(tmp_path):

@@ -27,9 +27,10 @@ from omegaconf import DictConfig, OmegaConf
 
 from styleshot import StyleshotError
 from styleshot.console import say
-from styleshot.store.tracking import (KEY_TAG, LEASE_HOST_TAG, LEASE_PID_TAG, RESUME_DIR, LostLease, NullRun, Run,
-                                      close_dead_runs, experiment_id, holds_lease, lease_alive, open_client,
-                                      package_version, retry, sqlite_path, start_run)
+from styleshot.store.tracking import (KEY_TAG, LEASE_HOST_TAG, LEASE_PID_TAG, RESUME_DIR, RESUME_TAG, UNREADABLE_TAG,
+                                      LostLease, NullRun, Run, TrackingUnreachable, close_dead_runs, experiment_id,
+                                      holds_lease, lease_alive, open_client, package_version, retry, sqlite_path,
+                                      start_run)
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]  # the styleshot package
 # Modules whose code cannot change a stage's output.
@@ -162,15 +163,15 @@ def unfinished_runs(client, tcfg, env_name: str, key: str) -> list:
 
 
 def resumable_run(client, tcfg, env_name: str, key: str):
-    """The newest unfinished run with `key` whose builder is gone and that logged a training state
-    (`resume/checkpoint.pt`), or None. A RUNNING run whose lease is dead (its process gone, or, from
-    another host, no heartbeat for tracking.lease_timeout_s) is closed as KILLED first; one whose
-    builder may be alive is left alone, so it is not resumed twice."""
+    """The newest unfinished run with `key` whose builder is gone and that completed a training state
+    (its `styleshot.resume.slot` tag), or None. A RUNNING run whose lease is dead (no heartbeat for
+    tracking.lease_timeout_s, or its process gone from this host) is closed as KILLED first; one whose
+    builder may be alive is left alone, so it is not resumed twice. A run whose state could not be read is
+    never picked again."""
     for run in unfinished_runs(client, tcfg, env_name, key):
         if run.info.status == "RUNNING" and not close_dead_runs(client, [run], tcfg.lease_timeout_s):
             continue
-        names = [f.path for f in retry(lambda: client.list_artifacts(run.info.run_id, RESUME_DIR))]
-        if f"{RESUME_DIR}/checkpoint.pt" in names:
+        if RESUME_TAG in run.data.tags and UNREADABLE_TAG not in run.data.tags:
             return run
     return None
 
@@ -202,13 +203,23 @@ def claim(client, tcfg, env_name: str, key: str, run, resumed: bool) -> None:
         raise LostLease(run.run_id)
 
 
-def resume_state(client, tcfg, run) -> dict:
-    """The training state a resumable run last logged (downloaded to a temporary folder)."""
+def resume_state(client, tcfg, run) -> dict | None:
+    """The training state a resumable run last completed (downloaded to a temporary folder), or None, in
+    one sentence naming the run, when it cannot be read: the run is then tagged so that no later job
+    tries it again, and the key is built afresh."""
     from styleshot.algos.checkpoint import load_checkpoint
 
-    with tempfile.TemporaryDirectory() as tmp:
-        path = retry(lambda: client.download_artifacts(run.info.run_id, f"{RESUME_DIR}/checkpoint.pt", tmp))
-        return load_checkpoint(path)
+    artifact = f"{RESUME_DIR}/{run.data.tags[RESUME_TAG]}/checkpoint.pt"
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            return load_checkpoint(retry(lambda: client.download_artifacts(run.info.run_id, artifact, tmp)))
+    except TrackingUnreachable:
+        raise
+    except Exception as exc:  # noqa: BLE001 - a missing or damaged file is the same fault
+        reason = str(exc).strip().splitlines()[0][:160] if str(exc).strip() else type(exc).__name__
+        say(f"run {run.info.run_id[:8]}'s checkpoint {artifact} cannot be read ({reason}): building it afresh")
+        retry(lambda: client.set_tag(run.info.run_id, UNREADABLE_TAG, reason))
+        return None
 
 
 def ensure(cfg, stage: str, key: str, artifact: str, build: Callable[..., Path],
@@ -260,7 +271,7 @@ def build_once(cfg, client, stage: str, key: str, build: Callable[..., Path], de
         state = resume_state(client, tcfg, previous) if previous is not None else None
         if state is not None:
             say(f"{stage} {key[:8]}: resuming run {previous.info.run_id[:8]} from its checkpoint at {state['frames']} frames")
-        else:
+        elif previous is None:
             say(f"{stage} {key[:8]}: not in the store, building it")
         out_dir = Path(tempfile.mkdtemp(prefix=f"styleshot-{stage}-"))
         run = None

@@ -42,7 +42,10 @@ PARENT_TAG = "mlflow.parentRunId"
 LEASE_HOST_TAG = "styleshot.lease.host"
 LEASE_PID_TAG = "styleshot.lease.pid"
 HEARTBEAT_TAG = "styleshot.lease.heartbeat"
-RESUME_DIR = "resume"  # a resumable run's periodic training state: resume/checkpoint.pt
+RESUME_DIR = "resume"  # a resumable run's periodic training state: resume/<slot>/checkpoint.pt
+RESUME_SLOTS = ("a", "b")  # written in turn, so a kill mid-upload never touches the last complete one
+RESUME_TAG = "styleshot.resume.slot"  # the slot of the last complete checkpoint (set with its metrics)
+UNREADABLE_TAG = "styleshot.resume.unreadable"  # its checkpoint could not be read: never resumed again
 PARENT_FILE = "mlflow_parent_run_id"
 POLICY_FILE = "policy.pt"  # a run's trained policy: logged as its MLflow Model too
 MODEL_TAG = "styleshot.model_uri"  # that model's models:/ URI (mlflow.pyfunc.load_model)
@@ -187,9 +190,11 @@ class Run:
     holds metrics past the last checkpoint, so a resumed run continues its steps with nothing twice.
     """
 
-    def __init__(self, client, run_id: str, resumable: bool = False, uri: str | None = None, env_cfg=None):
+    def __init__(self, client, run_id: str, resumable: bool = False, uri: str | None = None, env_cfg=None,
+                 slot: str | None = None):
         self.client, self.run_id, self.resumable = client, run_id, resumable
         self.uri, self.env_cfg = uri, env_cfg  # with both, a logged policy.pt is also the run's MLflow Model
+        self.slot = slot  # the resume slot last completed (a resumed run: its tag)
         self._held: list = []
 
     def log_metrics(self, metrics: dict, step: int) -> None:
@@ -209,12 +214,23 @@ class Run:
             retry(lambda: self.client.log_batch(self.run_id, metrics=items))
 
     def log_checkpoint(self, path) -> None:
-        """A resumable run's training state (`resume/<name>`), then its held metrics, then a heartbeat."""
+        """A resumable run's training state, into the slot the last complete one is not in
+        (`resume/<slot>/`); then, in one batch, the metrics held since the last one, the slot's tag and a
+        heartbeat: the store never names a half-uploaded state, nor holds metrics past the named one.
+        Ctrl-C and SIGTERM wait for its end."""
+        from mlflow.entities import RunTag
+
+        from styleshot.interrupts import interrupts_held
+
         if not self.resumable:
             return
-        self.log_artifact(path, RESUME_DIR)
-        self.flush_metrics()
-        self.set_tags({HEARTBEAT_TAG: f"{time.time():.0f}"})
+        slot = RESUME_SLOTS[1] if self.slot == RESUME_SLOTS[0] else RESUME_SLOTS[0]
+        with interrupts_held():
+            self.log_artifact(path, f"{RESUME_DIR}/{slot}")
+            items, self._held = self._held, []
+            tags = [RunTag(RESUME_TAG, slot), RunTag(HEARTBEAT_TAG, f"{time.time():.0f}")]
+            retry(lambda: self.client.log_batch(self.run_id, metrics=items, tags=tags))
+            self.slot = slot
 
     def log_params(self, params: dict) -> None:
         """Params as MLflow stores them: keys up to 250 characters, values up to 6,000."""
@@ -488,7 +504,8 @@ def start_run(cfg, stage: str, content_key: str | None = None, resume_run_id: st
             retry(lambda: client.get_run(resume_run_id))
         except Exception:  # noqa: BLE001
             raise StyleshotError(f"The checkpoint's MLflow run {resume_run_id} is not in tracking.uri '{cfg.tracking.uri}'.") from None
-        run = Run(client, resume_run_id, resumable, cfg.tracking.uri, cfg.env)
+        run = Run(client, resume_run_id, resumable, cfg.tracking.uri, cfg.env,
+                  slot=retry(lambda: client.get_run(resume_run_id)).data.tags.get(RESUME_TAG))
         run.set_tags(lease_tags())  # before it is RUNNING again, so no other process reads it as dead
         retry(lambda: client.update_run(resume_run_id, status="RUNNING"))
     else:

@@ -12,6 +12,7 @@ class Stage(StrEnum):
     evaluate = "evaluate"
     learnability = "learnability"  # env=point: does SAC climb the style reward where nothing else is in the way?
     baseline = "baseline"          # a policy to compare with: baseline=bc (behaviour cloning), gail or multitask
+    style_check = "style_check"    # Hopper: how the grader reads each expert and the base, in both views
 
 
 class StyleKind(StrEnum):

@@ -49,6 +49,8 @@ def validate(cfg) -> None:
     if cfg.stage in (Stage.finetune, Stage.evaluate, Stage.learnability, Stage.baseline):
         build.check_style_reward(cfg)
         discriminator.check_grader(cfg)
+    if cfg.stage == Stage.style_check:
+        discriminator.check_grader(cfg)
     if cfg.stage == Stage.baseline:
         baseline.check_baseline(cfg)
     if cfg.stage == Stage.evaluate:

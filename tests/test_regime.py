@@ -73,3 +73,45 @@ def test_under_mode_noise_the_sampled_view_reads_as_the_mode_does():
     noise_share = 0.05 * 2 ** 0.5 * (2 / torch.pi) ** 0.5  # E|ε_t - ε_t-1| of the regime's noise
     assert views["mode_noise", "random"] == pytest.approx(mode + noise_share, abs=0.5 * noise_share)
     assert views["policy", "random"] > 4 * views["mode_noise", "random"]
+
+
+def test_the_style_checks_verdicts_take_each_experts_worse_view_and_the_bases_top_style_per_view():
+    from styleshot.stages.style_check import verdicts
+
+    styles = ["smooth", "energy"]
+    shares = {("smooth", "sampled"): {"smooth": 0.9, "energy": 0.1}, ("smooth", "mode"): {"smooth": 0.79, "energy": 0.21},
+              ("energy", "sampled"): {"smooth": 0.1, "energy": 0.9}, ("energy", "mode"): {"smooth": 0.0, "energy": 1.0},
+              ("base", "sampled"): {"smooth": 0.6, "energy": 0.4}, ("base", "mode"): {"smooth": 0.3, "energy": 0.7}}
+    verdict = verdicts(shares, styles)
+    assert verdict["named"] == {"smooth": 0.79, "energy": 0.9}
+    assert not verdict["experts_named"] and not verdict["base_agrees"]
+    assert verdict["base_top"] == {"sampled": "smooth", "mode": "energy"}
+    shares[("smooth", "mode")] = {"smooth": 0.8, "energy": 0.2}
+    shares[("base", "mode")] = {"smooth": 0.5, "energy": 0.5}  # a tie reads as the first style
+    verdict = verdicts(shares, styles)
+    assert verdict["experts_named"] and verdict["base_agrees"]
+
+
+def test_stage_style_check_reads_every_expert_and_the_base_in_both_views_with_the_grader(chain):
+    """`stage=style_check` on the chain: 5 policies x 2 views, each row the shares of its windows read as
+    each style (summing to 1), logged with the two checks, beside each view's behaviour statistics."""
+    from conftest import client_for, store_overrides
+    from styleshot.run import dispatch
+
+    tmp = chain[0]
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp)
+        out = dispatch(compose_cfg(["stage=style_check", *SMOKE, *store_overrides(tmp)]))
+    styles = ["smooth", "energy", "posture", "speed"]
+    assert set(out["shares"]) == {(p, v) for p in ["base", *styles] for v in ("sampled", "mode")}
+    assert all(sum(row.values()) == pytest.approx(1.0) for row in out["shares"].values())
+    (run,) = [r for r in client_for(tmp).search_runs([e.experiment_id for e in client_for(tmp).search_experiments()])
+              if r.data.tags.get("styleshot.stage") == "style_check"]
+    m = run.data.metrics
+    for (policy, view), row in out["shares"].items():
+        assert all(m[f"check/{policy}/{view}/read_as_{s}"] == pytest.approx(v) for s, v in row.items())
+        assert f"check/{policy}/{view}/stats/action_change" in m
+    assert m["check/experts_named"] == float(out["experts_named"])
+    assert m["check/base_agrees"] == float(out["base_agrees"])
+    assert all(m[f"check/{s}/named"] == pytest.approx(min(out["shares"][s, v][s] for v in ("sampled", "mode"))) for s in styles)
+    assert run.data.tags["styleshot.check.base_top.mode"] == out["base_top"]["mode"]

@@ -1,7 +1,7 @@
 """Each trained policy as an MLflow Model: a pyfunc whose `predict(observations)` returns the actor's
 deterministic actions, logged beside the run's policy.pt (the run's Models column in the UI).
 
-    model = mlflow.pyfunc.load_model("models:/<model id>")       # or runs:/<run id>/policy
+    model = mlflow.pyfunc.load_model("models:/<model id>")       # the run's `styleshot.model_uri` tag
     actions = model.predict(observations)                         # float32 [batch, *observation shape]
 
 The model is a model-from-code (`policy_model.py`, no pickled object): it rebuilds the actor from the

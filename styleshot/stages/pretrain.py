@@ -131,8 +131,8 @@ def run(cfg) -> dict:
         if resume_state is None and cfg.tracking.enabled:  # the same command after a kill: resume that run
             client = tracking.open_client(cfg.tracking)
             previous = cache.resumable_run(client, cfg.tracking, cfg.env.name, key)
-            if previous is not None:
-                resume_state = cache.resume_state(client, cfg.tracking, previous)
+            resume_state = cache.resume_state(client, cfg.tracking, previous) if previous is not None else None
+            if resume_state is not None:  # None: no killed run, or its state unreadable (said): built afresh
                 run_id = previous.info.run_id
                 say(f"pretrain {key[:8]}: resuming run {run_id[:8]} from its checkpoint at {resume_state['frames']} frames")
         with tracking.start_run(cfg, "pretrain", content_key=key, resume_run_id=run_id, resumable=True) as run:

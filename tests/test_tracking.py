@@ -151,9 +151,10 @@ def test_a_stage_key_changes_with_the_code_it_runs_not_with_its_docstrings(tmp_p
     cache.code_fingerprint.cache_clear()
 
 
-def _launch_and_terminate(args: list[str], cwd, wait_for, signum=None, client=None, act=None) -> tuple[int, str]:
+def _launch_and_terminate(args: list[str], cwd, wait_for, signum=None, client=None, act=None,
+                          wait_s: float = 120) -> tuple[int, str]:
     """Start `python -m styleshot.run ARGS`, send `signum` (SIGTERM) once `wait_for(client)` holds (the store at
-    `cwd`, or `client`'s), or call `act()` in its place; return (exit code, stderr)."""
+    `cwd`, or `client`'s; within `wait_s`), or call `act()` in its place; return (exit code, stderr)."""
     import os
     import signal
     import subprocess
@@ -168,12 +169,12 @@ def _launch_and_terminate(args: list[str], cwd, wait_for, signum=None, client=No
     proc = subprocess.Popen([sys.executable, "-m", "styleshot.run", *args], cwd=cwd, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    deadline = time.time() + 120
-    while time.time() < deadline and proc.poll() is None:
-        if wait_for(client):
-            break
-        time.sleep(0.5)
+    deadline, ready = time.time() + wait_s, False
+    while time.time() < deadline and proc.poll() is None and not ready:
+        ready = wait_for(client)
+        time.sleep(0 if ready else 0.5)
     assert proc.poll() is None, "the job ended before it could be terminated"
+    assert ready, f"the job did not reach the point to terminate it at within {wait_s} s"
     act() if act is not None else proc.send_signal(signal.SIGTERM if signum is None else signum)
     _, stderr = proc.communicate(timeout=120)
     return proc.returncode, stderr
@@ -263,6 +264,39 @@ def test_a_tracking_server_gone_for_unreachable_s_fails_the_job_in_one_sentence_
         assert out.returncode == 0, out.stderr[-2000:]
         assert f"run {left.info.run_id[:8]} was left RUNNING by a process that is gone: closed as KILLED" in out.stderr
         _resumed_once(tmp_path, out.stderr, client=MlflowClient(url))
+
+
+KILLED_FINETUNE = ["profile=smoke", "style=mix_0011", "profile.finetune.sac.total_frames=1000", "seed=4",
+                   "finetune.probe.normalize=true"]  # 50 batches of 20 frames, checkpointed every 2
+
+
+def test_a_fine_tune_killed_by_sigkill_is_resumed_by_the_same_command_into_one_run(chain):
+    """SIGKILL mid-fine-tune (on the chain's store): the same command finds the job's run by its key (its lease
+    dead), resumes it from its last checkpoint, with the style reward's running scale, and ends it FINISHED: one
+    run, each step logged once, the step-0 target once."""
+    import signal
+    import time
+
+    tmp, since = chain[0], int(time.time() * 1000)
+    args = [*KILLED_FINETUNE, *store_overrides(tmp)]
+
+    def ours(client):
+        return [r for r in all_runs(client) if r.data.tags.get("styleshot.stage") == "finetune" and r.info.start_time >= since]
+
+    code, _ = _launch_and_terminate(args, tmp, lambda c: bool(ours(c)) and tracking.RESUME_TAG in ours(c)[0].data.tags,
+                                    signal.SIGKILL, wait_s=600)
+    assert code == -signal.SIGKILL
+    out = run_cli(args, cwd=tmp)
+    assert out.returncode == 0, out.stderr[-2000:]
+    client = client_for(tmp)
+    (run,) = ours(client)
+    assert run.info.status == "FINISHED"
+    assert f"finetune {run.data.tags['styleshot.content_key'][:8]}: resuming run {run.info.run_id[:8]} from its checkpoint at" in out.stderr
+    steps = [m.step for m in client.get_metric_history(run.info.run_id, "train/style_weight")]
+    assert steps == list(range(20, 1001, 20))
+    assert [m.step for m in client.get_metric_history(run.info.run_id, "target/smooth")] == [0]
+    scales = [m.value for m in client.get_metric_history(run.info.run_id, "train/style_scale")]
+    assert all(b != a for a, b in zip(scales, scales[1:]))  # the running scale goes on, never restarts at a batch's own
 
 
 def test_a_lease_is_alive_while_its_heartbeat_is_recent_and_on_this_host_its_process_lives():

@@ -51,6 +51,33 @@ def load_checkpoint(path: str | os.PathLike, algo: str | None = None) -> dict:
     return state
 
 
+def rng_state() -> dict:
+    """Python's, numpy's and torch's random streams, in types a weights-only load reads back."""
+    import random
+
+    import numpy as np
+
+    kind, keys, pos, has_gauss, gauss = np.random.get_state()
+    return {"torch_rng": torch.get_rng_state(), "python_rng": random.getstate(),
+            "numpy_rng": {"kind": kind, "keys": torch.as_tensor(keys.astype("int64")), "pos": int(pos),
+                          "has_gauss": int(has_gauss), "gauss": float(gauss)}}
+
+
+def set_rng_state(state: dict) -> None:
+    """The streams of `rng_state` (a checkpoint written before numpy's and Python's were kept: torch's alone)."""
+    import random
+
+    import numpy as np
+
+    torch.set_rng_state(state["torch_rng"])
+    if "python_rng" in state:
+        version, internal, gauss = state["python_rng"]
+        random.setstate((version, tuple(internal), gauss))
+    if "numpy_rng" in state:
+        n = state["numpy_rng"]
+        np.random.set_state((n["kind"], n["keys"].numpy().astype("uint32"), n["pos"], n["has_gauss"], n["gauss"]))
+
+
 def load_train_state(path: str | os.PathLike, algo: str, styled: bool) -> dict:
     """The training state a `resume=` continues: a checkpoint.pt of `algo`'s loop, written by a run with a
     style reward (a fine-tune, `styled`) or without one (a base, an expert), in one sentence if not."""

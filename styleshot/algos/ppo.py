@@ -14,7 +14,7 @@ from torch import nn
 from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 
 from styleshot import StyleshotError
-from styleshot.algos.checkpoint import atomic_torch_save, policy_state, saved_policy
+from styleshot.algos.checkpoint import atomic_torch_save, policy_state, rng_state, saved_policy, set_rng_state
 from styleshot.algos.common import (episode_metrics, eval_episodes, evaluate_policy, finish_training, load_actor_weights,
                                     load_init_state, make_tanh_gaussian_actor, progress_bar)
 from styleshot.envs import max_episode_steps
@@ -158,7 +158,9 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
         loss.load_state_dict(resume_state["loss"])
         optim.load_state_dict(resume_state["optim"])
         frames, batches = resume_state["frames"], resume_state["batches"]
-        torch.set_rng_state(resume_state["torch_rng"])
+        set_rng_state(resume_state)
+        if style is not None and resume_state.get("style") is not None:
+            style.load_state_dict(resume_state["style"])
     obs_dim = env.observation_spec[obs_key].shape[-1]
     act_dim = actor.spec["action"].shape[-1] if team is None else env.full_action_spec[team, "action"].space.n
     ckpt_path = out_dir / "checkpoint.pt"
@@ -168,7 +170,8 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
     def save_checkpoint():
         atomic_torch_save({
             "kind": "train_state", "algo": "ppo", "styled": style is not None, "frames": frames, "batches": batches,
-            "loss": loss.state_dict(), "optim": optim.state_dict(), "torch_rng": torch.get_rng_state(),
+            "loss": loss.state_dict(), "optim": optim.state_dict(), **rng_state(),
+            "style": style.state_dict() if style is not None else None,
             "run_id": tracker.run_id, "policy": policy_state(actor, algo, obs_dim, act_dim),
         }, ckpt_path)
 

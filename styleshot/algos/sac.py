@@ -16,7 +16,7 @@ from torch import nn
 from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 from torchrl.objectives import ValueEstimators
 
-from styleshot.algos.checkpoint import actor_obs_key, atomic_torch_save, policy_state
+from styleshot.algos.checkpoint import actor_obs_key, atomic_torch_save, policy_state, rng_state, set_rng_state
 from styleshot.algos.common import (action_sampler, episode_metrics, evaluate_policy, finish_training,
                                     load_init_state, make_tanh_gaussian_actor, progress_bar, regime_noise)
 from styleshot.envs import max_episode_steps
@@ -187,7 +187,9 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
         best.update(resume_state.get("best") or {})
         if "return" in best:  # a checkpoint written before selectors: its score was the return
             best["score"] = best.pop("return")
-        torch.set_rng_state(resume_state["torch_rng"])
+        set_rng_state(resume_state)
+        if style is not None and resume_state.get("style") is not None:
+            style.load_state_dict(resume_state["style"])
     elif init_buffer is not None:
         buffer.extend(init_buffer.select(*keys))
 
@@ -201,7 +203,8 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
         data = buffer.storage[:len(buffer)].clone() if len(buffer) else None
         atomic_torch_save({
             "kind": "train_state", "algo": "sac", "styled": style is not None, "frames": frames, "batches": batches,
-            "loss": loss.state_dict(), "optim": optim.state_dict(), "torch_rng": torch.get_rng_state(),
+            "loss": loss.state_dict(), "optim": optim.state_dict(), **rng_state(),
+            "style": style.state_dict() if style is not None else None,
             "buffer": data.to_dict() if data is not None else {}, "buffer_len": len(buffer),
             "run_id": tracker.run_id, "policy": policy_state(actor, algo, obs_dim, act_dim), "best": best,
         }, ckpt_path)

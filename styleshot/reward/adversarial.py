@@ -54,6 +54,16 @@ class GAILReward(StyleReward):
         self.generator = torch.Generator().manual_seed(seed)
         self.last_loss = float("nan")
 
+    def training_state(self) -> dict:
+        """D, its optimiser and its sampling stream: what a resumed fine-tune continues."""
+        return {"discriminator": self.discriminator.state_dict(), "optimizer": self.optimizer.state_dict(),
+                "generator": self.generator.get_state()}
+
+    def load_training_state(self, state: dict) -> None:
+        self.discriminator.load_state_dict(state["discriminator"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.generator.set_state(state["generator"])
+
     def _expert_sample(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
         index = torch.randint(len(self.expert_obs), (n,), generator=self.generator)
         return self.expert_obs[index], self.expert_act[index]

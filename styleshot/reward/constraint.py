@@ -56,6 +56,16 @@ class ConstrainedStyleTraining(StyleTraining):
         super().__init__(transform, ConstrainedSchedule(schedule, multiplier), **kwargs)
         self.multiplier = multiplier
 
+    def state_dict(self) -> dict:
+        m = self.multiplier
+        return super().state_dict() | {"multiplier": {"value": m.value, "episodes": m.episodes, "last_shortfall": m.last_shortfall}}
+
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)
+        m = state["multiplier"]
+        self.multiplier.value, self.multiplier.episodes = float(m["value"]), int(m["episodes"])
+        self.multiplier.last_shortfall = float(m["last_shortfall"])
+
     def start_iteration(self, iteration: int, batch: TensorDictBase) -> tuple[float, dict]:
         done = batch["next", "done"].squeeze(-1)
         self.multiplier.observe(batch["next", "episode_reward"].squeeze(-1)[done].tolist())

@@ -66,6 +66,17 @@ class StyleTraining:
                                       style_scale=self.style_scale)
         return weight, metrics | {"train/style_scale": self.style_scale}
 
+    def state_dict(self) -> dict:
+        """What a resumed fine-tune needs to weigh and score its batches as the killed one did: the running
+        env-reward sums, and the state a reward that learns online keeps (GAIL's D)."""
+        transform = self.transform.training_state() if hasattr(self.transform, "training_state") else None
+        return {"env_abs_sum": self._env_abs_sum, "env_frames": self._env_frames, "transform": transform}
+
+    def load_state_dict(self, state: dict) -> None:
+        self._env_abs_sum, self._env_frames = float(state["env_abs_sum"]), int(state["env_frames"])
+        if state.get("transform") is not None:
+            self.transform.load_training_state(state["transform"])
+
     @property
     def style_scale(self) -> float:
         """What multiplies the style reward in Eq. 3: 1, or (finetune.probe.normalize) the mean |env reward| per

@@ -23,17 +23,18 @@ import random
 
 import numpy as np
 import torch
-from omegaconf import open_dict
+from omegaconf import OmegaConf, open_dict
 
 from styleshot.algos.checkpoint import load_checkpoint, load_train_state
 from styleshot.algos.common import evaluate_policy, seed_everything
 from styleshot.algos.registry import trainer
+from styleshot.console import say
 from styleshot.envs import make_env, max_episode_steps
 from styleshot.grading import TaskFloorSelector, grade, load_policy, log_rollout_video, statistic_ratios
 from styleshot.reward.build import build_style_training
 from styleshot.stages import discriminator, multitask, pretrain
 from styleshot.stages.finetune_setup import base_replay, finetune_cfg
-from styleshot.store import tracking
+from styleshot.store import cache, tracking
 from styleshot.styles import target_vector
 
 # finetune.probe.keep_best's episodes are seeded seed + this (the final grade's: seed + 10,000), the same for every candidate.
@@ -144,19 +145,42 @@ class BaseReference:
         return reference
 
 
+def job_key(cfg) -> str:
+    """The key of a fine-tune job (its whole config but where it logs, how many threads and `resume=`, with the
+    code it runs): the same command again finds its killed run by it."""
+    sub = {k: v for k, v in OmegaConf.to_container(cfg, resolve=True).items() if k not in ("tracking", "threads", "resume")}
+    return cache.content_key("finetune", sub, [], cfg.env.name, cfg.profile.name)
+
+
+def killed_state(cfg, stage: str, key: str) -> dict | None:
+    """The training state of this job's run that a kill left unfinished (its builder gone), or None."""
+    if not cfg.tracking.enabled:
+        return None
+    client = tracking.open_client(cfg.tracking)
+    previous = cache.resumable_run(client, cfg.tracking, cfg.env.name, key)
+    state = cache.resume_state(client, cfg.tracking, previous) if previous is not None else None
+    if state is not None:
+        say(f"{stage} {key[:8]}: resuming run {previous.info.run_id[:8]} from its checkpoint at {state['frames']} frames")
+    return state
+
+
 def run(cfg, expert_pairs=None, stage: str = "finetune") -> dict:
     """The `stage=finetune` job (the default): fine-tune the base policy toward the style target.
     `expert_pairs` (observations, actions) put GAIL's reward in the style reward's place (`baseline=gail`), the
     run logged as `stage`; everything else, the grading included, is the fine-tune's."""
     ft = finetune_cfg(cfg)
     resume_state = load_train_state(cfg.resume, ft.algo.name, styled=True) if cfg.resume else None  # before any build
+    key = job_key(cfg)
     reward_disc = discriminator.ensure(cfg)
     target, target_info = target_vector(cfg, reward_disc)  # a demo's target: ẑ of reward.window-step windows
     scoring = scoring_discriminator(cfg, reward_disc)
     eval_disc = discriminator.ensure_grader(cfg)
     base_ckpt = pretrain.ensure(cfg, "checkpoint.pt")
     base_state = load_checkpoint(base_ckpt, cfg.algo.name)
-    with tracking.start_run(cfg, stage, resume_run_id=resume_state.get("run_id") if resume_state else None) as run:
+    if resume_state is None:
+        resume_state = killed_state(cfg, stage, key)
+    with tracking.start_run(cfg, stage, content_key=key, resumable=True,
+                            resume_run_id=resume_state.get("run_id") if resume_state else None) as run:
         run.log_metrics({f"target/{s}": float(v) for s, v in zip(cfg.env.styles, target)} | target_info, step=0)
         init_state = multitask.init_state(cfg, base_state)
         style = build_style_training(cfg, reward_disc, target, scoring=scoring, expert_pairs=expert_pairs,

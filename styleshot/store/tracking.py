@@ -196,12 +196,20 @@ class Run:
         self.uri, self.env_cfg = uri, env_cfg  # with both, a logged policy.pt is also the run's MLflow Model
         self.slot = slot  # the resume slot last completed (a resumed run: its tag)
         self._held: list = []
+        self._logged: dict = {}  # a resumed run: the last step the store holds of each metric
+
+    def skip_logged(self) -> None:
+        """A resumed run: from now on, a metric at a step the store already holds for it is not logged again
+        (what ran before the checkpoint, a target logged at step 0, is not logged twice)."""
+        keys = retry(lambda: self.client.get_run(self.run_id)).data.metrics
+        self._logged = {key: max(m.step for m in retry(lambda: self.client.get_metric_history(self.run_id, key)))
+                        for key in keys}
 
     def log_metrics(self, metrics: dict, step: int) -> None:
         from mlflow.entities import Metric
 
         now = int(time.time() * 1000)
-        items = [Metric(k, float(v), now, int(step)) for k, v in metrics.items()]
+        items = [Metric(k, float(v), now, int(step)) for k, v in metrics.items() if int(step) > self._logged.get(k, -1)]
         if self.resumable:
             self._held += items
             return
@@ -506,6 +514,7 @@ def start_run(cfg, stage: str, content_key: str | None = None, resume_run_id: st
             raise StyleshotError(f"The checkpoint's MLflow run {resume_run_id} is not in tracking.uri '{cfg.tracking.uri}'.") from None
         run = Run(client, resume_run_id, resumable, cfg.tracking.uri, cfg.env,
                   slot=retry(lambda: client.get_run(resume_run_id)).data.tags.get(RESUME_TAG))
+        run.skip_logged()
         run.set_tags(lease_tags())  # before it is RUNNING again, so no other process reads it as dead
         retry(lambda: client.update_run(resume_run_id, status="RUNNING"))
     else:

@@ -62,6 +62,15 @@ class ConditionedStyleReward(StyleReward):
         self.observe = True  # the networks read observation_style (observed_dim: the target's d columns)
         self.draws, self._z = draws, None
 
+    def training_state(self) -> dict:
+        """The targets' draw stream: what a resumed multi-task build continues."""
+        generator = getattr(self.draws, "generator", None)
+        return {"generator": generator.get_state() if generator is not None else None}
+
+    def load_training_state(self, state: dict) -> None:
+        if state.get("generator") is not None:
+            self.draws.generator.set_state(state["generator"])
+
     def _conditioned(self, td: TensorDictBase) -> None:
         shape = td.batch_size
         td.set(OBSERVATION_STYLE, torch.cat([td[self.obs_key], self._z.reshape(*shape, -1).to(td[self.obs_key])], -1))

@@ -48,14 +48,15 @@ def content_key(cfg) -> str:
     return cache.content_key("multitask", sub, upstream, cfg.env.name, cfg.profile.name)
 
 
-def train(cfg, run, out_dir: Path) -> dict:
-    """Fine-tune the base into the multi-task policy; returns {"policy": policy.pt, "checkpoint": checkpoint.pt}."""
+def train(cfg, run, out_dir: Path, resume_state: dict | None = None) -> dict:
+    """Fine-tune the base into the multi-task policy, or continue a killed build's `resume_state`;
+    returns {"policy": policy.pt, "checkpoint": checkpoint.pt}."""
     reward_disc = discriminator.ensure(cfg)
     base_state = load_checkpoint(pretrain.ensure(cfg, "checkpoint.pt"), cfg.algo.name)
     ft = multitask_cfg(cfg)
     style = build_style_training(cfg, reward_disc, None, conditioned=True)
     replay = {}
-    if cfg.finetune.base_buffer_frames:
+    if cfg.finetune.base_buffer_frames and resume_state is None:
         replay["init_buffer"] = base_replay(base_state, cfg.finetune.base_buffer_frames, style.transform, ft.algo.n_steps,
                                             ft.algo.gamma)
     seed_everything(cfg.seed)
@@ -63,7 +64,8 @@ def train(cfg, run, out_dir: Path) -> dict:
     eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1, style_reward=style.observer())
     try:
         with pretrain.one_thread():  # a build: its weights depend on its key alone
-            result = trainer("sac")(ft, env, eval_env, run, out_dir, None, init_state=base_state, style=style, **replay)
+            result = trainer("sac")(ft, env, eval_env, run, out_dir, resume_state,
+                                    init_state=None if resume_state else base_state, style=style, **replay)
     finally:
         env.close()
         eval_env.close()
@@ -89,8 +91,8 @@ def ensure(cfg, artifact: str = "policy.pt") -> Path:
     key, trained if missing."""
     pre = pretrain.prerequisite_cfg(with_multitask(cfg))
     return cache.ensure(pre, "multitask", content_key(pre), artifact,
-                        lambda run, out_dir: train(pre, run, out_dir)[artifact.removesuffix(".pt")],
-                        describe={"multitask.named_share": pre.baseline.named_share})
+                        lambda run, out_dir, resume_state: train(pre, run, out_dir, resume_state)[artifact.removesuffix(".pt")],
+                        describe={"multitask.named_share": pre.baseline.named_share}, resumable=True)
 
 
 def actor_input_width(state: dict) -> int:

@@ -3,18 +3,6 @@
 from enum import StrEnum
 
 
-class Stage(StrEnum):
-    pretrain = "pretrain"
-    experts = "experts"
-    collect = "collect"
-    discriminator = "discriminator"
-    finetune = "finetune"
-    evaluate = "evaluate"
-    learnability = "learnability"  # env=point: does SAC climb the style reward where nothing else is in the way?
-    baseline = "baseline"          # a policy to compare with: baseline=bc (behaviour cloning), gail or multitask
-    style_check = "style_check"    # Hopper: how the grader reads each expert and the base, in both views
-
-
 class StyleKind(StrEnum):
     mix = "mix"          # mix_XXXX: binary digits over the env's styles
     named = "named"      # one style by name (0.95 / 0.05)

@@ -9,17 +9,32 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any, Dict, List, Optional
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, OmegaConf
 
 from styleshot import StyleshotError
-from styleshot.choices import ActionRegime, Exploration, RewardKind, Scoring, Stage, StyleKind
+from styleshot.choices import ActionRegime, Exploration, RewardKind, Scoring, StyleKind
 
 HOPPER_STYLES = ["smooth", "energy", "posture", "speed"]
 OVERCOOKED_STYLES = ["selfish", "cooperative", "enjoyable", "efficient"]
 POINT_STYLES = ["steady", "jittery", "gentle"]
+
+
+# The stages live here, not in `styleshot.choices`: a stage's code hashes that module, so a new stage name
+# would change every content key.
+class Stage(StrEnum):
+    pretrain = "pretrain"
+    experts = "experts"
+    collect = "collect"
+    discriminator = "discriminator"
+    finetune = "finetune"
+    evaluate = "evaluate"
+    learnability = "learnability"  # env=point: does SAC climb the style reward where nothing else is in the way?
+    baseline = "baseline"          # a policy to compare with: baseline=bc (behaviour cloning), gail or multitask
+    style_check = "style_check"    # Hopper: how the grader reads each expert and the base, in both views
 
 
 @dataclass

@@ -106,7 +106,12 @@ def log_policy_model(uri: str, run_id: str, policy_path, env_cfg):
 
 def requirements() -> list[str]:
     """The packages the model's code imports, at the versions that logged it (no inference: it costs seconds)."""
-    from styleshot.store.tracking import package_version
+    from importlib.metadata import PackageNotFoundError, version
 
-    names = ("torch", "torchrl", "tensordict", "numpy", "mlflow", "omegaconf", "gymnasium", "mujoco")
-    return [f"{name}=={version}" for name in names if (version := package_version(name))]
+    out = []
+    for name in ("torch", "torchrl", "tensordict", "numpy", "mlflow", "omegaconf", "gymnasium", "mujoco"):
+        try:
+            out.append(f"{name}=={version(name)}")
+        except PackageNotFoundError:
+            pass
+    return out

@@ -120,11 +120,15 @@ def test_a_constrained_experts_multiplier_rises_while_it_misses_its_target_and_f
     smooth = constrained("action_change", reference=0.4)
     assert smooth.target == pytest.approx(0.4 * 0.65) and smooth.multiplier == pytest.approx(0.3 * 3.0 / 0.4)
     start = smooth.multiplier
+    saved = smooth.state_dict()
     weight, metrics = smooth.start_iteration(1, batch_of(-0.4))  # |Δa| still at the base's: above its target
     assert weight > start and metrics["train/expert_statistic"] == pytest.approx(0.4) and metrics["train/expert_multiplier"] == weight
     for _ in range(3):
         weight, _ = smooth.start_iteration(2, batch_of(-0.1))  # well below the target
     assert weight < start
+    resumed = constrained("action_change", reference=0.4)
+    resumed.load_state_dict(smooth.state_dict())  # what a resumed build's checkpoint carries
+    assert resumed.multiplier == smooth.multiplier != saved["multiplier"]
     speed = constrained("x_vel", reference=2.0)
     assert speed.target == pytest.approx(2.0 * 1.35)
     slow, _ = speed.start_iteration(1, batch_of(2.0))

@@ -102,6 +102,13 @@ class ConstrainedExpert:
                                  "train/expert_multiplier": self.multiplier,
                                  "train/env_reward": batch["next", "env_reward"].mean().item()}
 
+    def state_dict(self) -> dict:
+        """λ: what a resumed build continues from (its target comes from the base again)."""
+        return {"multiplier": self.multiplier}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.multiplier = float(state["multiplier"])
+
     def mix(self, env_reward, style_reward, weight: float):
         return env_reward + weight * style_reward
 

@@ -11,14 +11,13 @@ and logs and prints the share of each policy's windows read as each style. The s
 from __future__ import annotations
 
 from styleshot import StyleshotError
-from styleshot.choices import Exploration
 from styleshot.envs import make_env
 from styleshot.grading import load_policy, rollout_windows
 from styleshot.stages import discriminator, experts, pretrain
 from styleshot.store import tracking
 
 NAMED_SHARE = 0.8  # the share of an expert's windows the grader must read as its own style, in each view
-VIEWS = {"sampled": Exploration.random, "mode": Exploration.deterministic}
+VIEWS = experts.VIEWS  # sampled (in the env's action regime) and the mode, as an expert is judged
 
 
 def read_shares(grader, actor, cfg, seed: int, exploration) -> tuple[dict, dict]:

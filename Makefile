@@ -5,7 +5,7 @@ STAMP  := $(VENV)/.installed-stamp
 # threads=2: the main job runs alone, so both cores go to torch (sweeps keep threads=1).
 RUN_ARGS ?= env=hopper style=mix_0011 profile=quick threads=2
 
-.PHONY: install ui-deps run test test-ui test-slow bench clean
+.PHONY: install ui-deps run test test-ui test-slow test-slurm test-faults bench clean
 
 install: $(STAMP)
 
@@ -35,6 +35,15 @@ test-ui: $(STAMP) ui-deps
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow
+
+# A real one-node SLURM cluster on loopback (tests/slurm/cluster.sh installs Debian's slurm-wlm, slurmdbd, munge and
+# mariadb-server where they are missing, starts them and the test stops them): sweeps through hydra/launcher=slurm.
+test-slurm: $(STAMP)
+	$(PY) -m pytest -q -m slurm tests/test_slurm.py
+
+# A smoke chain killed at five points (SIGKILL and SIGTERM) and rerun; figures in test-artifacts/faults.json.
+test-faults: $(STAMP)
+	$(PY) -m pytest -q -s -m faults tests/test_faults.py
 
 bench: $(STAMP)
 	$(PY) -m styleshot.bench all

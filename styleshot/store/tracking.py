@@ -45,6 +45,7 @@ HEARTBEAT_TAG = "styleshot.lease.heartbeat"
 RESUME_DIR = "resume"  # a resumable run's periodic training state: resume/<slot>/checkpoint.pt
 RESUME_SLOTS = ("a", "b")  # written in turn, so a kill mid-upload never touches the last complete one
 RESUME_TAG = "styleshot.resume.slot"  # the slot of the last complete checkpoint (set with its metrics)
+RESUMED_FROM_SWEEP_TAG = "styleshot.resumed_from_sweep"  # the sweep a resumed job was first started by
 UNREADABLE_TAG = "styleshot.resume.unreadable"  # its checkpoint could not be read: never resumed again
 PARENT_FILE = "mlflow_parent_run_id"
 POLICY_FILE = "policy.pt"  # a run's trained policy: logged as its MLflow Model too
@@ -228,13 +229,14 @@ class Run:
         Ctrl-C and SIGTERM wait for its end."""
         from mlflow.entities import RunTag
 
-        from styleshot.interrupts import interrupts_held
+        from styleshot.interrupts import failpoint, interrupts_held
 
         if not self.resumable:
             return
         slot = RESUME_SLOTS[1] if self.slot == RESUME_SLOTS[0] else RESUME_SLOTS[0]
         with interrupts_held():
             self.log_artifact(path, f"{RESUME_DIR}/{slot}")
+            failpoint("upload")  # the fault-injection test's kill: the state uploaded, not yet named
             items, self._held = self._held, []
             tags = [RunTag(RESUME_TAG, slot), RunTag(HEARTBEAT_TAG, f"{time.time():.0f}")]
             retry(lambda: self.client.log_batch(self.run_id, metrics=items, tags=tags))
@@ -509,13 +511,16 @@ def start_run(cfg, stage: str, content_key: str | None = None, resume_run_id: st
     info = hydra_info() if prerequisite is None else {}
     if resume_run_id:
         try:
-            retry(lambda: client.get_run(resume_run_id))
+            resumed = retry(lambda: client.get_run(resume_run_id))
         except Exception:  # noqa: BLE001
             raise StyleshotError(f"The checkpoint's MLflow run {resume_run_id} is not in tracking.uri '{cfg.tracking.uri}'.") from None
-        run = Run(client, resume_run_id, resumable, cfg.tracking.uri, cfg.env,
-                  slot=retry(lambda: client.get_run(resume_run_id)).data.tags.get(RESUME_TAG))
+        run = Run(client, resume_run_id, resumable, cfg.tracking.uri, cfg.env, slot=resumed.data.tags.get(RESUME_TAG))
         run.skip_logged()
-        run.set_tags(lease_tags())  # before it is RUNNING again, so no other process reads it as dead
+        tags = lease_tags()
+        parent, earlier = sweep_parent_id(info) if prerequisite is None else None, resumed.data.tags.get(PARENT_TAG)
+        if parent and parent != earlier:  # a job resumed by a rerun sweep belongs to the sweep that finishes it
+            tags |= {PARENT_TAG: parent} | ({RESUMED_FROM_SWEEP_TAG: earlier} if earlier else {})
+        run.set_tags(tags)  # before it is RUNNING again, so no other process reads it as dead
         retry(lambda: client.update_run(resume_run_id, status="RUNNING"))
     else:
         exp_id = experiment_id(client, cfg.tracking, cfg.env.name)

@@ -65,6 +65,8 @@ class HopperEnvConfig:
     expert_constraint_lr: float = 0.1     # log λ per batch, per unit of the statistic's relative miss
     expert_constraint_init: float = 0.3   # λ's start: the style term at this share of the base's env reward a step
     expert_constraint_max: float = 1000.0
+    expert_constraint_return_floor: float = 0.6  # a second multiplier μ holds each episode's return above this share of the base's
+    expert_constraint_floor_lr: float = 1.0      # μ per finished episode, per unit of its return's relative shortfall
 
 
 @dataclass

@@ -58,3 +58,19 @@ def interrupts_held() -> Iterator[None]:
     if not _held["depth"] and _held["signal"] is not None:
         signum, _held["signal"] = _held["signal"], None
         _raise(signum)
+
+
+FAILPOINT_ENV = "STYLESHOT_FAILPOINT"
+
+
+def failpoint(name: str) -> None:
+    """The fault-injection test's kill at a moment no outside observer can hit on purpose (`upload`: a checkpoint
+    uploaded, not yet named by its tag): `STYLESHOT_FAILPOINT=NAME[:SIGNAL]` makes this process send itself SIGNAL
+    (SIGKILL unless named) the first time it gets here (the variable is cleared first). Unset: one look-up."""
+    import os
+
+    spec = os.environ.get(FAILPOINT_ENV)
+    if not spec or spec.partition(":")[0] != name:
+        return
+    del os.environ[FAILPOINT_ENV]
+    os.kill(os.getpid(), getattr(signal, spec.partition(":")[2] or "SIGKILL"))

@@ -35,6 +35,7 @@ ONE_SENTENCE = [
     (["env.style_margin=-0.1"], "env.style_margin is the share an expert must beat the base by, from 0 up to but not including 1, got -0.1."),
     (["env.expert_return_floor=-1"], "env.expert_return_floor is a share of the base's return, 0 or more, got -1.0."),
     (["env.expert_constraint_lr=0"], "env.expert_constraint_lr must be a number above 0, got 0.0."),
+    (["env.expert_constraint_return_floor=-0.5"], "env.expert_constraint_return_floor must be a number above 0, got -0.5."),
     (["env.expert_constraint=true", "env.style_margin=0.9"], "env.style_margin + env.expert_constraint_margin is the share a "
      "constrained expert's statistic moves from the base's, below 1, got 1.00."),
     (["env.regime_noise=0"], "env.regime_noise is the mode_noise regime's standard deviation in action units, above 0, got 0.0."),

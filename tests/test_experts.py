@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 from omegaconf import OmegaConf
@@ -102,23 +104,28 @@ def test_expert_workers_start_inside_a_joblib_sweep_job():
     assert all(before == after == "loky" for before, _, after in out)  # put back for the rest of the job
 
 
-def constrained(statistic: str, reference: float = 0.4, **env):
+def constrained(statistic: str, reference: float = 0.4, base_return: float = 3000.0, **env):
     cfg = compose_cfg([*SMOKE, "env.expert_constraint=true", *[f"env.{k}={v}" for k, v in env.items()]])
-    return experts.ConstrainedExpert(statistic, reference, reward_per_step=3.0, env_cfg=cfg.env)
+    return experts.ConstrainedExpert(statistic, reference, reward_per_step=3.0, base_return=base_return, env_cfg=cfg.env)
 
 
-def batch_of(style_reward: float):
+def batch_of(style_reward: float, ends: dict | None = None, env_reward: float = 1.0):
+    """Ten steps of one env; `ends`: {step: True} where an episode ends."""
     from tensordict import TensorDict
 
-    return TensorDict({"next": {"style_reward": torch.full((10, 1), style_reward), "env_reward": torch.ones(10, 1)}},
-                      batch_size=[10])
+    done = torch.zeros(10, 1, dtype=torch.bool)
+    for step in ends or {}:
+        done[step] = True
+    return TensorDict({"next": {"style_reward": torch.full((10, 1), style_reward), "env_reward": torch.full((10, 1), env_reward),
+                                "done": done}}, batch_size=[10])
 
 
 def test_a_constrained_experts_multiplier_rises_while_it_misses_its_target_and_falls_past_it():
     """The target is style_margin + expert_constraint_margin past the base (0.35: ×0.65, or ×1.35 for speed);
-    λ starts with the style term at expert_constraint_init of the env reward a step, and stays in [1e-3 λ0, max]."""
+    λ starts with the bonus at expert_constraint_init of the env reward a step at the base's statistic (exp(−1) for
+    the lower-is-more statistics, 1 for speed), and stays in [1e-3 λ0, max]."""
     smooth = constrained("action_change", reference=0.4)
-    assert smooth.target == pytest.approx(0.4 * 0.65) and smooth.multiplier == pytest.approx(0.3 * 3.0 / 0.4)
+    assert smooth.target == pytest.approx(0.4 * 0.65) and smooth.multiplier == pytest.approx(0.3 * 3.0 / math.exp(-1))
     start = smooth.multiplier
     saved = smooth.state_dict()
     weight, metrics = smooth.start_iteration(1, batch_of(-0.4))  # |Δa| still at the base's: above its target
@@ -133,13 +140,42 @@ def test_a_constrained_experts_multiplier_rises_while_it_misses_its_target_and_f
     assert speed.target == pytest.approx(2.0 * 1.35)
     slow, _ = speed.start_iteration(1, batch_of(2.0))
     fast, _ = constrained("x_vel", reference=2.0).start_iteration(1, batch_of(3.5))
-    assert fast < 0.3 * 3.0 / 2.0 < slow  # slower than the target raises λ, faster lowers it
+    assert fast < 0.3 * 3.0 < slow  # slower than the target raises λ, faster lowers it
     capped = constrained("energy", reference=0.5, expert_constraint_max=0.5)
     for _ in range(50):
         weight, _ = capped.start_iteration(1, batch_of(-0.9))
     assert weight == 0.5
-    mixed = smooth.mix(torch.tensor([3.0]), torch.tensor([-0.2]), 2.0)
-    assert mixed.item() == pytest.approx(3.0 - 0.4)
+
+
+def test_a_constrained_experts_bonus_is_positive_and_rises_with_its_style():
+    """exp(−statistic / the base's) in (0, 1] a step for smooth, energy and posture (a step alive always pays), ẋ / the
+    base's for speed, times the weight, on top of the env reward."""
+    smooth = constrained("action_change", reference=0.4)
+    at_base, smoother, still = (smooth.mix(torch.tensor([3.0]), torch.tensor([r]), 2.0).item() for r in (-0.4, -0.2, 0.0))
+    assert at_base == pytest.approx(3.0 + 2.0 * math.exp(-1)) and at_base < smoother < still == pytest.approx(5.0)
+    assert smooth.mix(torch.tensor([3.0]), torch.tensor([-4.0]), 2.0).item() > 3.0  # never below the env reward
+    speed = constrained("x_vel", reference=2.0)
+    assert speed.mix(torch.tensor([3.0]), torch.tensor([3.0]), 2.0).item() == pytest.approx(3.0 + 2.0 * 1.5)
+
+
+def test_a_constrained_experts_return_floor_lowers_its_weight_while_episodes_end_short():
+    """μ rises with each finished episode below expert_constraint_return_floor × the base's return (episodes carried
+    across batches), the weight is λ / (1 + μ) and λ holds while μ > 0; episodes past the floor bring μ back to 0."""
+    energy = constrained("energy", reference=0.5, base_return=1000.0)  # floor: 600
+    lam = energy.multiplier
+    weight, metrics = energy.start_iteration(1, batch_of(-0.9, ends={9: True}, env_reward=10.0))  # one episode: 100
+    assert energy.floor_multiplier == pytest.approx(1 - 100 / 600)
+    assert weight == pytest.approx(energy.multiplier / (1 + energy.floor_multiplier)) and energy.multiplier == lam
+    assert metrics["train/expert_episode_return"] == pytest.approx(100.0)
+    energy.start_iteration(2, batch_of(-0.9, env_reward=50.0))  # no episode ends: 500 carried
+    saved = energy.state_dict()
+    _, metrics = energy.start_iteration(3, batch_of(-0.9, ends={4: True}, env_reward=200.0))  # 500 + 1000 ≥ 600
+    assert metrics["train/expert_episode_return"] == pytest.approx(1500.0)
+    assert energy.floor_multiplier == 0.0  # 1 − 1500/600 < −(1 − 100/600): μ back to 0
+    resumed = constrained("energy", reference=0.5, base_return=1000.0)
+    resumed.load_state_dict(saved)
+    resumed.start_iteration(3, batch_of(-0.9, ends={4: True}, env_reward=200.0))
+    assert resumed.floor_multiplier == energy.floor_multiplier and resumed.running == energy.running
 
 
 def test_the_statistic_reward_sums_to_the_graded_statistic():

@@ -66,3 +66,26 @@ def test_an_ignored_ctrl_c_stays_ignored():
     finally:
         signal.signal(signal.SIGINT, saved[0])
         signal.signal(signal.SIGTERM, saved[1])
+
+
+def test_a_failpoint_signals_its_process_once_where_the_environment_names_it(monkeypatch):
+    """`STYLESHOT_FAILPOINT=NAME:SIGNAL` (the fault-injection test's kill): elsewhere, or unset, nothing happens;
+    at NAME the process gets SIGNAL once, and the variable is gone."""
+    import os
+    import signal
+
+    from styleshot.interrupts import FAILPOINT_ENV, failpoint
+
+    seen = []
+    previous = signal.signal(signal.SIGUSR1, lambda signum, frame: seen.append(signum))
+    try:
+        monkeypatch.delenv(FAILPOINT_ENV, raising=False)
+        failpoint("upload")
+        monkeypatch.setenv(FAILPOINT_ENV, "upload:SIGUSR1")
+        failpoint("elsewhere")
+        assert seen == [] and os.environ[FAILPOINT_ENV] == "upload:SIGUSR1"
+        failpoint("upload")
+        failpoint("upload")
+        assert seen == [signal.SIGUSR1] and FAILPOINT_ENV not in os.environ
+    finally:
+        signal.signal(signal.SIGUSR1, previous)

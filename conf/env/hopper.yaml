@@ -30,10 +30,14 @@ expert_return_floor: 0.3
 # the mode in both. The base and the shaped experts train on their own draws.
 action_regime: policy
 regime_noise: 0.05
-# stage=experts with expert_constraint=true: each expert is SAC on env reward + λ × its own statistic (signed), λ
-# raised while a batch's statistic misses a target style_margin + expert_constraint_margin past the base's.
+# stage=experts with expert_constraint=true: each expert is SAC on env reward + λ / (1 + μ) × a bonus for its own
+# statistic (exp(-stat / base's) for the lower-is-more three, ẋ / base's for speed), λ raised while a batch's statistic
+# misses a target style_margin + expert_constraint_margin past the base's, μ while its episodes end below
+# expert_constraint_return_floor × the base's return.
 expert_constraint: false
 expert_constraint_margin: 0.1
 expert_constraint_lr: 0.1
 expert_constraint_init: 0.3
 expert_constraint_max: 1000.0
+expert_constraint_return_floor: 0.6
+expert_constraint_floor_lr: 1.0

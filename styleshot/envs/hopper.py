@@ -29,7 +29,7 @@ JUDGING_KEYS = ("statistics", "style_margin", "expert_return_floor")
 REGIME_KEYS = ("action_regime", "regime_noise")
 # env settings of the constrained experts (`stages.experts.ConstrainedExpert`): in the experts' keys, not the base's.
 CONSTRAINT_KEYS = ("expert_constraint", "expert_constraint_margin", "expert_constraint_lr", "expert_constraint_init",
-                   "expert_constraint_max")
+                   "expert_constraint_max", "expert_constraint_return_floor", "expert_constraint_floor_lr")
 # The behaviour statistics (`behaviour_statistics`), and whether a lower value is more of the style that names it.
 LOWER_IS_MORE = {"action_change": True, "energy": True, "abs_angle": True, "x_vel": False}
 
@@ -49,7 +49,8 @@ def check_judging(env_cfg) -> None:
                              f"including 1, got {env_cfg.style_margin}.")
     if env_cfg.expert_return_floor < 0:
         raise StyleshotError(f"env.expert_return_floor is a share of the base's return, 0 or more, got {env_cfg.expert_return_floor}.")
-    for key in ("expert_constraint_margin", "expert_constraint_lr", "expert_constraint_init", "expert_constraint_max"):
+    for key in ("expert_constraint_margin", "expert_constraint_lr", "expert_constraint_init", "expert_constraint_max",
+                "expert_constraint_return_floor", "expert_constraint_floor_lr"):
         if not env_cfg[key] > 0:
             raise StyleshotError(f"env.{key} must be a number above 0, got {env_cfg[key]}.")
     if env_cfg.expert_constraint and env_cfg.style_margin + env_cfg.expert_constraint_margin >= 1:

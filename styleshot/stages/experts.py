@@ -72,45 +72,80 @@ def content_key(cfg, style: str) -> str:
 
 
 class ConstrainedExpert:
-    """An expert held to its own statistic (`env.expert_constraint`): SAC on env reward + λ · the statistic's
-    per-step share (`envs.hopper.StatisticReward`, signed so that more style is more reward), with λ > 0 set by
-    the statistic of each collected batch: log λ += lr · (statistic / target − 1) (for speed, 1 − statistic /
-    target), clipped to [1e-3 · λ₀, max]. The target is the base's statistic moved by
-    `style_margin + expert_constraint_margin` (×(1 − m), or ×(1 + m) for speed), so the expert owns its style
-    by more than the margin it is judged by; λ₀ puts the style term at `expert_constraint_init` of the base's
-    env reward per step. It collects in the env's action regime, as it is judged. Stands in for
+    """An expert held to its own statistic (`env.expert_constraint`), with a return floor. SAC on
+    env reward + λ / (1 + μ) · a bonus for the statistic: exp(−statistic / the base's) for the three where lower is
+    more (in (0, 1]: a step alive always earns it, so ending an episode early never pays, as a penalty would),
+    ẋ / the base's for speed. λ > 0 follows each collected batch's statistic: log λ += lr · (statistic / target − 1)
+    (for speed, 1 − statistic / target), clipped to [1e-3 · λ₀, max], and held while μ > 0. The target is the base's
+    statistic moved by `style_margin + expert_constraint_margin` (×(1 − m), or ×(1 + m) for speed), so the expert owns
+    its style by more than the margin it is judged by; λ₀ puts the bonus at `expert_constraint_init` of the base's env
+    reward per step at the base's statistic. μ ≥ 0 rises with each finished episode whose env return falls short of
+    `expert_constraint_return_floor` × the base's, by `expert_constraint_floor_lr` × the relative shortfall, and falls
+    as much past it. It collects in the env's action regime, as it is judged. Stands in for
     `reward.training.StyleTraining` in `algos.sac.train_sac`."""
 
     obs_key, selector, observer = "observation", None, None
 
-    def __init__(self, statistic: str, reference: float, reward_per_step: float, env_cfg):
+    def __init__(self, statistic: str, reference: float, reward_per_step: float, base_return: float, env_cfg):
         self.statistic, self.lower = statistic, LOWER_IS_MORE[statistic]
         self.sign = -1.0 if self.lower else 1.0  # style_reward = sign × the statistic's per-step share
         shift = float(env_cfg.style_margin) + float(env_cfg.expert_constraint_margin)
         self.reference = max(abs(float(reference)), 1e-6)
         self.target = self.reference * (1 - shift if self.lower else 1 + shift)
         self.lr, self.max = float(env_cfg.expert_constraint_lr), float(env_cfg.expert_constraint_max)
-        self.multiplier = min(float(env_cfg.expert_constraint_init) * abs(reward_per_step) / self.reference, self.max)
+        bonus_at_base = math.exp(-1.0) if self.lower else 1.0
+        self.multiplier = min(float(env_cfg.expert_constraint_init) * abs(reward_per_step) / bonus_at_base, self.max)
         self.floor = 1e-3 * self.multiplier
+        self.return_floor = float(env_cfg.expert_constraint_return_floor) * float(base_return)
+        self.floor_lr = float(env_cfg.expert_constraint_floor_lr)
+        self.floor_multiplier = 0.0
+        self.running: list | None = None  # each env's env return so far in the episode under way
+
+    def finished_returns(self, batch) -> list[float]:
+        """The env returns of the episodes that end in `batch` ([T] or [envs, T]), carried across batches."""
+        done, reward = batch["next", "done"].squeeze(-1), batch["next", "env_reward"].squeeze(-1)
+        if done.ndim == 1:
+            done, reward = done.unsqueeze(0), reward.unsqueeze(0)
+        if self.running is None:
+            self.running = [0.0] * done.shape[0]
+        out = []
+        for env, (ends, rewards) in enumerate(zip(done.tolist(), reward.tolist())):
+            for end, r in zip(ends, rewards):
+                self.running[env] += r
+                if end:
+                    out.append(self.running[env])
+                    self.running[env] = 0.0
+        return out
 
     def start_iteration(self, iteration: int, batch) -> tuple[float, dict]:
-        """Update λ from the batch's statistic, then weight the batch's minibatches with it."""
+        """Update μ from the batch's finished episodes and λ from its statistic; the minibatches' weight λ / (1 + μ)."""
+        returns = self.finished_returns(batch)
+        for ret in returns:
+            self.floor_multiplier = max(0.0, self.floor_multiplier + self.floor_lr * (1 - ret / max(self.return_floor, 1e-6)))
         value = self.sign * batch["next", "style_reward"].mean().item()
         error = value / self.target - 1 if self.lower else 1 - value / self.target
-        self.multiplier = min(max(self.multiplier * math.exp(self.lr * error), self.floor), self.max)
-        return self.multiplier, {"train/expert_statistic": value, "train/expert_target": self.target,
-                                 "train/expert_multiplier": self.multiplier,
-                                 "train/env_reward": batch["next", "env_reward"].mean().item()}
+        if self.floor_multiplier == 0.0:
+            self.multiplier = min(max(self.multiplier * math.exp(self.lr * error), self.floor), self.max)
+        weight = self.multiplier / (1.0 + self.floor_multiplier)
+        metrics = {"train/expert_statistic": value, "train/expert_target": self.target,
+                   "train/expert_multiplier": self.multiplier, "train/expert_floor_multiplier": self.floor_multiplier,
+                   "train/expert_weight": weight, "train/env_reward": batch["next", "env_reward"].mean().item()}
+        if returns:
+            metrics["train/expert_episode_return"] = sum(returns) / len(returns)
+        return weight, metrics
 
     def state_dict(self) -> dict:
-        """λ: what a resumed build continues from (its target comes from the base again)."""
-        return {"multiplier": self.multiplier}
+        """λ, μ and the episodes under way: what a resumed build continues from (its targets come from the base again)."""
+        return {"multiplier": self.multiplier, "floor_multiplier": self.floor_multiplier, "running": self.running}
 
     def load_state_dict(self, state: dict) -> None:
         self.multiplier = float(state["multiplier"])
+        self.floor_multiplier = float(state.get("floor_multiplier", 0.0))
+        self.running = state.get("running")
 
     def mix(self, env_reward, style_reward, weight: float):
-        return env_reward + weight * style_reward
+        z = style_reward / self.reference  # −statistic / the base's, or ẋ / the base's
+        return env_reward + weight * (torch.exp(z) if self.lower else z)
 
 
 def constrained_expert(cfg, style: str, base_policy) -> tuple:
@@ -119,7 +154,7 @@ def constrained_expert(cfg, style: str, base_policy) -> tuple:
     statistic = cfg.env.statistics[style]
     base = style_statistics(base_policy, cfg.env, cfg.profile.eval_episodes, cfg.seed + CONSTRAINT_SEED)["sampled"]
     per_step = base["return"] / max(base["length"], 1.0)
-    return ConstrainedExpert(statistic, base[statistic], per_step, cfg.env), StatisticReward(statistic)
+    return ConstrainedExpert(statistic, base[statistic], per_step, base["return"], cfg.env), StatisticReward(statistic)
 
 
 CONSTRAINT_SEED = 40_000  # the base's reference episodes, away from training, evaluation and collection

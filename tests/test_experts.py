@@ -104,9 +104,10 @@ def test_expert_workers_start_inside_a_joblib_sweep_job():
     assert all(before == after == "loky" for before, _, after in out)  # put back for the rest of the job
 
 
-def constrained(statistic: str, reference: float = 0.4, base_return: float = 3000.0, **env):
+def constrained(statistic: str, reference: float = 0.4, base_return: float = 3000.0, hold_frames: int = 0, **env):
     cfg = compose_cfg([*SMOKE, "env.expert_constraint=true", *[f"env.{k}={v}" for k, v in env.items()]])
-    return experts.ConstrainedExpert(statistic, reference, reward_per_step=3.0, base_return=base_return, env_cfg=cfg.env)
+    return experts.ConstrainedExpert(statistic, reference, reward_per_step=3.0, base_return=base_return, env_cfg=cfg.env,
+                                     hold_frames=hold_frames)
 
 
 def batch_of(style_reward: float, ends: dict | None = None, env_reward: float = 1.0):
@@ -145,6 +146,14 @@ def test_a_constrained_experts_multiplier_rises_while_it_misses_its_target_and_f
     for _ in range(50):
         weight, _ = capped.start_iteration(1, batch_of(-0.9))
     assert weight == 0.5
+    held = constrained("action_change", reference=0.4, hold_frames=20)  # the actor moves after 20 frames
+    first, _ = held.start_iteration(1, batch_of(-0.4))
+    second, _ = held.start_iteration(2, batch_of(-0.4))
+    third, _ = held.start_iteration(3, batch_of(-0.4))
+    assert first == second == start < third
+    resumed = constrained("action_change", reference=0.4, hold_frames=20)
+    resumed.load_state_dict(held.state_dict())
+    assert resumed.frames == 30
 
 
 def test_a_constrained_experts_bonus_is_positive_and_rises_with_its_style():

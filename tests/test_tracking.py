@@ -483,6 +483,32 @@ def test_sigterm_to_a_joblib_sweep_ends_its_parent_and_its_workers_children_kill
     assert sorted(c.info.status for c in children) == ["KILLED", "KILLED"], stderr[-2000:]
 
 
+def test_a_sweep_rerun_after_sigterm_resumes_its_job_under_the_new_parent(tmp_path):
+    """SIGTERM to a one-job sweep mid-build: the job's run and the parent end KILLED. The same sweep command again
+    resumes that run from its checkpoint; it now belongs to the sweep that finished it (the new parent ends
+    FINISHED with it as its child), and `styleshot.resumed_from_sweep` names the first."""
+    import signal
+
+    sweep = [*KILLED_BASE[:-1], "-m", "seed=4"]
+
+    def job_checkpointed(client) -> bool:
+        runs = [r for r in all_runs(client) if r.data.tags.get("styleshot.stage") == "pretrain" and "styleshot.sweep" not in r.data.tags]
+        return bool(runs) and tracking.RESUME_TAG in runs[0].data.tags
+
+    code, stderr = _launch_and_terminate(sweep, tmp_path, job_checkpointed, signal.SIGTERM)
+    assert code != 0 and "Traceback" not in stderr, stderr[-2000:]
+    out = run_cli(sweep, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-2000:]
+    runs = all_runs(client_for(tmp_path))
+    first, rerun = sorted((r for r in runs if r.data.tags.get("styleshot.sweep") == "true"), key=lambda r: r.info.start_time)
+    (job,) = [r for r in runs if "styleshot.sweep" not in r.data.tags]
+    assert first.info.status == "KILLED" and rerun.info.status == "FINISHED" and job.info.status == "FINISHED"
+    assert job.data.tags[tracking.PARENT_TAG] == rerun.info.run_id
+    assert job.data.tags[tracking.RESUMED_FROM_SWEEP_TAG] == first.info.run_id
+    steps = [m.step for m in client_for(tmp_path).get_metric_history(job.info.run_id, "train/fps")]
+    assert steps == list(range(100, KILLED_FRAMES + 1, 100))  # each step once
+
+
 def test_a_run_left_running_by_a_dead_process_is_closed_by_the_next_run_started(tmp_path):
     """Every run carries a lease; starting a run closes KILLED the experiment's RUNNING runs whose lease is
     dead (this host: its pid gone; another host: no heartbeat for tracking.lease_timeout_s). A live lease,

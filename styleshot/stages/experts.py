@@ -76,7 +76,8 @@ class ConstrainedExpert:
     env reward + λ / (1 + μ) · a bonus for the statistic: exp(−statistic / the base's) for the three where lower is
     more (in (0, 1]: a step alive always earns it, so ending an episode early never pays, as a penalty would),
     ẋ / the base's for speed. λ > 0 follows each collected batch's statistic: log λ += lr · (statistic / target − 1)
-    (for speed, 1 − statistic / target), clipped to [1e-3 · λ₀, max], and held while μ > 0. The target is the base's
+    (for speed, 1 − statistic / target), clipped to [1e-3 · λ₀, max]; it holds while μ > 0, and for the first
+    `hold_frames` (learning start and critic warm-up: the actor cannot move the statistic yet). The target is the base's
     statistic moved by `style_margin + expert_constraint_margin` (×(1 − m), or ×(1 + m) for speed), so the expert owns
     its style by more than the margin it is judged by; λ₀ puts the bonus at `expert_constraint_init` of the base's env
     reward per step at the base's statistic. μ ≥ 0 rises with each finished episode whose env return falls short of
@@ -86,7 +87,8 @@ class ConstrainedExpert:
 
     obs_key, selector, observer = "observation", None, None
 
-    def __init__(self, statistic: str, reference: float, reward_per_step: float, base_return: float, env_cfg):
+    def __init__(self, statistic: str, reference: float, reward_per_step: float, base_return: float, env_cfg,
+                 hold_frames: int = 0):
         self.statistic, self.lower = statistic, LOWER_IS_MORE[statistic]
         self.sign = -1.0 if self.lower else 1.0  # style_reward = sign × the statistic's per-step share
         shift = float(env_cfg.style_margin) + float(env_cfg.expert_constraint_margin)
@@ -100,6 +102,7 @@ class ConstrainedExpert:
         self.floor_lr = float(env_cfg.expert_constraint_floor_lr)
         self.floor_multiplier = 0.0
         self.running: list | None = None  # each env's env return so far in the episode under way
+        self.hold_frames, self.frames = int(hold_frames), 0
 
     def finished_returns(self, batch) -> list[float]:
         """The env returns of the episodes that end in `batch` ([T] or [envs, T]), carried across batches."""
@@ -119,12 +122,13 @@ class ConstrainedExpert:
 
     def start_iteration(self, iteration: int, batch) -> tuple[float, dict]:
         """Update μ from the batch's finished episodes and λ from its statistic; the minibatches' weight λ / (1 + μ)."""
+        self.frames += batch.numel()
         returns = self.finished_returns(batch)
         for ret in returns:
             self.floor_multiplier = max(0.0, self.floor_multiplier + self.floor_lr * (1 - ret / max(self.return_floor, 1e-6)))
         value = self.sign * batch["next", "style_reward"].mean().item()
         error = value / self.target - 1 if self.lower else 1 - value / self.target
-        if self.floor_multiplier == 0.0:
+        if self.floor_multiplier == 0.0 and self.frames > self.hold_frames:
             self.multiplier = min(max(self.multiplier * math.exp(self.lr * error), self.floor), self.max)
         weight = self.multiplier / (1.0 + self.floor_multiplier)
         metrics = {"train/expert_statistic": value, "train/expert_target": self.target,
@@ -136,12 +140,14 @@ class ConstrainedExpert:
 
     def state_dict(self) -> dict:
         """λ, μ and the episodes under way: what a resumed build continues from (its targets come from the base again)."""
-        return {"multiplier": self.multiplier, "floor_multiplier": self.floor_multiplier, "running": self.running}
+        return {"multiplier": self.multiplier, "floor_multiplier": self.floor_multiplier, "running": self.running,
+                "frames": self.frames}
 
     def load_state_dict(self, state: dict) -> None:
         self.multiplier = float(state["multiplier"])
         self.floor_multiplier = float(state.get("floor_multiplier", 0.0))
         self.running = state.get("running")
+        self.frames = int(state.get("frames", 0))
 
     def mix(self, env_reward, style_reward, weight: float):
         z = style_reward / self.reference  # −statistic / the base's, or ẋ / the base's
@@ -154,7 +160,8 @@ def constrained_expert(cfg, style: str, base_policy) -> tuple:
     statistic = cfg.env.statistics[style]
     base = style_statistics(base_policy, cfg.env, cfg.profile.eval_episodes, cfg.seed + CONSTRAINT_SEED)["sampled"]
     per_step = base["return"] / max(base["length"], 1.0)
-    return ConstrainedExpert(statistic, base[statistic], per_step, base["return"], cfg.env), StatisticReward(statistic)
+    hold = max(cfg.algo.init_random_frames, cfg.algo.learning_starts) + cfg.algo.critic_warmup_frames
+    return ConstrainedExpert(statistic, base[statistic], per_step, base["return"], cfg.env, hold), StatisticReward(statistic)
 
 
 CONSTRAINT_SEED = 40_000  # the base's reference episodes, away from training, evaluation and collection

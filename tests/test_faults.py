@@ -4,7 +4,7 @@ SIGTERM in turn, and the same command is run again after each kill until it ends
 
 - during the base (SIGKILL to the job's process group, as a scheduler or the OOM killer ends a job);
 - during an expert (SIGTERM to the job, as `kill PID`);
-- during the collection (SIGKILL);
+- during the collection, after its first style (SIGKILL);
 - during the fine-tune (SIGTERM);
 - during an upload: the fine-tune's checkpoint uploaded, not yet named by its tag (SIGKILL from the job itself,
   `styleshot.interrupts.failpoint`).
@@ -32,12 +32,13 @@ from styleshot.store import tracking
 
 BASE_FRAMES, EXPERT_FRAMES, FINETUNE_FRAMES = 2000, 1000, 1000  # 20, 10 and 50 batches, a checkpoint every 2
 JOB = ["profile=smoke", "style=mix_0011", "seed=6", f"profile.budget.sac.total_frames={BASE_FRAMES}",
-       f"profile.expert_frames={EXPERT_FRAMES}", f"profile.finetune.sac.total_frames={FINETUNE_FRAMES}"]
+       f"profile.expert_frames={EXPERT_FRAMES}", f"profile.finetune.sac.total_frames={FINETUNE_FRAMES}",
+       "profile.trajectories_per_style=40"]  # a collection of a few seconds a style, checkpointed after each
 # (where, the stage whose run is under way, the signal, whether the kill waits for that run's first checkpoint)
 KILLS = [("base", "pretrain", signal.SIGKILL, True), ("expert", "experts", signal.SIGTERM, True),
-         ("collect", "collect", signal.SIGKILL, False), ("fine-tune", "finetune", signal.SIGTERM, True),
+         ("collect", "collect", signal.SIGKILL, True), ("fine-tune", "finetune", signal.SIGTERM, True),
          ("upload", "finetune", signal.SIGKILL, None)]
-RESUMABLE = {"pretrain": BASE_FRAMES, "experts": EXPERT_FRAMES, "finetune": FINETUNE_FRAMES}  # their frames
+RESUMABLE = {"pretrain": BASE_FRAMES, "experts": EXPERT_FRAMES, "collect": None, "finetune": FINETUNE_FRAMES}  # SAC's frames
 REPORT = ROOT / "test-artifacts" / "faults.json"
 
 
@@ -110,12 +111,10 @@ def test_a_chain_killed_at_five_points_is_finished_by_rerunning_the_same_command
             duplicate_steps += len(steps) - len(set(steps))
     for where, stage, run_id in killed:
         run = runs[run_id]
-        if stage not in RESUMABLE:  # a dataset is built again from the start: the killed run stays KILLED
-            assert run.info.status == "KILLED", where
-            continue
         resumed += run.info.status == "FINISHED"
-        steps = [m.step for m in client.get_metric_history(run_id, "train/fps")]
-        steps_lost += len(set(range(steps[0], RESUMABLE[stage] + 1, steps[0])) - set(steps))
+        if RESUMABLE[stage] is not None:  # a SAC loop: every batch's step, once
+            steps = [m.step for m in client.get_metric_history(run_id, "train/fps")]
+            steps_lost += len(set(range(steps[0], RESUMABLE[stage] + 1, steps[0])) - set(steps))
     figures = {"kills": len(killed), "signals": [signal.Signals(s).name for _, _, s, _ in KILLS],
                "points": [w for w, _, _ in killed], "resumable_kills": sum(s in RESUMABLE for _, s, _ in killed),
                "runs_resumed": resumed, "steps_lost": steps_lost, "duplicate_steps": duplicate_steps,
@@ -123,5 +122,5 @@ def test_a_chain_killed_at_five_points_is_finished_by_rerunning_the_same_command
     REPORT.parent.mkdir(exist_ok=True)
     REPORT.write_text(json.dumps(figures, indent=1))
     print(f"\nfaults: {json.dumps(figures)}")
-    assert figures["runs_resumed"] == figures["resumable_kills"] == 4, figures
+    assert figures["runs_resumed"] == figures["resumable_kills"] == 5, figures
     assert steps_lost == duplicate_steps == 0 and not blocked and not twice, figures

@@ -113,19 +113,43 @@ def partner_rollouts(env_cfg, team_policy, style: str, episodes: int, seed: int)
     return out
 
 
-def build(cfg, run, out_dir: Path) -> Path:
-    """Ensure every expert (Hopper) or the base team (Overcooked), roll each style out, write the
-    file atomically and log it."""
-    trajectories = []
+FIELDS = ("observations", "actions", "rewards", "terminated", "truncated")  # a Trajectory's arrays
+
+
+def save_progress(run, out_dir: Path, collected: dict) -> None:
+    """The styles collected so far as the run's resume checkpoint (a weights-only file of tensors): a killed
+    collection goes on from the next style, which is seeded on its own, so the file is the one a whole run writes."""
+    from styleshot.algos.checkpoint import atomic_torch_save
+
+    state = {"kind": "collect_state", "frames": sum(len(t) for trajs in collected.values() for t in trajs),
+             "styles": {style: [{f: torch.as_tensor(getattr(t, f)) for f in FIELDS} for t in trajs]
+                        for style, trajs in collected.items()}}
+    run.log_checkpoint(atomic_torch_save(state, out_dir / "checkpoint.pt"))
+
+
+def resumed_styles(resume_state: dict | None) -> dict:
+    """{style: [Trajectory]} of a killed collection's checkpoint (empty for a fresh one)."""
+    return {style: [Trajectory(**{f: t[f].numpy() for f in FIELDS}, style=style) for t in trajs]
+            for style, trajs in (resume_state or {}).get("styles", {}).items()}
+
+
+def build(cfg, run, out_dir: Path, resume_state: dict | None = None) -> Path:
+    """Ensure every expert (Hopper) or the base team (Overcooked), roll each style out (a checkpoint after each, so
+    a killed collection resumes at the next style), write the file atomically and log it."""
+    collected = resumed_styles(resume_state)
     if cfg.env.name == "overcooked":
         team = pretrain.ensure(cfg)
-        for k, style in enumerate(cfg.env.styles):
-            trajectories += partner_rollouts(cfg.env, team, style, cfg.profile.trajectories_per_style,
-                                             cfg.pipeline.seed + SEED_OFFSET + 1000 * k)
+        collect_style = lambda k, style: partner_rollouts(cfg.env, team, style, cfg.profile.trajectories_per_style,
+                                                          cfg.pipeline.seed + SEED_OFFSET + 1000 * k)
     else:
-        for k, (style, policy) in enumerate(experts.ensure_all(cfg).items()):
-            trajectories += rollouts(policy, cfg.env, cfg.profile.trajectories_per_style,
-                                     cfg.pipeline.seed + SEED_OFFSET + 1000 * k, style)
+        policies = experts.ensure_all(cfg)
+        collect_style = lambda k, style: rollouts(policies[style], cfg.env, cfg.profile.trajectories_per_style,
+                                                  cfg.pipeline.seed + SEED_OFFSET + 1000 * k, style)
+    for k, style in enumerate(cfg.env.styles):
+        if style not in collected:
+            collected[style] = collect_style(k, style)
+            save_progress(run, out_dir, collected)
+    trajectories = [t for style in cfg.env.styles for t in collected[style]]
     log_summary(run, summary(trajectories, list(cfg.env.styles)))
     path = write_dataset(out_dir / ARTIFACT, trajectories, cfg.env.name, list(cfg.env.styles), content_key(cfg))
     run.log_artifact(path)
@@ -133,8 +157,9 @@ def build(cfg, run, out_dir: Path) -> Path:
 
 
 def ensure(cfg) -> Path:
-    """The trajectory file of `cfg`'s experts: reused by content key, collected if missing."""
-    return cache.ensure(cfg, "collect", content_key(cfg), ARTIFACT, lambda run, out_dir: build(cfg, run, out_dir))
+    """The trajectory file of `cfg`'s experts: reused by content key, collected if missing (resumable by style)."""
+    return cache.ensure(cfg, "collect", content_key(cfg), ARTIFACT,
+                        lambda run, out_dir, resume_state=None: build(cfg, run, out_dir, resume_state), resumable=True)
 
 
 def summary(trajectories: list[Trajectory], styles: list[str]) -> dict:

@@ -47,8 +47,9 @@ class HopperEnvConfig:
     max_episode_steps: Optional[int] = None
     terminate_when_unhealthy: bool = True
     gym_kwargs: Dict[str, Any] = field(default_factory=dict)
-    # Reward shaping per style for the experts (styleshot.envs.hopper documents each term).
-    shaping: Dict[str, Dict[str, float]] = field(default_factory=dict)
+    # Reward shaping per style for the experts (styleshot.envs.hopper documents each term); a style's `gym_kwargs`
+    # sets Hopper-v5's own reward weights and termination for that expert's training env.
+    shaping: Dict[str, Dict[str, Any]] = field(default_factory=dict)
     # The behaviour statistic each style names (styleshot.envs.hopper.behaviour_statistics), and the
     # margins an expert owns its style by: that much better than the base on it, keeping that share of its return.
     statistics: Dict[str, str] = field(default_factory=dict)
@@ -56,7 +57,7 @@ class HopperEnvConfig:
     expert_return_floor: float = 0.3
     # How a rollout collected or graded for style acts in its sampled view, and a styled SAC loop collects
     # (the dataset, the reward's windows, the grader, the experts' statistics): styleshot.choices.ActionRegime.
-    action_regime: ActionRegime = ActionRegime.policy
+    action_regime: ActionRegime = ActionRegime.mode_noise
     regime_noise: float = 0.05  # mode_noise: the noise's standard deviation, in action units (torques in [-1, 1])
     # stage=experts: each expert held to its own statistic by a multiplier (stages.experts.ConstrainedExpert)
     # in place of the fixed shaping weights; its target is style_margin + expert_constraint_margin past the base.

@@ -23,6 +23,12 @@ ONE_SENTENCE = [
     (["algo=ppo", "algo.optim.lr=-1e-3"], "algo.optim.lr must be a number above 0, got -0.001."),
     (["finetune.lr=0"], "finetune.lr must be a number above 0, got 0.0."),
     (["device=gpu"], "device must be cpu, cuda or cuda:N, got 'gpu'."),
+    (["+env.shaping.speed.gym_kwargs.healthy_rewards=0"], "env.shaping.speed.gym_kwargs.healthy_rewards is not a "
+     "Hopper-v5 argument: expected one of"),
+    (["env.shaping.posture.gym_kwargs.healthy_angle_range=[-0.3,0.3]"], "env.shaping.posture.gym_kwargs."
+     "healthy_angle_range must be [low, high] with -0.2 <= low < high <= 0.2 (inside v5's own termination), got [-0.3, 0.3]."),
+    (["env.shaping.smooth.power=0"], "env.shaping.smooth.power is the exponent of the smooth expert's |a_t - a_t-1| "
+     "penalty, a number above 0, got 0."),
     (["profile.expert_lr=-1e-4"], "profile.expert_lr must be a number above 0, got -0.0001."),
     (["profile.expert_frames_per_batch=0"], "profile.expert_frames_per_batch must be a whole number of frames above 0, got 0."),
     (["algo.total_frames=0"], "algo.total_frames must be a whole number of frames, 1 or more, got 0."),

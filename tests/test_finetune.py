@@ -347,7 +347,7 @@ def test_noise_correlation_collects_actions_that_change_less_and_logs_it(chain):
     tmp = chain[0]
 
     def action_change(correlation):
-        cfg, result = in_store(tmp, ["style=mix_0011", "finetune.total_frames=200", "seed=11",
+        cfg, result = in_store(tmp, ["style=mix_0011", "finetune.total_frames=200", "seed=11", "env.action_regime=policy",
                                      f"finetune.probe.noise_correlation={correlation}"])
         buffer = load_checkpoint(result["checkpoint"])["buffer"]
         action, done = buffer["action"], buffer["next"]["done"].reshape(-1)

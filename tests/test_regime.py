@@ -47,9 +47,11 @@ def test_mode_noise_is_the_mode_plus_its_own_fixed_noise_whatever_the_policys_en
 def test_regime_policy_acts_with_the_mode_or_the_regime():
     actor, _ = wide_actor()
     cfg = compose_cfg([*SMOKE, "env.action_regime=mode_noise", "env.regime_noise=0.1"])
-    assert regime_noise(cfg.env) == 0.1 and regime_noise(compose_cfg(SMOKE).env) is None
+    own = compose_cfg([*SMOKE, "env.action_regime=policy"])
+    assert regime_noise(cfg.env) == 0.1 and regime_noise(own.env) is None
+    assert compose_cfg(SMOKE).env.action_regime == "mode_noise"  # the default
     assert regime_policy(actor, cfg.env, "deterministic") is actor  # the mode view is the mode
-    assert regime_policy(actor, compose_cfg(SMOKE).env, "random") is actor  # policy: its own draws
+    assert regime_policy(actor, own.env, "random") is actor  # policy: its own draws
     policy = regime_policy(actor, cfg.env, "random")
     assert isinstance(policy, TensorDictModule) and policy.module.noise == 0.1
     assert make_collection_policy(actor, 0.1).module.noise == 0.1

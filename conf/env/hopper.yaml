@@ -11,13 +11,17 @@ num_envs: 1
 max_episode_steps: ${profile.max_episode_steps}
 terminate_when_unhealthy: ${profile.terminate_when_unhealthy}
 gym_kwargs: {}
-# Reward shaping that trains one expert per style (paper App. B / C.2); see styleshot/envs/hopper.py.
+# Reward shaping that trains one expert per style (paper App. B / C.2); see styleshot/envs/hopper.py. A style's
+# gym_kwargs are Hopper-v5's own arguments for that expert's training env (graded rollouts play plain v5).
+# Chosen at quick, seed 42, mode_noise (experiments/decisions.md, "Hopper style shapings"): smooth and energy own
+# their statistic by the margin; posture and speed lead or come close, without the margin.
 shaping:
-# Chosen on the quick base (experiments/RESULTS.md, "Experts", V2): stronger weights collapse the task.
-  smooth: {weight: 3.0}          # - w ||a_t - a_{t-1}||^2 (at 1, the energy expert's action change was lower)
-  energy: {weight: 1.0}          # - w ||a_t||^2 (Hopper's own ctrl cost is 1e-3)
-  posture: {angle_weight: 1.0, angle_scale: 0.2, height_weight: 1.0, target_height: 1.45}   # a torso above the others'
-  speed: {weight: 1.0}           # + w x_velocity, doubling Hopper's forward reward
+  smooth: {weight: 8.0, power: 2}  # - w sum |a_t - a_{t-1}|^power (at 6 the energy expert changed its action less; at 12 it fell)
+  energy: {weight: 3.0}            # - w ||a_t||^2 (Hopper's own ctrl cost is 1e-3; at 2 smooth's torques were as small)
+  posture:                         # + w max(0, 1 - |angle| / scale) - w_h |z - target|, inside a narrower healthy angle
+    {angle_weight: 1.0, angle_scale: 0.15, height_weight: 0.0, target_height: 1.45,
+     gym_kwargs: {healthy_angle_range: [-0.15, 0.15]}}
+  speed: {weight: 1.0, gym_kwargs: {healthy_reward: 0.0}}  # + w x_velocity (forward reward doubled), no alive bonus
 # The behaviour each style names, measured on every graded rollout (eval/stats/<statistic>, both views), and
 # what an expert must show to own its style (stage=experts): the best of the four on its statistic,
 # at least style_margin better than the base (<= 0.75 x, or >= 1.25 x for speed), at >= expert_return_floor x its return.
@@ -25,10 +29,11 @@ statistics: {smooth: action_change, energy: energy, posture: abs_angle, speed: x
 style_margin: 0.25
 expert_return_floor: 0.3
 # How every rollout collected or graded for style acts in its sampled view, and how a styled SAC loop (a
-# fine-tune, GAIL, the multi-task policy) collects: policy (its own draws, the paper's) or mode_noise (its mode
-# plus i.i.d. Gaussian noise of regime_noise, clipped to [-1, 1]: the same noise for every policy). The mode view is
-# the mode in both. The base and the shaped experts train on their own draws.
-action_regime: policy
+# fine-tune, GAIL, the multi-task policy) collects: mode_noise (the default: its mode plus i.i.d. Gaussian noise of
+# regime_noise, clipped to [-1, 1], the same noise for every policy; it passes the regime's checks) or policy (its own
+# draws, the paper's; the fine-tune tables of experiments/RESULTS.md before issue 38). The mode view is the mode in
+# both. The base and the shaped experts train on their own draws.
+action_regime: mode_noise
 regime_noise: 0.05
 # stage=experts with expert_constraint=true: each expert is SAC on env reward + λ / (1 + μ) × a bonus for its own
 # statistic (exp(-stat / base's) for the lower-is-more three, ẋ / base's for speed), λ raised while a batch's statistic

@@ -134,6 +134,13 @@ def sac_update(loss, optim, target_updater, sample, max_grad_norm=None, critic_o
     return loss_td.detach()
 
 
+def update_starts(algo) -> tuple[int, int]:
+    """The frames at which SAC's first update runs (random and learning-start frames collected) and at
+    which the actor's first update runs (the critic warm-up done after it)."""
+    learning_starts = max(int(algo.init_random_frames), int(algo.learning_starts))
+    return learning_starts, learning_starts + int(algo.critic_warmup_frames)
+
+
 def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | None = None,
               init_state: dict | None = None, style=None, init_buffer: TensorDict | None = None) -> dict:
     """The SAC loop: collect a batch, extend the buffer, `utd_ratio` updates per frame, log, checkpoint.
@@ -235,8 +242,7 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
                              f"{eval_prefix}/kept_frames": best["frames"],
                              f"{eval_prefix}/kept_selection_return": best["score"]}, step=frames)
 
-    learning_starts = max(algo.init_random_frames, algo.learning_starts)
-    actor_starts = learning_starts + algo.critic_warmup_frames
+    learning_starts, actor_starts = update_starts(algo)
     remaining = algo.total_frames - frames
     eval_every = cfg.profile.eval_every_frames
     next_eval = (frames // eval_every + 1) * eval_every if eval_every else None

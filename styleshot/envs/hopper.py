@@ -4,10 +4,14 @@ obs[0] is the torso height, obs[1] the torso angle, obs[5] the forward velocity;
 torques in [-1, 1]. The four style shapings (paper App. B / C.2) are reward terms added on top of
 the env reward, to train one expert per style; their coefficients live in `conf/env/hopper.yaml`:
 
-- smooth:  −w · ‖a_t − a_{t−1}‖²          (no penalty on the first step of an episode)
+- smooth:  −w · Σ|a_t − a_{t−1}|^p        (p = `power`, 2 unless set; no penalty on the first step of an episode)
 - energy:  −w · ‖a_t‖²
 - posture: +w_angle · max(0, 1 − |θ_{t+1}| / angle_scale) − w_height · |z_{t+1} − target_height|
 - speed:   +w · ẋ_{t+1}                   (on top of Hopper's own forward reward)
+
+A style's `gym_kwargs` (`env.shaping.STYLE.gym_kwargs`) are Hopper-v5's own arguments for that expert's
+training env only: its reward weights (`ctrl_cost_weight`, `forward_reward_weight`, `healthy_reward`) and its
+termination (`healthy_angle_range`, within v5's ±0.2 rad). Every graded rollout plays the plain v5 env.
 """
 
 from __future__ import annotations
@@ -56,6 +60,12 @@ def check_judging(env_cfg) -> None:
     if env_cfg.expert_constraint and env_cfg.style_margin + env_cfg.expert_constraint_margin >= 1:
         raise StyleshotError(f"env.style_margin + env.expert_constraint_margin is the share a constrained expert's statistic "
                              f"moves from the base's, below 1, got {env_cfg.style_margin + env_cfg.expert_constraint_margin:.2f}.")
+    for style in env_cfg.get("shaping") or {}:
+        shaping_gym_kwargs(env_cfg, style)
+    power = (env_cfg.get("shaping") or {}).get("smooth", {}).get("power", 2.0)
+    if not (isinstance(power, (int, float)) and power > 0):
+        raise StyleshotError(f"env.shaping.smooth.power is the exponent of the smooth expert's |a_t - a_t-1| penalty, "
+                             f"a number above 0, got {power}.")
     if not env_cfg.regime_noise > 0:
         raise StyleshotError(f"env.regime_noise is the mode_noise regime's standard deviation in action units, above 0, "
                              f"got {env_cfg.regime_noise}.")
@@ -124,7 +134,7 @@ def style_shaping(style: str, params: dict, next_obs: torch.Tensor, action: torc
     """The shaping term of `style` for a batch of steps, shape [..., 1]; NaN `prev_action` = no previous."""
     if style == "smooth":
         change = torch.nan_to_num(action - prev_action, nan=0.0)
-        bonus = -params["weight"] * change.pow(2).sum(-1)
+        bonus = -params["weight"] * change.abs().pow(float(params.get("power", 2.0))).sum(-1)
     elif style == "energy":
         bonus = -params["weight"] * action.pow(2).sum(-1)
     elif style == "posture":
@@ -172,15 +182,42 @@ class StyleShaping(Transform):
 
 
 def shaping_params(env_cfg, shaping: str) -> dict:
-    """The coefficients of style `shaping`'s expert reward (`env.shaping.STYLE`), or one sentence."""
+    """The coefficients of style `shaping`'s expert reward (`env.shaping.STYLE`, its `gym_kwargs` aside), or one sentence."""
     if shaping not in env_cfg.shaping:
         raise StyleshotError(f"No shaping for style '{shaping}' in env.shaping: expected one of {', '.join(env_cfg.shaping)}.")
-    return dict(env_cfg.shaping[shaping])
+    return {k: v for k, v in dict(env_cfg.shaping[shaping]).items() if k != "gym_kwargs"}
 
 
-def gym_kwargs(env_cfg) -> dict:
-    """gymnasium.make kwargs from the env config (episode limits are set by the profile)."""
+def shaping_gym_kwargs(env_cfg, shaping: str) -> dict:
+    """Hopper-v5's own arguments for style `shaping`'s expert env (`env.shaping.STYLE.gym_kwargs`), checked:
+    each a `HopperEnv` argument, a healthy angle range inside v5's ±0.2 rad."""
+    import inspect
+
+    from gymnasium.envs.mujoco.hopper_v5 import HopperEnv
+    from omegaconf import OmegaConf
+
+    raw = (env_cfg.shaping.get(shaping) or {}).get("gym_kwargs") or {}
+    kwargs = OmegaConf.to_container(raw) if OmegaConf.is_config(raw) else dict(raw)
+    known = set(inspect.signature(HopperEnv.__init__).parameters) - {"self", "kwargs"}
+    for key in kwargs:
+        if key not in known:
+            raise StyleshotError(f"env.shaping.{shaping}.gym_kwargs.{key} is not a Hopper-v5 argument: expected one of "
+                                 f"{', '.join(sorted(known))}.")
+    if "healthy_angle_range" in kwargs:
+        low, high = kwargs["healthy_angle_range"]
+        if not -0.2 <= low < high <= 0.2:
+            raise StyleshotError(f"env.shaping.{shaping}.gym_kwargs.healthy_angle_range must be [low, high] with "
+                                 f"-0.2 <= low < high <= 0.2 (inside v5's own termination), got [{low}, {high}].")
+        kwargs["healthy_angle_range"] = (float(low), float(high))
+    return kwargs
+
+
+def gym_kwargs(env_cfg, shaping: str | None = None) -> dict:
+    """gymnasium.make kwargs from the env config (episode limits are set by the profile); `shaping=STYLE`
+    adds that expert's own (`shaping_gym_kwargs`)."""
     kwargs = dict(env_cfg.gym_kwargs or {})
+    if shaping is not None:
+        kwargs |= shaping_gym_kwargs(env_cfg, shaping)
     kwargs["terminate_when_unhealthy"] = bool(env_cfg.terminate_when_unhealthy)
     if env_cfg.max_episode_steps is not None:
         kwargs["max_episode_steps"] = int(env_cfg.max_episode_steps)
@@ -196,7 +233,7 @@ def make_hopper_env(env_cfg, seed: int, num_envs: int | None = None, shaping: st
     `styleshot.reward.transform.StyleReward`) adds the discriminator's reward keys.
     """
     n = int(num_envs or env_cfg.num_envs)
-    kwargs = gym_kwargs(env_cfg)
+    kwargs = gym_kwargs(env_cfg, shaping)
     base = GymEnv(env_cfg.gym_id, num_envs=n, **kwargs) if n > 1 else GymEnv(env_cfg.gym_id, **kwargs)
     transforms = [DoubleToFloat(), StepCounter()]
     if shaping is not None:
@@ -227,7 +264,7 @@ class EpisodeBatch:
         from torchrl.data import Bounded
 
         self.shaping = (shaping, shaping_params(env_cfg, shaping)) if shaping is not None else None
-        self.envs = [gym.make(env_cfg.gym_id, **gym_kwargs(env_cfg)) for _ in range(n)]
+        self.envs = [gym.make(env_cfg.gym_id, **gym_kwargs(env_cfg, shaping)) for _ in range(n)]
         for i, env in enumerate(self.envs):
             env.reset(seed=seed + i)  # as TorchRL's `set_seed` seeds a GymEnv: env i plays what make_env(seed + i) would
         space = self.envs[0].action_space

@@ -22,6 +22,7 @@ from omegaconf import OmegaConf, open_dict
 from styleshot import StyleshotError
 from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.algos.registry import load_actor
+from styleshot.algos.sac import update_starts
 from styleshot.config import SACConfig, group_option, register_configs, set_learning_rates, set_sac_warm_start
 from styleshot.envs import max_episode_steps
 from styleshot.envs.hopper import (CONSTRAINT_KEYS, LOWER_IS_MORE, Z, EpisodeBatch, StatisticReward,
@@ -160,7 +161,7 @@ def constrained_expert(cfg, style: str, base_policy) -> tuple:
     statistic = cfg.env.statistics[style]
     base = style_statistics(base_policy, cfg.env, cfg.profile.eval_episodes, cfg.seed + CONSTRAINT_SEED)["sampled"]
     per_step = base["return"] / max(base["length"], 1.0)
-    hold = max(cfg.algo.init_random_frames, cfg.algo.learning_starts) + cfg.algo.critic_warmup_frames
+    hold = update_starts(cfg.algo)[1]
     return ConstrainedExpert(statistic, base[statistic], per_step, base["return"], cfg.env, hold), StatisticReward(statistic)
 
 

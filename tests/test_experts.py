@@ -213,7 +213,7 @@ def test_the_statistic_reward_sums_to_the_graded_statistic():
 
 def test_constrained_experts_train_on_their_multiplier_and_have_keys_of_their_own(in_tmp):
     cfg = compose_cfg(["stage=experts", *SMOKE, "profile.expert_frames=200", "env.expert_constraint=true",
-                       *store_overrides(in_tmp)])
+                       "env.action_regime=policy", *store_overrides(in_tmp)])
     plain = compose_cfg(["stage=experts", *SMOKE, "profile.expert_frames=200", *store_overrides(in_tmp)])
     assert experts.content_key(cfg, "smooth") != experts.content_key(plain, "smooth")
     assert pretrain.content_key(cfg, 42) == pretrain.content_key(plain, 42)  # the same base

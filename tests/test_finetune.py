@@ -503,7 +503,7 @@ def test_a_task_constraint_divides_the_weight_the_loss_consumes_by_one_plus_its_
     tmp = chain[0]
     with recording_rewards(SACLoss) as consumed:
         cfg, result = in_store(tmp, ["style=energy", "finetune.probe.task_constraint=true", "finetune.probe.task_floor=1.0",
-                                     "finetune.probe.constraint_lr=0.5", "seed=5"])
+                                     "finetune.probe.constraint_lr=0.5", "seed=5", "env.action_regime=policy"])
     (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params.get("finetune.probe.task_constraint") == "True"]
     multiplier = history_of(tmp, run, "train/constraint_multiplier")
     weights = history_of(tmp, run, "train/style_weight")
@@ -593,21 +593,22 @@ def test_a_base_buffer_that_cannot_be_replayed_gets_one_sentence():
 
 
 def test_the_style_reward_rises_over_a_smoke_fine_tune(chain):
-    """A learning test: 2,000 frames toward energy at a constant weight, α = 20 so the style reward
+    """A learning test: 2,000 frames toward speed at a constant weight, α = 20 so the style reward
     outweighs the env's, against its control, the same fine-tune at weight 0: in the last fifth the
     style reward must be well above the control's, and the policy's ẑ (reward discriminator) above
-    the base's. The control, not the first fifth, is the baseline: the first fifth already learns, and
-    how much depends on the CPU's float kernels (on the Intel VM the run rose 1.8×, on an AMD EPYC
-    1.05× with the policy already at energy). It trains at the SAC rates it was measured with
+    the base's. Speed since issue 38's experts: the smoke base reads as energy already (cos 0.97), and
+    toward smooth or posture ẑ rises but the control's style reward as much. The control, not the first
+    fifth, is the baseline: the first fifth already learns, and how much depends on the CPU's float
+    kernels (on the Intel VM an energy run rose 1.8×, on an AMD EPYC 1.05×). It trains at the SAC rates it was measured with
     (`finetune.lr=null`): the Hopper default 1e-4 protects a hopping base's task and moves a smoke
     base too little in 2,000 frames."""
     tmp = chain[0]
     last_fifth = {}
     for weight in (1.0, 0.0):
-        in_store(tmp, ["style=energy", "schedule=constant", f"schedule.w={weight}", "reward.alpha=20",
+        in_store(tmp, ["style=speed", "schedule=constant", f"schedule.w={weight}", "reward.alpha=20",
                        "finetune.total_frames=2000", "seed=42", "finetune.lr=null"])
         (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"]
-                  if r.data.params.get("style.name") == "energy" and r.data.params.get("reward.alpha") == "20.0"
+                  if r.data.params.get("style.name") == "speed" and r.data.params.get("reward.alpha") == "20.0"
                   and r.data.params.get("schedule.w") == str(weight)]
         style = history_of(tmp, run, "train/style_reward")
         last_fifth[weight] = style[-(len(style) // 5):].mean()

@@ -615,7 +615,7 @@ def grader_run(tmp):
         discriminator.ensure_grader(compose_cfg(["stage=finetune", *SMOKE, *store_overrides(tmp)]))
     (run,) = [r for r in all_runs(client_for(tmp)) if r.data.tags.get("styleshot.stage") == "discriminator"
               and r.data.params.get("discriminator.fit_on") == "heldout"
-              and r.data.params.get("env.action_regime", "policy") == "policy"]  # not the mode_noise chain's
+              and r.data.params.get("env.action_regime", "policy") == "mode_noise"]  # the default's, not the policy chain's
     return run
 
 

@@ -599,9 +599,9 @@ def test_the_style_reward_rises_over_a_smoke_fine_tune(chain):
     the base's. Speed since issue 38's experts: the smoke base reads as energy already (cos 0.97), and
     toward smooth or posture ẑ rises but the control's style reward as much. The control, not the first
     fifth, is the baseline: the first fifth already learns, and how much depends on the CPU's float
-    kernels (on the Intel VM an energy run rose 1.8×, on an AMD EPYC 1.05×). It trains at the SAC rates it was measured with
-    (`finetune.lr=null`): the Hopper default 1e-4 protects a hopping base's task and moves a smoke
-    base too little in 2,000 frames."""
+    kernels (on the Intel VM an energy run rose 1.8×, on an AMD EPYC 1.05×). It trains at the SAC rates
+    it was measured with (`finetune.lr=null`): the Hopper default 1e-4 protects a hopping base's task and
+    moves a smoke base too little in 2,000 frames."""
     tmp = chain[0]
     last_fifth = {}
     for weight in (1.0, 0.0):

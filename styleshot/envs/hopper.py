@@ -264,7 +264,8 @@ class EpisodeBatch:
         from torchrl.data import Bounded
 
         self.shaping = (shaping, shaping_params(env_cfg, shaping)) if shaping is not None else None
-        self.envs = [gym.make(env_cfg.gym_id, **gym_kwargs(env_cfg, shaping)) for _ in range(n)]
+        kwargs = gym_kwargs(env_cfg, shaping)
+        self.envs = [gym.make(env_cfg.gym_id, **kwargs) for _ in range(n)]
         for i, env in enumerate(self.envs):
             env.reset(seed=seed + i)  # as TorchRL's `set_seed` seeds a GymEnv: env i plays what make_env(seed + i) would
         space = self.envs[0].action_space

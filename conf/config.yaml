@@ -9,6 +9,7 @@ defaults:
   - profile: quick
   - tracking: mlflow
   - baseline: null     # stage=baseline's policy: baseline=bc
+  - finetune/method: paper   # how the fine-tune is steered: paper (the paper's reward) | anchored
   - _self_
   - optional env_algo: ${env}_${algo}   # settings of one algo on one env (env_algo/overcooked_ppo.yaml)
   - optional experiment: null

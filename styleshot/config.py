@@ -272,6 +272,50 @@ class ProbeConfig:
 
 
 @dataclass
+class PaperMethodConfig:
+    """`finetune/method=paper`: the paper's fine-tune (Alg. 3): the env reward plus the style reward, nothing else."""
+    name: str = "paper"
+
+
+@dataclass
+class AnchoredMethodConfig:
+    """`finetune/method=anchored` (styleshot.algos.anchor): the target's own (observation, action) pairs in SAC's
+    actor loss beside the env and style rewards, −log π(a_target | s) where the critic rates the target's action at
+    least as high as the policy's (the Q filter of Nair et al. 2018, as ROT), the RL term scaled by
+    q_scale / mean|Q| (TD3+BC), the BC weight under a Lagrange multiplier for a return floor."""
+    name: str = "anchored"
+    bc_weight: float = 1.0      # the BC term's weight beside the RL term scaled to q_scale
+    q_scale: float = 2.5        # TD3+BC's α: the RL actor loss times q_scale / mean|Q(s, π(s))|
+    q_filter: bool = True       # the BC term only where Q(s, a_target) >= Q(s, π(s)); false: on every pair
+    batch_size: int = 256       # target pairs a gradient step
+    task_floor: float = 0.9     # the return floor: each training episode's env return >= task_floor x the base's mode return
+    floor_lr: float = 1.0       # mu += floor_lr x the shortfall's share of the base's return, 0 <= mu <= floor_max;
+    floor_max: float = 10.0     #   the BC weight / (1 + mu)
+    floor_episodes: int = 5     # the base's mode episodes that measure its return
+
+
+@dataclass
+class AdversarialMethodConfig:
+    """`finetune/method=adversarial` (styleshot.reward.amp; AMP, Peng et al. 2021; DAC, Kostrikov et al. 2019): the
+    style reward α · max(0, 1 − ¼(D − 1)²) of a least-squares D trained online between the target's windows and the
+    policy's, on the window features, with a replay of past policy windows and a gradient penalty; every SAC
+    minibatch paid by the current D; the env reward scaled by its running mean |r|; the style weight under a floor."""
+    name: str = "adversarial"
+    alpha: float = 1.0          # the style reward's largest value, in units of the env reward's mean |r| a step (AMP's 0.5 / 0.5 at 1)
+    hidden_sizes: List[int] = field(default_factory=lambda: [256, 256])
+    lr: float = 1e-4
+    updates_per_batch: int = 2  # D's steps on each collected batch
+    batch_size: int = 256       # windows of each side a step
+    grad_penalty: float = 10.0  # the penalty on ‖∇D‖² at the target's windows; 0: none
+    replay_windows: int = 20000 # past policy windows D keeps seeing
+    warmup_updates: int = 500   # D's steps on the replayed base windows before the first batch (finetune.base_buffer_frames)
+    task_floor: float = 0.9     # the return floor, as finetune/method=anchored's, on the style weight
+    floor_lr: float = 1.0
+    floor_max: float = 10.0
+    floor_episodes: int = 5
+
+
+@dataclass
 class FinetuneConfig:
     total_frames: int = MISSING
     frames_per_batch: int = MISSING
@@ -291,6 +335,10 @@ class FinetuneConfig:
     # The policy the fine-tune starts from: `base` (the base policy), or `multitask` (the multi-task policy
     # π(a | s, z) of baseline=multitask, built if missing, its z held at the target: SAC on Hopper only).
     init: str = "base"
+    # How the fine-tune is steered to the style (a config group, `finetune/method=NAME`): `paper` (the paper's
+    # reward alone), `anchored` (the target's pairs in the actor's loss too) or `adversarial` (an online D's reward);
+    # each option has its schema above.
+    method: Any = MISSING
     probe: ProbeConfig = field(default_factory=ProbeConfig)
 
 
@@ -386,6 +434,9 @@ def register_configs() -> None:
     cs.store(group="schema/baseline", name="gail", node=GAILConfig)
     cs.store(group="schema/baseline", name="multitask", node=MultitaskConfig)
     cs.store(group="schema/tracking", name="tracking", node=TrackingConfig)
+    cs.store(group="schema/finetune/method", name="paper", node=PaperMethodConfig)
+    cs.store(group="schema/finetune/method", name="anchored", node=AnchoredMethodConfig)
+    cs.store(group="schema/finetune/method", name="adversarial", node=AdversarialMethodConfig)
 
 
 def observes(cfg) -> bool:

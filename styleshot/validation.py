@@ -43,6 +43,7 @@ def validate(cfg) -> None:
     finetune_setup.check_finetune(cfg)
     training.check_env_weight(cfg)
     credit.check_credit(cfg)
+    build.check_method(cfg)
     multitask.check_init(cfg)
     if cfg.resume and not os.path.isfile(cfg.resume):
         raise StyleshotError(f"Checkpoint '{cfg.resume}' does not exist: expected a checkpoint.pt written by styleshot.")

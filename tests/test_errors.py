@@ -29,6 +29,8 @@ ONE_SENTENCE = [
      "healthy_angle_range must be [low, high] with -0.2 <= low < high <= 0.2 (inside v5's own termination), got [-0.3, 0.3]."),
     (["env.shaping.smooth.power=0"], "env.shaping.smooth.power is the exponent of the smooth expert's |a_t - a_t-1| "
      "penalty, a number above 0, got 0."),
+    (["env.shaping.posture.frames_scale=0"], "env.shaping.posture.frames_scale is that expert's budget as a multiple of "
+     "profile.expert_frames, a number above 0, got 0."),
     (["profile.expert_lr=-1e-4"], "profile.expert_lr must be a number above 0, got -0.0001."),
     (["profile.expert_frames_per_batch=0"], "profile.expert_frames_per_batch must be a whole number of frames above 0, got 0."),
     (["algo.total_frames=0"], "algo.total_frames must be a whole number of frames, 1 or more, got 0."),
@@ -100,6 +102,27 @@ ONE_SENTENCE = [
     (["env=overcooked", "algo=ppo", "algo.frames_per_batch=801"], "algo.frames_per_batch (801) must be a multiple of "
      "env.num_envs (8): each batch takes the same number of steps from every env."),
     (["finetune.num_envs=0"], "finetune.num_envs must be a whole number of envs above 0, got 0."),
+    (["finetune.method=anchored"], "finetune.method is a config group: choose it with finetune/method=NAME (paper, "
+     "anchored or adversarial), its settings with finetune.method.KEY=VALUE; got finetune.method=anchored."),
+    (["finetune/method=adversarial", "env=overcooked", "algo=ppo"], "finetune/method=adversarial pays SAC's sampled "
+     "minibatches on env=hopper; a finetune.algo=ppo fine-tune on env=overcooked cannot run it yet: use finetune/method=paper."),
+    (["finetune/method=adversarial", "algo.n_steps=3"], "finetune/method=adversarial pays each sampled step by its own "
+     "window's features: it needs the one-step TD target"),
+    (["finetune/method=adversarial", "finetune.method.replay_windows=0"], "finetune.method.replay_windows must be a whole "
+     "number, 1 or more, got 0."),
+    (["finetune/method=adversarial", "finetune.probe.task_constraint=true"], "finetune/method=adversarial fine-tunes the "
+     "base policy on its own inputs with its own floor"),
+    (["finetune/method=anchored", "finetune.algo=ppo"], "finetune/method=anchored puts the target's pairs into SAC's actor "
+     "loss; a finetune.algo=ppo fine-tune cannot run it: use finetune/method=paper."),
+    (["env=overcooked", "algo=ppo", "finetune/method=anchored"], "a finetune.algo=ppo fine-tune cannot run it"),
+    (["finetune/method=anchored", "finetune.method.task_floor=1.5"], "finetune.method.task_floor is a share of the base's "
+     "return, from 0 to 1, got 1.5."),
+    (["finetune/method=anchored", "finetune.method.bc_weight=0"], "finetune.method.bc_weight must be a number above 0, got 0.0."),
+    (["finetune/method=anchored", "finetune.method.batch_size=0"], "finetune.method.batch_size must be a whole number, 1 or more, got 0."),
+    (["finetune/method=anchored", "reward.observe_style=true"], "finetune/method=anchored fine-tunes the base policy on its "
+     "own inputs with its own floor: it needs finetune.init=base"),
+    (["stage=baseline", "baseline=bc", "style=smooth", "finetune/method=anchored"],
+     "stage=baseline builds baseline=bc as it is: set finetune/method=paper."),
 ]
 
 
@@ -123,6 +146,7 @@ def test_bad_input_is_one_sentence(args, message, tmp_path):
     (["env=nope"], "env", ["hopper", "overcooked"]),
     (["algo=nope"], "algo", ["ppo", "sac"]),
     (["style=nope"], "style", ["cooperative", "demo", "mix_0011", "vector"]),
+    (["finetune/method=nope"], "finetune/method", ["adversarial", "anchored", "paper"]),
     (["-m", "algo=sac,nope"], "algo", ["ppo", "sac"]),
 ])
 def test_unknown_group_option_is_named_with_the_valid_ones(args, group, valid, tmp_path):

@@ -48,6 +48,18 @@ def test_experts_are_warm_started_fine_tunes_reused_by_key(in_tmp):
     assert len(all_runs(client)) == 7  # a second job: one new run, no retraining
 
 
+def test_a_styles_frames_scale_multiplies_its_experts_budget_and_enters_its_key_alone():
+    """env.shaping.posture.frames_scale (2 by default): the posture expert trains twice profile.expert_frames, the
+    others the profile's; changing it changes the posture expert's content key and no other's."""
+    cfg = compose_cfg(SMOKE)
+    frames = {s: experts.expert_cfg(cfg, s).algo.total_frames for s in cfg.env.styles}
+    assert frames == {"smooth": 1000, "energy": 1000, "posture": 2000, "speed": 1000}
+    keys = {s: experts.content_key(cfg, s) for s in cfg.env.styles}
+    other = compose_cfg([*SMOKE, "env.shaping.posture.frames_scale=3"])
+    assert experts.expert_cfg(other, "posture").algo.total_frames == 3000
+    assert [s for s in cfg.env.styles if experts.content_key(other, s) != keys[s]] == ["posture"]
+
+
 def test_an_expert_owns_its_style_only_by_the_margins_in_both_views():
     """Owning a style: the best of the four on its statistic, 25 % better than the base, at 0.3 x its
     return or more, sampled and in the mode."""

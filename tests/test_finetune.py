@@ -712,3 +712,53 @@ def test_demo_show_replays_a_demo_file_as_a_gif_and_a_strip(tmp_path):
     assert main(["show", str(tmp_path / "demo.npz"), "--out", str(tmp_path / "demo.mp4")]) == 2
     assert not (tmp_path / "demo.mp4").exists()
     assert main(["show", str(tmp_path / "demo.npz"), "--out", str(tmp_path / "demo.gif" / "x.gif")]) == 2  # under a file
+
+
+def test_an_anchored_fine_tune_fits_the_targets_held_out_pairs_better_than_the_papers(chain):
+    """finetune/method=anchored: the same smoke fine-tune toward smooth as the paper's (seed, frames, reward), with
+    the smooth expert's train-split pairs in the actor's loss. Its policy gives the expert's held-out (val) pairs a
+    higher likelihood than the paper fine-tune's does, by a wide margin; the Q filter keeps a share of the pairs
+    strictly between 0 and 1 (it tells them apart); the floor's reference is the base's own mode return."""
+    from styleshot.algos.bc import action_nll
+    from styleshot.stages.targets import expert_pairs
+
+    tmp = chain[0]
+    nll, runs = {}, {}
+    for method in ("paper", "anchored"):
+        cfg, result = in_store(tmp, ["style=smooth", f"finetune/method={method}", "finetune.total_frames=1000", "seed=43"])
+        with pytest.MonkeyPatch.context() as mp:
+            mp.chdir(tmp)
+            obs, act = expert_pairs(cfg, "smooth", "val")
+        nll[method] = action_nll(result["actor"], obs, act, result["actor"].spec["action"])
+        (runs[method],) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params.get("style.name") == "smooth"
+                           and r.data.params.get("finetune.method.name") == method and r.data.params.get("seed") == "43"]
+    assert nll["anchored"] < nll["paper"] - 0.5, nll
+    m = runs["anchored"].data.metrics
+    assert 0 < m["train/anchor_q_filter_share"] < 1 and m["anchor/share_smooth"] == 1.0 and m["anchor/pairs"] > 0
+    assert m["constraint/base_return"] > 0 and "train/anchor_multiplier" in m
+    assert not any(k.startswith("train/anchor") for k in runs["paper"].data.metrics)
+
+
+def test_an_adversarial_fine_tune_trains_its_discriminator_online_and_pays_every_minibatch_by_it(chain, monkeypatch):
+    """finetune/method=adversarial: D learns the smooth expert's windows apart from the policy's (its mean score on the
+    target's side well above the policy's), every SAC minibatch, the replayed base transitions' included, is paid by
+    the current D from its stored window features, and the env reward is scaled to its running mean |r|."""
+    from styleshot.reward.amp import FEATURES_KEY, AdversarialStyleReward
+
+    relabeled = []
+    real_relabel = AdversarialStyleReward.relabel
+
+    def recording(self, sample):
+        relabeled.append(sample["next", FEATURES_KEY].abs().sum(-1).gt(0).float().mean().item())
+        real_relabel(self, sample)
+
+    monkeypatch.setattr(AdversarialStyleReward, "relabel", recording)
+    tmp = chain[0]
+    in_store(tmp, ["style=smooth", "finetune/method=adversarial", "finetune.total_frames=1000", "finetune.base_buffer_frames=300",
+                   "seed=44"])
+    (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params.get("finetune.method.name") == "adversarial"
+              and r.data.params.get("seed") == "44"]
+    m = run.data.metrics
+    assert m["train/adversarial_d_target"] > m["train/adversarial_d_policy"] + 0.5, m
+    assert m["adversarial/target_windows"] > 0 and m["constraint/base_return"] > 0 and m["train/style_scale"] != 1.0
+    assert len(relabeled) == 920 and max(relabeled) > 0.2  # one per update: 20 a batch from the batch that reaches 100 frames; smoke episodes are short

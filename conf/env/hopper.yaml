@@ -13,14 +13,15 @@ terminate_when_unhealthy: ${profile.terminate_when_unhealthy}
 gym_kwargs: {}
 # Reward shaping that trains one expert per style (paper App. B / C.2); see styleshot/envs/hopper.py. A style's
 # gym_kwargs are Hopper-v5's own arguments for that expert's training env (graded rollouts play plain v5).
-# Chosen at quick, seed 42, mode_noise (experiments/decisions.md, "Hopper style shapings"): smooth and energy own
-# their statistic by the margin; posture and speed lead or come close, without the margin.
+# Chosen at quick, seed 42, mode_noise (experiments/decisions.md, "Hopper style shapings"): smooth, energy and
+# posture own their statistic by the margin; speed leads it without the margin. `frames_scale` multiplies a style's
+# expert budget (profile.expert_frames).
 shaping:
   smooth: {weight: 8.0, power: 2}  # - w sum |a_t - a_{t-1}|^power (at 6 the energy expert changed its action less; at 12 it fell)
   energy: {weight: 3.0}            # - w ||a_t||^2 (Hopper's own ctrl cost is 1e-3; at 2 smooth's torques were as small)
-  posture:                         # + w max(0, 1 - |angle| / scale) - w_h |z - target|, inside a narrower healthy angle
-    {angle_weight: 1.0, angle_scale: 0.15, height_weight: 0.0, target_height: 1.45,
-     gym_kwargs: {healthy_angle_range: [-0.15, 0.15]}}
+  posture:                         # + w max(0, 1 - |angle| / scale) - w_h |z - target|, inside a narrower healthy angle, twice the budget
+    {angle_weight: 2.0, angle_scale: 0.1, height_weight: 0.0, target_height: 1.45,
+     gym_kwargs: {healthy_angle_range: [-0.15, 0.15]}, frames_scale: 2.0}
   speed: {weight: 1.0, gym_kwargs: {healthy_reward: 0.0}}  # + w x_velocity (forward reward doubled), no alive bonus
 # The behaviour each style names, measured on every graded rollout (eval/stats/<statistic>, both views), and
 # what an expert must show to own its style (stage=experts): the best of the four on its statistic,

@@ -4,6 +4,8 @@
 #   python -m styleshot.run experiment=ablation_lr -m [env=hopper profile=quick hydra/launcher=joblib]
 #   python -m styleshot.report        (beside the paper's numbers in experiments/paper_tables.yaml)
 # The base policy and the discriminators are built once (pipeline.seed) and shared by every job.
+defaults:
+  - override /finetune/method: paper   # the paper's form (finetune/method=anchored on the command line: ours)
 stage: finetune
 hydra:
   sweeper:

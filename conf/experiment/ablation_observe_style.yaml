@@ -4,6 +4,8 @@
 #   python -m styleshot.run experiment=ablation_observe_style -m [style=mix_0011 profile=quick hydra/launcher=joblib]
 #   python -m styleshot.report        (the gain over Original RL of each setting)
 # The base policy and the discriminators are built once (pipeline.seed) and shared by every job.
+defaults:
+  - override /finetune/method: paper   # the paper's form (finetune/method=anchored on the command line: ours)
 stage: finetune
 hydra:
   sweeper:

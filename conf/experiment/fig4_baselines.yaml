@@ -6,6 +6,7 @@
 # that style's expert trajectories (stage=baseline), graded alike. With Table 5's fine-tunes in the store already,
 # `-m stage=baseline` runs the clones alone; `styleshot.report sweep=TABLE5_ID,BC_ID` joins the two sweeps.
 defaults:
+  - override /finetune/method: paper   # the paper's form (finetune/method=anchored on the command line: ours)
   - override /baseline: bc
 stage: baseline
 hydra:

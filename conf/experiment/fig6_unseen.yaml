@@ -8,6 +8,7 @@
 #                                      share of wins, and the scatter of fine-tune against multi-task cos)
 # The multi-task policy is built once per pipeline (by content key) and graded once per vector.
 defaults:
+  - override /finetune/method: paper   # the paper's form (finetune/method=anchored on the command line: ours)
   - override /style: random
   - override /baseline: multitask
 stage: finetune

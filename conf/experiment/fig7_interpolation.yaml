@@ -4,6 +4,7 @@
 #   python -m styleshot.run experiment=fig7_interpolation -m [env=hopper profile=quick hydra/launcher=joblib]
 #   python -m styleshot.report
 defaults:
+  - override /finetune/method: paper   # the paper's form (finetune/method=anchored on the command line: ours)
   - override /style: vector
 stage: finetune
 hydra:

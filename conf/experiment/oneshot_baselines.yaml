@@ -7,6 +7,7 @@
 #   python -m styleshot.report        (a row per demo: Original RL, BC, the fine-tune; the paired gains; the bars)
 # GAIL from the same demo: `-m stage=baseline baseline=gail` (the fine-tune's budget, so as slow as it).
 defaults:
+  - override /finetune/method: paper   # the paper's form (finetune/method=anchored on the command line: ours)
   - override /baseline: bc
   - override /style: demo
 stage: finetune

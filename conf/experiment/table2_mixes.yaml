@@ -7,6 +7,7 @@
 # fine-tunes alone. The base policy, the discriminators and the multi-task policy are built once (pipeline.seed)
 # and shared by every job.
 defaults:
+  - override /finetune/method: paper   # the paper's form (finetune/method=anchored on the command line: ours)
   - override /baseline: multitask
 stage: finetune
 hydra:

@@ -4,6 +4,7 @@
 #   python -m styleshot.run experiment=table4_lr -m [profile=quick hydra/launcher=joblib]
 #   python -m styleshot.report        (Table 4's layout beside the paper's rows)
 defaults:
+  - override /finetune/method: paper   # the paper's form (finetune/method=anchored on the command line: ours)
   - override /env: overcooked
   - override /algo: ppo
   - override /style: enjoyable

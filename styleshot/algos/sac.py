@@ -118,13 +118,19 @@ def make_sac(algo_cfg, env, obs_key: str = "observation"):
     return actor, loss, target_updater, optim, buffer
 
 
-def sac_update(loss, optim, target_updater, sample, max_grad_norm=None, critic_only: bool = False) -> TensorDict:
+def sac_update(loss, optim, target_updater, sample, max_grad_norm=None, critic_only: bool = False,
+               anchor=None) -> TensorDict:
     """One gradient step on actor, critics and temperature (one summed backward; SACLoss detaches);
-    `critic_only`: the critics alone (the actor and α get no gradient, so Adam leaves them). Ctrl-C and
-    SIGTERM wait for the step's end (`interrupts_held`)."""
+    `critic_only`: the critics alone (the actor and α get no gradient, so Adam leaves them). `anchor` (a
+    `styleshot.algos.anchor.TargetAnchor`, finetune/method=anchored): the actor's loss is its RL term scaled
+    plus the target's BC term. Ctrl-C and SIGTERM wait for the step's end (`interrupts_held`)."""
     with interrupts_held():
         loss_td = loss(sample)
-        total = loss_td["loss_qvalue"] if critic_only else loss_td["loss_actor"] + loss_td["loss_qvalue"] + loss_td["loss_alpha"]
+        actor_loss = loss_td["loss_actor"]
+        if anchor is not None and not critic_only:
+            scale, bc = anchor.actor_terms(loss)
+            actor_loss = scale * actor_loss + bc
+        total = loss_td["loss_qvalue"] if critic_only else actor_loss + loss_td["loss_qvalue"] + loss_td["loss_alpha"]
         optim.zero_grad(set_to_none=True)
         total.backward()
         if max_grad_norm is not None:
@@ -175,12 +181,13 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
     keys = buffer_keys(obs_key)
     reward_keys = ["reward"]
     if style is not None:
-        keys = keys + [("next", "env_reward"), ("next", "style_reward")]
+        keys = keys + [("next", "env_reward"), ("next", "style_reward")] + style.buffer_keys
         reward_keys += ["env_reward", "style_reward"]
     if algo.n_steps > 1:
         keys = keys + ["steps_to_next_obs"]
     frames, batches, weight = 0, 0, 0.0
     selector = style.selector if style is not None else None
+    anchor = style.anchor if style is not None else None  # finetune/method=anchored: the target's pairs in the actor's loss
     keep_best = bool(algo.keep_best) if style is None else selector is not None
     best: dict = {}  # with keep_best: the best evaluation's score, frames and loss state
     if init_state is not None:
@@ -267,9 +274,13 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
                 for _ in range(int(batch.numel() * algo.utd_ratio)):
                     sample = buffer.sample()
                     if style is not None:  # Eq. 3: R = R_env + s_w · R_style
+                        style.relabel(sample)
                         nxt = sample["next"]
                         nxt["reward"] = style.mix(nxt["env_reward"], nxt["style_reward"], weight)
-                    losses.append(sac_update(loss, optim, target_updater, sample, algo.max_grad_norm, critic_only=critic_only))
+                    losses.append(sac_update(loss, optim, target_updater, sample, algo.max_grad_norm,
+                                             critic_only=critic_only, anchor=anchor))
+                if anchor is not None:
+                    metrics.update(anchor.metrics())
                 if losses:
                     mean = torch.stack(losses).mean()
                     metrics.update({f"train/{k}": mean[k].item() for k in ("loss_actor", "loss_qvalue", "loss_alpha")})

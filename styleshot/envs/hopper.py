@@ -11,7 +11,8 @@ the env reward, to train one expert per style; their coefficients live in `conf/
 
 A style's `gym_kwargs` (`env.shaping.STYLE.gym_kwargs`) are Hopper-v5's own arguments for that expert's
 training env only: its reward weights (`ctrl_cost_weight`, `forward_reward_weight`, `healthy_reward`) and its
-termination (`healthy_angle_range`, within v5's ±0.2 rad). Every graded rollout plays the plain v5 env.
+termination (`healthy_angle_range`, within v5's ±0.2 rad). Its `frames_scale` multiplies that expert's budget
+(`profile.expert_frames`). Every graded rollout plays the plain v5 env.
 """
 
 from __future__ import annotations
@@ -62,6 +63,10 @@ def check_judging(env_cfg) -> None:
                              f"moves from the base's, below 1, got {env_cfg.style_margin + env_cfg.expert_constraint_margin:.2f}.")
     for style in env_cfg.get("shaping") or {}:
         shaping_gym_kwargs(env_cfg, style)
+        scale = ((env_cfg.get("shaping") or {}).get(style) or {}).get("frames_scale", 1.0)
+        if not (isinstance(scale, (int, float)) and scale > 0):
+            raise StyleshotError(f"env.shaping.{style}.frames_scale is that expert's budget as a multiple of "
+                                 f"profile.expert_frames, a number above 0, got {scale}.")
     power = (env_cfg.get("shaping") or {}).get("smooth", {}).get("power", 2.0)
     if not (isinstance(power, (int, float)) and power > 0):
         raise StyleshotError(f"env.shaping.smooth.power is the exponent of the smooth expert's |a_t - a_t-1| penalty, "
@@ -185,7 +190,12 @@ def shaping_params(env_cfg, shaping: str) -> dict:
     """The coefficients of style `shaping`'s expert reward (`env.shaping.STYLE`, its `gym_kwargs` aside), or one sentence."""
     if shaping not in env_cfg.shaping:
         raise StyleshotError(f"No shaping for style '{shaping}' in env.shaping: expected one of {', '.join(env_cfg.shaping)}.")
-    return {k: v for k, v in dict(env_cfg.shaping[shaping]).items() if k != "gym_kwargs"}
+    return {k: v for k, v in dict(env_cfg.shaping[shaping]).items() if k not in ("gym_kwargs", "frames_scale")}
+
+
+def expert_frames_scale(env_cfg, style: str) -> float:
+    """`env.shaping.STYLE.frames_scale`: that expert's budget as a multiple of `profile.expert_frames` (1 if unset)."""
+    return float(((env_cfg.get("shaping") or {}).get(style) or {}).get("frames_scale", 1.0))
 
 
 def shaping_gym_kwargs(env_cfg, shaping: str) -> dict:

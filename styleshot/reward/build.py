@@ -26,7 +26,9 @@ from styleshot import StyleshotError
 from styleshot.choices import StyleKind
 from styleshot.config import observes
 from styleshot.features import ACT_DIM
+from styleshot.algos.anchor import TargetAnchor
 from styleshot.reward.adversarial import GAILReward
+from styleshot.reward.amp import AdversarialStyleReward
 from styleshot.reward.conditioned import ConditionedStyleReward, FixedTarget, TargetDraws, zero_shot_observer
 from styleshot.reward.constraint import ConstrainedStyleTraining, ReturnFloorMultiplier
 from styleshot.reward.credit import CreditedStyleReward, style_training
@@ -41,8 +43,9 @@ class BaseReference(Protocol):
     def selector(self, observer):
         """finetune.probe.keep_best: the selector of the fine-tune's periodic weights under a floor on the base's return."""
 
-    def mode_return(self) -> float:
-        """finetune.probe.task_constraint: the base's mean mode return, the constraint's reference."""
+    def mode_return(self, episodes: int | None = None) -> float:
+        """The base's mean mode return on `episodes` episodes (None: finetune.probe.constraint_episodes), the
+        reference of a return floor (finetune.probe.task_constraint, finetune/method=anchored)."""
 
 
 def reward_inputs(env_cfg) -> dict:
@@ -69,15 +72,28 @@ def style_observer(cfg, reward_disc, target, enabled: bool, features: bool = Fal
     None otherwise."""
     if not enabled:
         return None
-    window_stats = None
-    if features:
-        from styleshot.discriminator.model import window_features
-
-        window_stats = lambda obs, act: reward_disc.standardizer.transform(window_features(cfg.env.name, obs, act))  # noqa: E731
+    window_stats = standardised_features(cfg, reward_disc) if features else None
     width = reward_disc.standardizer.width if features else 0
     return lambda: StyleReward(reward_disc.embed, target, cfg.reward.window, cfg.reward.alpha, cfg.reward.kind,
                                scoring="step", observe=True, features=window_stats, feature_dim=width,
                                action_dim=ACT_DIM if action else 0)
+
+
+def standardised_features(cfg, reward_disc):
+    """obs [N, L, *], act [N, L, *] -> the windows' features [N, F], standardised as the reward's discriminator reads them."""
+    from styleshot.discriminator.model import window_features
+
+    return lambda obs, act: reward_disc.standardizer.transform(window_features(cfg.env.name, obs, act))
+
+
+def adversarial_reward(cfg, reward_disc, target, target_windows) -> AdversarialStyleReward:
+    """finetune/method=adversarial: the online D's transform on the target's windows (features, probabilities)."""
+    m = cfg.finetune.method
+    return AdversarialStyleReward(reward_disc.embed, target, cfg.reward.window, standardised_features(cfg, reward_disc),
+                                  *target_windows, alpha=m.alpha, hidden_sizes=m.hidden_sizes, lr=m.lr,
+                                  updates_per_batch=m.updates_per_batch, batch_size=m.batch_size,
+                                  grad_penalty=m.grad_penalty, replay_windows=m.replay_windows,
+                                  warmup_updates=m.warmup_updates, seed=cfg.seed, **reward_inputs(cfg.env))
 
 
 def gail_reward(cfg, target, expert_obs, expert_act) -> GAILReward:
@@ -99,12 +115,13 @@ def conditioned_training(cfg, reward_disc, schedule) -> StyleTraining:
 
 
 def build_style_training(cfg, reward_disc, target, *, scoring=None, expert_pairs=None, base: BaseReference | None = None,
-                         conditioned: bool = False) -> StyleTraining:
+                         conditioned: bool = False, target_windows=None) -> StyleTraining:
     """The style training of a fine-tune toward `target` (see the module), scored by `reward_disc`.
 
     `scoring`: (the discriminator, its window) the reward scores with, when not `reward_disc` on reward.window
-    steps (finetune.probe.score_window); `expert_pairs`: (observations, actions) for GAIL's reward; `base`: the base
-    policy's reference, asked only when the config needs it."""
+    steps (finetune.probe.score_window); `expert_pairs`: (observations, actions) for GAIL's reward; `target_windows`:
+    (features, probabilities) of the target's windows for finetune/method=adversarial; `base`: the base policy's
+    reference, asked only when the config needs it."""
     schedule = make_schedule(cfg.schedule, cfg.finetune.schedule_scale)
     if conditioned:
         return conditioned_training(cfg, reward_disc, schedule)
@@ -116,6 +133,11 @@ def build_style_training(cfg, reward_disc, target, *, scoring=None, expert_pairs
     scorer, window = scoring or (reward_disc, cfg.reward.window)
     if expert_pairs is not None:
         transform = gail_reward(cfg, target, *expert_pairs)
+    elif cfg.finetune.method.name == "adversarial":  # its floor on the style weight, the env reward at its own scale
+        m = cfg.finetune.method
+        transform = adversarial_reward(cfg, reward_disc, target, target_windows)
+        multiplier = ReturnFloorMultiplier(base.mode_return(m.floor_episodes), m.task_floor, m.floor_lr, m.floor_max)
+        return ConstrainedStyleTraining(transform, schedule, multiplier, env_weight=cfg.reward.env_weight, normalize=True)
     else:  # an actor that observes ẑ (and the window's features) needs them at every step, so it scores per step
         transform = observer() if observer else make_style_reward(cfg, scorer.embed, target, window)
     selector = base.selector(observer) if cfg.finetune.probe.keep_best else None
@@ -126,6 +148,54 @@ def build_style_training(cfg, reward_disc, target, *, scoring=None, expert_pairs
                                         normalize=cfg.finetune.probe.normalize, selector=selector, observer=observer)
     return style_training(transform)(transform, schedule, cfg.reward.env_weight, cfg.finetune.probe.normalize, selector,
                                      observer=observer)
+
+
+def make_anchor(cfg, sources, action_spec, base: BaseReference) -> TargetAnchor:
+    """finetune/method=anchored: the target's pairs `sources` in SAC's actor loss, with `cfg.finetune.method`'s
+    settings, the BC weight under a return floor on the base's mode return."""
+    m = cfg.finetune.method
+    multiplier = ReturnFloorMultiplier(base.mode_return(m.floor_episodes), m.task_floor, m.floor_lr, m.floor_max)
+    return TargetAnchor(sources, action_spec, bc_weight=m.bc_weight, q_scale=m.q_scale, q_filter=m.q_filter,
+                        batch_size=m.batch_size, seed=cfg.seed, multiplier=multiplier)
+
+
+def check_method(cfg) -> None:
+    """finetune.method: a group option (paper, anchored or adversarial), and what our methods need: SAC (adversarial:
+    on Hopper, at TD(0)), the base policy's own inputs, their own floor rather than the probe's, settings in range."""
+    method = cfg.finetune.method
+    if not hasattr(method, "name"):
+        raise StyleshotError(f"finetune.method is a config group: choose it with finetune/method=NAME (paper, anchored or "
+                             f"adversarial), its settings with finetune.method.KEY=VALUE; got finetune.method={method}.")
+    if method.name == "paper":
+        return
+    if method.name == "anchored" and cfg.finetune.algo != "sac":
+        raise StyleshotError(f"finetune/method=anchored puts the target's pairs into SAC's actor loss; a finetune.algo="
+                             f"{cfg.finetune.algo} fine-tune cannot run it: use finetune/method=paper.")
+    if method.name == "adversarial" and (cfg.finetune.algo != "sac" or cfg.env.name != "hopper"):
+        raise StyleshotError(f"finetune/method=adversarial pays SAC's sampled minibatches on env=hopper; a finetune.algo="
+                             f"{cfg.finetune.algo} fine-tune on env={cfg.env.name} cannot run it yet: use finetune/method=paper.")
+    if observes(cfg) or cfg.finetune.init != "base" or cfg.finetune.probe.credit or cfg.finetune.probe.task_constraint:
+        raise StyleshotError(f"finetune/method={method.name} fine-tunes the base policy on its own inputs with its own floor: it "
+                             "needs finetune.init=base, no reward.observe_style or finetune.probe.observe_features or observe_action, "
+                             "and finetune.probe.credit=0, finetune.probe.task_constraint=false.")
+    if method.name == "adversarial" and ((cfg.finetune.probe.n_steps or cfg.algo.n_steps) != 1 or cfg.finetune.probe.score_window):
+        raise StyleshotError("finetune/method=adversarial pays each sampled step by its own window's features: it needs the "
+                             "one-step TD target (algo.n_steps=1, finetune.probe.n_steps=null) and finetune.probe.score_window=null.")
+    if cfg.stage == "baseline":
+        raise StyleshotError(f"stage=baseline builds baseline={cfg.baseline.name} as it is: set finetune/method=paper.")
+    if not 0 <= method.task_floor <= 1:
+        raise StyleshotError(f"finetune.method.task_floor is a share of the base's return, from 0 to 1, got {method.task_floor}.")
+    positive = ("bc_weight", "q_scale") if method.name == "anchored" else ("alpha", "lr")
+    for key in (*positive, "floor_lr", "floor_max"):
+        if not method[key] > 0:
+            raise StyleshotError(f"finetune.method.{key} must be a number above 0, got {method[key]}.")
+    if method.name == "adversarial" and (method.grad_penalty < 0 or method.warmup_updates < 0):
+        raise StyleshotError(f"finetune.method.grad_penalty and finetune.method.warmup_updates must be 0 or more, got "
+                             f"{method.grad_penalty} and {method.warmup_updates}.")
+    counts = ("updates_per_batch", "replay_windows") if method.name == "adversarial" else ()
+    for key in ("batch_size", "floor_episodes", *counts):
+        if method[key] < 1:
+            raise StyleshotError(f"finetune.method.{key} must be a whole number, 1 or more, got {method[key]}.")
 
 
 def check_style_reward(cfg) -> None:

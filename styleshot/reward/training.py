@@ -43,8 +43,9 @@ class StyleTraining:
     from finetune.probe.normalize, scales the style reward by the env reward's running mean magnitude)."""
 
     def __init__(self, transform: StyleReward, schedule, env_weight: float = 1.0, normalize: bool = False,
-                 selector=None, observer=None):
+                 selector=None, observer=None, anchor=None):
         self.transform, self.schedule, self.env_weight = transform, schedule, float(env_weight)
+        self.anchor = anchor  # finetune/method=anchored: a `styleshot.algos.anchor.TargetAnchor` SAC's actor loss reads
         self.selector = selector  # finetune.probe.keep_best: a `styleshot.grading.TaskFloorSelector` (SAC keeps its best weights)
         self.observer = observer  # the maker of the transform a graded episode's actor reads ẑ from (None: it reads none)
         self.normalize = normalize  # finetune.probe.normalize: the style term in units of the env reward's running scale
@@ -53,6 +54,17 @@ class StyleTraining:
         key = transform.reward_key
         self.reward_key = ("next", *(key if isinstance(key, tuple) else (key,)))  # where PPO writes the mix
         self.agent = transform.agent  # the scored agent of a team, or None
+
+    @property
+    def buffer_keys(self) -> list:
+        """The `next` entries a SAC buffer keeps beside the two rewards so that `relabel` can pay a minibatch again."""
+        return [("next", key) for key in getattr(self.transform, "buffer_keys", ())]
+
+    def relabel(self, sample: TensorDictBase) -> None:
+        """A sampled minibatch's style reward paid again by the reward's current state (finetune/method=adversarial's
+        D, DAC); the others' stored reward stands."""
+        if hasattr(self.transform, "relabel"):
+            self.transform.relabel(sample)
 
     def start_iteration(self, iteration: int, batch: TensorDictBase) -> tuple[float, dict]:
         """Score batch `iteration` (scoring="batch"); its weight s_w(iteration) and style metrics."""
@@ -64,18 +76,24 @@ class StyleTraining:
         self._env_frames += env_reward.numel()
         metrics = batch_style_metrics(batch, weight, self.transform.target, env_weight=self.env_weight,
                                       style_scale=self.style_scale)
+        if self.anchor is not None:
+            metrics |= self.anchor.observe(batch)
+        metrics |= getattr(self.transform, "last", {})  # an online D's last step (finetune/method=adversarial)
         return weight, metrics | {"train/style_scale": self.style_scale}
 
     def state_dict(self) -> dict:
         """What a resumed fine-tune needs to weigh and score its batches as the killed one did: the running
         env-reward sums, and the state a reward that learns online keeps (GAIL's D)."""
         transform = self.transform.training_state() if hasattr(self.transform, "training_state") else None
-        return {"env_abs_sum": self._env_abs_sum, "env_frames": self._env_frames, "transform": transform}
+        anchor = self.anchor.state_dict() if self.anchor is not None else None
+        return {"env_abs_sum": self._env_abs_sum, "env_frames": self._env_frames, "transform": transform, "anchor": anchor}
 
     def load_state_dict(self, state: dict) -> None:
         self._env_abs_sum, self._env_frames = float(state["env_abs_sum"]), int(state["env_frames"])
         if state.get("transform") is not None:
             self.transform.load_training_state(state["transform"])
+        if state.get("anchor") is not None and self.anchor is not None:
+            self.anchor.load_state_dict(state["anchor"])
 
     @property
     def style_scale(self) -> float:

@@ -17,7 +17,6 @@ policy (`stages.multitask`, built once per pipeline) zero-shot, its z held at th
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 
 from styleshot import StyleshotError
@@ -26,14 +25,14 @@ from styleshot.algos.checkpoint import atomic_torch_save, policy_state
 from styleshot.algos.common import seed_everything
 from styleshot.algos.registry import load_actor
 from styleshot.algos.sac import make_sac_actor
-from styleshot.data import read_dataset, split_indices
 from styleshot.envs import make_env
 from styleshot.grading import grade, load_policy, log_rollout_video, statistic_ratios
 from styleshot.reward.adversarial import check_gail
 from styleshot.reward.conditioned import zero_shot_observer
-from styleshot.stages import collect, discriminator, finetune, multitask, pretrain
+from styleshot.stages import discriminator, finetune, multitask, pretrain
 from styleshot.stages.finetune import summary_table
 from styleshot.stages.multitask import check_multitask
+from styleshot.stages.targets import expert_pairs
 from styleshot.store import tracking
 from styleshot.styles import read_demo, target_vector
 
@@ -49,17 +48,6 @@ def cloned_style(cfg) -> str | None:
         return cfg.env.styles[cfg.style.name.removeprefix("mix_").index("1")]
     raise StyleshotError(f"baseline={cfg.baseline.name} learns from demonstrations, and style={cfg.style.name} has none: use style=demo "
                          f"style.demo=PATH or one of the experts' styles ({', '.join(cfg.env.styles)}).")
-
-
-def expert_pairs(cfg, style: str, split: str) -> tuple[torch.Tensor, torch.Tensor]:
-    """(observations [N, D], actions [N, A]) of every step of `style`'s trajectories in `split` of the
-    expert dataset (its train / val / test split by `pipeline.seed`, as the discriminator stage cuts it)."""
-    data = read_dataset(collect.ensure(pretrain.prerequisite_cfg(cfg)), env=cfg.env.name, styles=list(cfg.env.styles))
-    index = list(cfg.env.styles).index(style)
-    chosen = [i for i in split_indices(data.labels, seed=cfg.pipeline.seed)[split] if data.labels[i] == index]
-    obs = np.concatenate([data.trajectories[i].observations for i in chosen])
-    act = np.concatenate([data.trajectories[i].actions for i in chosen])
-    return torch.as_tensor(obs, dtype=torch.float32), torch.as_tensor(act, dtype=torch.float32)
 
 
 def bc_data(cfg) -> tuple[torch.Tensor, torch.Tensor, dict, tuple | None]:

@@ -26,7 +26,7 @@ from styleshot.algos.sac import update_starts
 from styleshot.config import SACConfig, group_option, register_configs, set_learning_rates, set_sac_warm_start
 from styleshot.envs import max_episode_steps
 from styleshot.envs.hopper import (CONSTRAINT_KEYS, LOWER_IS_MORE, Z, EpisodeBatch, StatisticReward,
-                                   behaviour_statistics)
+                                   behaviour_statistics, expert_frames_scale)
 from styleshot.grading import log_rollout_video
 from styleshot.stages import pretrain
 from styleshot.store import cache, tracking, workers
@@ -45,14 +45,16 @@ def with_sac(cfg):
 
 
 def expert_cfg(cfg, style: str):
-    """The prerequisite config of one expert: SAC, `pipeline.seed`, the expert budget, batch,
+    """The prerequisite config of one expert: SAC, `pipeline.seed`, the expert budget (times its shaping's
+    `frames_scale`), batch,
     learning rate, learning start, critic warm-up and target entropy (`profile.expert_*`), no random warm-up."""
     cfg = with_sac(cfg)
     ecfg = pretrain.prerequisite_cfg(cfg)
+    frames = max(1, round(cfg.profile.expert_frames * expert_frames_scale(cfg.env, style)))
     with open_dict(ecfg):
-        ecfg.algo.total_frames = cfg.profile.expert_frames
+        ecfg.algo.total_frames = frames
         batch = cfg.profile.expert_frames_per_batch or cfg.algo.frames_per_batch
-        ecfg.algo.frames_per_batch = min(batch, cfg.profile.expert_frames)
+        ecfg.algo.frames_per_batch = min(batch, frames)
         set_sac_warm_start(ecfg.algo, cfg.profile.expert_learning_starts, cfg.profile.expert_critic_warmup_frames,
                            cfg.profile.expert_target_entropy)
         if cfg.profile.expert_lr is not None:

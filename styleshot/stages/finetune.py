@@ -31,9 +31,10 @@ from styleshot.algos.registry import trainer
 from styleshot.console import say
 from styleshot.envs import make_env, max_episode_steps
 from styleshot.grading import TaskFloorSelector, grade, load_policy, log_rollout_video, statistic_ratios
-from styleshot.reward.build import build_style_training
+from styleshot.reward.build import build_style_training, make_anchor, standardised_features
 from styleshot.stages import discriminator, multitask, pretrain
 from styleshot.stages.finetune_setup import base_replay, finetune_cfg
+from styleshot.stages.targets import anchor_sources, target_windows
 from styleshot.store import cache, tracking
 from styleshot.styles import target_vector
 
@@ -55,12 +56,13 @@ def preserved_rng():
         torch.set_rng_state(state[2])
 
 
-def base_mode_return(cfg, base_actor) -> float:
-    """finetune.probe.task_constraint's reference: the base's mean mode return on `constraint_episodes`
+def base_mode_return(cfg, base_actor, episodes: int | None = None) -> float:
+    """A return floor's reference: the base's mean mode return on `episodes` (None: finetune.probe.constraint_episodes)
     episodes of their own (seed + CONSTRAINT_SEED_OFFSET)."""
     env = make_env(cfg.env, seed=cfg.seed + CONSTRAINT_SEED_OFFSET, num_envs=1)
+    episodes = episodes or cfg.finetune.probe.constraint_episodes
     try:
-        return evaluate_policy(base_actor, env, cfg.finetune.probe.constraint_episodes, max_episode_steps(cfg.env))["eval/return"]
+        return evaluate_policy(base_actor, env, episodes, max_episode_steps(cfg.env))["eval/return"]
     finally:
         env.close()
 
@@ -138,9 +140,9 @@ class BaseReference:
             return TaskFloorSelector(self.cfg, self.reward_disc, self.target, self.cfg.seed + SELECTION_SEED_OFFSET,
                                      self.actor(), self.cfg.finetune.probe.task_floor, observer)
 
-    def mode_return(self) -> float:
+    def mode_return(self, episodes: int | None = None) -> float:
         with preserved_rng():
-            reference = base_mode_return(self.cfg, self.actor())
+            reference = base_mode_return(self.cfg, self.actor(), episodes)
         self.run.log_metrics({"constraint/base_return": reference}, step=0)
         return reference
 
@@ -183,13 +185,21 @@ def run(cfg, expert_pairs=None, stage: str = "finetune") -> dict:
                             resume_run_id=resume_state.get("run_id") if resume_state else None) as run:
         run.log_metrics({f"target/{s}": float(v) for s, v in zip(cfg.env.styles, target)} | target_info, step=0)
         init_state = multitask.init_state(cfg, base_state)
+        windows = None
+        if cfg.finetune.method.name == "adversarial":  # the target's side of the online discriminator
+            *windows, windows_info = target_windows(cfg, target, standardised_features(cfg, reward_disc))
+            run.log_metrics(windows_info, step=0)
         style = build_style_training(cfg, reward_disc, target, scoring=scoring, expert_pairs=expert_pairs,
-                                     base=BaseReference(cfg, run, base_ckpt, reward_disc, target))
+                                     base=BaseReference(cfg, run, base_ckpt, reward_disc, target), target_windows=windows)
         observer = style.observer
         seed_everything(cfg.seed)  # whatever ran before in this process (prerequisites, a sweep) must not matter
         env = make_env(ft.env, seed=cfg.seed, style_reward=style.transform)
         eval_env = make_env(cfg.env, seed=cfg.seed + 10_000, num_envs=1, style_reward=observer() if observer else None)
         action_spec = eval_env.action_spec_unbatched
+        if cfg.finetune.method.name == "anchored":  # the target's pairs in the actor's loss
+            sources, anchor_info = anchor_sources(cfg, target)
+            style.anchor = make_anchor(cfg, sources, action_spec, BaseReference(cfg, run, base_ckpt, reward_disc, target))
+            run.log_metrics(anchor_info, step=0)
         replay = {}
         if cfg.finetune.base_buffer_frames and not resume_state:
             replay_n_steps = cfg.finetune.probe.base_buffer_n_steps or ft.algo.n_steps

@@ -37,6 +37,10 @@ def base_replay(base_state: dict, frames: int, transform: StyleReward, n_steps: 
     data.set(("next", "env_reward"), data["next", "reward"].clone())
     style, after = transform.relabel_sequence(data["observation"], data["action"], done)
     data.set(("next", "style_reward"), style)
+    if hasattr(transform, "sequence_features"):  # finetune/method=adversarial: what its D pays each sampled step by
+        features, full = transform.sequence_features(data["observation"], data["action"], done)
+        data.set(("next", "style_features"), features)
+        data.set(("next", "style_full"), full.unsqueeze(-1))
     if after is not None:  # reward.observe_*: what the networks read, before and after each step
         before = torch.cat([after.new_zeros(1, after.shape[-1]), after[:-1]])
         before[episode_starts(done)] = 0.0  # a reset observes zeros

@@ -292,6 +292,7 @@ class AnchoredMethodConfig:
     floor_lr: float = 1.0       # mu += floor_lr x the shortfall's share of the base's return, 0 <= mu <= floor_max;
     floor_max: float = 10.0     #   the BC weight / (1 + mu)
     floor_episodes: int = 5     # the base's mode episodes that measure its return
+    keep_best: bool = True      # keep the best periodic weights that keep task_floor x the base's return (both views)
 
 
 @dataclass
@@ -313,6 +314,7 @@ class AdversarialMethodConfig:
     floor_lr: float = 1.0
     floor_max: float = 10.0
     floor_episodes: int = 5
+    keep_best: bool = True
 
 
 @dataclass

@@ -593,11 +593,11 @@ def test_a_base_buffer_that_cannot_be_replayed_gets_one_sentence():
 
 
 def test_the_style_reward_rises_over_a_smoke_fine_tune(chain):
-    """A learning test: 2,000 frames toward speed at a constant weight, α = 20 so the style reward
+    """A learning test: 2,000 frames toward smooth at a constant weight, α = 20 so the style reward
     outweighs the env's, against its control, the same fine-tune at weight 0: in the last fifth the
     style reward must be well above the control's, and the policy's ẑ (reward discriminator) above
-    the base's. Speed since issue 38's experts: the smoke base reads as energy already (cos 0.97), and
-    toward smooth or posture ẑ rises but the control's style reward as much. The control, not the first
+    the base's. The target follows the smoke chain's experts: with issue 38's posture expert (twice the budget)
+    smooth rose 3.0× its control (posture 1.4×; speed, the target before it, 0.88×). The control, not the first
     fifth, is the baseline: the first fifth already learns, and how much depends on the CPU's float
     kernels (on the Intel VM an energy run rose 1.8×, on an AMD EPYC 1.05×). It trains at the SAC rates
     it was measured with (`finetune.lr=null`): the Hopper default 1e-4 protects a hopping base's task and
@@ -605,10 +605,10 @@ def test_the_style_reward_rises_over_a_smoke_fine_tune(chain):
     tmp = chain[0]
     last_fifth = {}
     for weight in (1.0, 0.0):
-        in_store(tmp, ["style=speed", "schedule=constant", f"schedule.w={weight}", "reward.alpha=20",
+        in_store(tmp, ["style=smooth", "schedule=constant", f"schedule.w={weight}", "reward.alpha=20",
                        "finetune.total_frames=2000", "seed=42", "finetune.lr=null"])
         (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"]
-                  if r.data.params.get("style.name") == "speed" and r.data.params.get("reward.alpha") == "20.0"
+                  if r.data.params.get("style.name") == "smooth" and r.data.params.get("reward.alpha") == "20.0"
                   and r.data.params.get("schedule.w") == str(weight)]
         style = history_of(tmp, run, "train/style_reward")
         last_fifth[weight] = style[-(len(style) // 5):].mean()

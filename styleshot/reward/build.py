@@ -23,10 +23,10 @@ from typing import Protocol
 import numpy as np
 
 from styleshot import StyleshotError
+from styleshot.algos.anchor import TargetAnchor
 from styleshot.choices import StyleKind
 from styleshot.config import observes
 from styleshot.features import ACT_DIM
-from styleshot.algos.anchor import TargetAnchor
 from styleshot.reward.adversarial import GAILReward
 from styleshot.reward.amp import AdversarialStyleReward
 from styleshot.reward.conditioned import ConditionedStyleReward, FixedTarget, TargetDraws, zero_shot_observer
@@ -40,8 +40,9 @@ from styleshot.reward.transform import StyleReward
 class BaseReference(Protocol):
     """What the style training may ask of the base policy (the stage implements it, with rollouts)."""
 
-    def selector(self, observer):
-        """finetune.probe.keep_best: the selector of the fine-tune's periodic weights under a floor on the base's return."""
+    def selector(self, observer, floor: float):
+        """finetune.probe.keep_best (or a method's keep_best): the selector of the fine-tune's periodic weights under
+        `floor` × the base's return."""
 
     def mode_return(self, episodes: int | None = None) -> float:
         """The base's mean mode return on `episodes` episodes (None: finetune.probe.constraint_episodes), the
@@ -131,16 +132,21 @@ def build_style_training(cfg, reward_disc, target, *, scoring=None, expert_pairs
         observer = style_observer(cfg, reward_disc, target, observes(cfg), cfg.finetune.probe.observe_features,
                                   cfg.finetune.probe.observe_action)
     scorer, window = scoring or (reward_disc, cfg.reward.window)
+    method = cfg.finetune.method
+    if cfg.finetune.probe.keep_best or method.get("keep_best", False):  # the method's floor, else the probe's
+        selector = base.selector(observer, method.get("task_floor", cfg.finetune.probe.task_floor))
+    else:
+        selector = None
     if expert_pairs is not None:
         transform = gail_reward(cfg, target, *expert_pairs)
     elif cfg.finetune.method.name == "adversarial":  # its floor on the style weight, the env reward at its own scale
         m = cfg.finetune.method
         transform = adversarial_reward(cfg, reward_disc, target, target_windows)
         multiplier = ReturnFloorMultiplier(base.mode_return(m.floor_episodes), m.task_floor, m.floor_lr, m.floor_max)
-        return ConstrainedStyleTraining(transform, schedule, multiplier, env_weight=cfg.reward.env_weight, normalize=True)
+        return ConstrainedStyleTraining(transform, schedule, multiplier, env_weight=cfg.reward.env_weight, normalize=True,
+                                        selector=selector)
     else:  # an actor that observes ẑ (and the window's features) needs them at every step, so it scores per step
         transform = observer() if observer else make_style_reward(cfg, scorer.embed, target, window)
-    selector = base.selector(observer) if cfg.finetune.probe.keep_best else None
     if cfg.finetune.probe.task_constraint:
         multiplier = ReturnFloorMultiplier(base.mode_return(), cfg.finetune.probe.task_floor, cfg.finetune.probe.constraint_lr,
                                            cfg.finetune.probe.constraint_max)

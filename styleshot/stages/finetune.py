@@ -135,10 +135,10 @@ class BaseReference:
         env.close()
         return load_policy(self.ckpt, self.cfg, action_spec)
 
-    def selector(self, observer) -> TaskFloorSelector:
+    def selector(self, observer, floor: float) -> TaskFloorSelector:
         with preserved_rng():
             return TaskFloorSelector(self.cfg, self.reward_disc, self.target, self.cfg.seed + SELECTION_SEED_OFFSET,
-                                     self.actor(), self.cfg.finetune.probe.task_floor, observer)
+                                     self.actor(), floor, observer)
 
     def mode_return(self, episodes: int | None = None) -> float:
         with preserved_rng():

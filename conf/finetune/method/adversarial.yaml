@@ -20,3 +20,4 @@ task_floor: 0.9
 floor_lr: 1.0
 floor_max: 10.0
 floor_episodes: 5
+keep_best: true       # keep the best periodic weights (every profile.eval_every_frames) that keep task_floor x the base's return

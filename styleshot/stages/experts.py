@@ -88,7 +88,8 @@ class ConstrainedExpert:
     as much past it. It collects in the env's action regime, as it is judged. Stands in for
     `reward.training.StyleTraining` in `algos.sac.train_sac`."""
 
-    obs_key, selector, observer = "observation", None, None
+    obs_key, selector, observer, anchor = "observation", None, None, None
+    buffer_keys: list = []  # nothing beside the two rewards: the stored style reward stands (`relabel` pays nothing again)
 
     def __init__(self, statistic: str, reference: float, reward_per_step: float, base_return: float, env_cfg,
                  hold_frames: int = 0):
@@ -155,6 +156,9 @@ class ConstrainedExpert:
     def mix(self, env_reward, style_reward, weight: float):
         z = style_reward / self.reference  # −statistic / the base's, or ẋ / the base's
         return env_reward + weight * (torch.exp(z) if self.lower else z)
+
+    def relabel(self, sample) -> None:
+        """`StyleTraining.relabel`'s place: the expert's bonus is fixed per step, so a sampled minibatch keeps it."""
 
 
 def constrained_expert(cfg, style: str, base_policy) -> tuple:

@@ -34,7 +34,6 @@ class TargetAnchor:
         self.observations = torch.cat([obs.float() for obs, _, _ in sources])
         self.actions = inside_bounds(torch.cat([act.float() for _, act, _ in sources]), action_spec)
         self.probabilities = torch.cat([torch.full((len(obs),), share / len(obs)) for obs, _, share in sources])
-        self.source_sizes = [len(obs) for obs, _, _ in sources]
         self.bc_weight, self.q_scale, self.q_filter, self.batch_size = bc_weight, q_scale, q_filter, batch_size
         self.multiplier = multiplier
         self.generator = torch.Generator().manual_seed(seed)
@@ -53,8 +52,7 @@ class TargetAnchor:
     def observe(self, batch: TensorDictBase) -> dict:
         """Each episode that ended in a collected batch moves the floor's multiplier; the anchor's metrics."""
         if self.multiplier is not None:
-            done = batch["next", "done"].squeeze(-1)
-            self.multiplier.observe(batch["next", "episode_reward"].squeeze(-1)[done].tolist())
+            self.multiplier.observe_batch(batch)
         out = {"train/anchor_weight": self.weight}
         if self.multiplier is not None:
             out |= {"train/anchor_multiplier": self.multiplier.value, "train/anchor_shortfall": self.multiplier.last_shortfall}
@@ -97,13 +95,10 @@ class TargetAnchor:
         return out
 
     def state_dict(self) -> dict:
-        m = self.multiplier
         return {"generator": self.generator.get_state(),
-                "multiplier": None if m is None else {"value": m.value, "episodes": m.episodes, "last_shortfall": m.last_shortfall}}
+                "multiplier": None if self.multiplier is None else self.multiplier.state_dict()}
 
     def load_state_dict(self, state: dict) -> None:
         self.generator.set_state(state["generator"])
         if state.get("multiplier") is not None and self.multiplier is not None:
-            m = state["multiplier"]
-            self.multiplier.value, self.multiplier.episodes = float(m["value"]), int(m["episodes"])
-            self.multiplier.last_shortfall = float(m["last_shortfall"])
+            self.multiplier.load_state_dict(state["multiplier"])

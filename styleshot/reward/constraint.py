@@ -32,10 +32,23 @@ class ReturnFloorMultiplier:
             self.value = min(max(self.value + self.lr * self.last_shortfall, 0.0), self.max_multiplier)
             self.episodes += 1
 
+    def observe_batch(self, batch: TensorDictBase) -> None:
+        """One ascent step per episode that ended in a collected batch (its `episode_reward` at the end)."""
+        done = batch["next", "done"].squeeze(-1)
+        self.observe(batch["next", "episode_reward"].squeeze(-1)[done].tolist())
+
     @property
     def scale(self) -> float:
         """What multiplies the scheduled style weight: 1 / (1 + λ)."""
         return 1.0 / (1.0 + self.value)
+
+    def state_dict(self) -> dict:
+        """The multiplier's value, its episode count and last shortfall (a resumed fine-tune goes on from them)."""
+        return {"value": self.value, "episodes": self.episodes, "last_shortfall": self.last_shortfall}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.value, self.episodes = float(state["value"]), int(state["episodes"])
+        self.last_shortfall = float(state["last_shortfall"])
 
 
 class ConstrainedSchedule:
@@ -57,18 +70,14 @@ class ConstrainedStyleTraining(StyleTraining):
         self.multiplier = multiplier
 
     def state_dict(self) -> dict:
-        m = self.multiplier
-        return super().state_dict() | {"multiplier": {"value": m.value, "episodes": m.episodes, "last_shortfall": m.last_shortfall}}
+        return super().state_dict() | {"multiplier": self.multiplier.state_dict()}
 
     def load_state_dict(self, state: dict) -> None:
         super().load_state_dict(state)
-        m = state["multiplier"]
-        self.multiplier.value, self.multiplier.episodes = float(m["value"]), int(m["episodes"])
-        self.multiplier.last_shortfall = float(m["last_shortfall"])
+        self.multiplier.load_state_dict(state["multiplier"])
 
     def start_iteration(self, iteration: int, batch: TensorDictBase) -> tuple[float, dict]:
-        done = batch["next", "done"].squeeze(-1)
-        self.multiplier.observe(batch["next", "episode_reward"].squeeze(-1)[done].tolist())
+        self.multiplier.observe_batch(batch)
         weight, metrics = super().start_iteration(iteration, batch)
         return weight, metrics | {"train/constraint_multiplier": self.multiplier.value,
                                   "train/constraint_shortfall": self.multiplier.last_shortfall,

@@ -189,8 +189,9 @@ def run(cfg, expert_pairs=None, stage: str = "finetune") -> dict:
         if cfg.finetune.method.name == "adversarial":  # the target's side of the online discriminator
             *windows, windows_info = target_windows(cfg, target, standardised_features(cfg, reward_disc))
             run.log_metrics(windows_info, step=0)
+        base_reference = BaseReference(cfg, run, base_ckpt, reward_disc, target)
         style = build_style_training(cfg, reward_disc, target, scoring=scoring, expert_pairs=expert_pairs,
-                                     base=BaseReference(cfg, run, base_ckpt, reward_disc, target), target_windows=windows)
+                                     base=base_reference, target_windows=windows)
         observer = style.observer
         seed_everything(cfg.seed)  # whatever ran before in this process (prerequisites, a sweep) must not matter
         env = make_env(ft.env, seed=cfg.seed, style_reward=style.transform)
@@ -198,7 +199,7 @@ def run(cfg, expert_pairs=None, stage: str = "finetune") -> dict:
         action_spec = eval_env.action_spec_unbatched
         if cfg.finetune.method.name == "anchored":  # the target's pairs in the actor's loss
             sources, anchor_info = anchor_sources(cfg, target)
-            style.anchor = make_anchor(cfg, sources, action_spec, BaseReference(cfg, run, base_ckpt, reward_disc, target))
+            style.anchor = make_anchor(cfg, sources, action_spec, base_reference)
             run.log_metrics(anchor_info, step=0)
         replay = {}
         if cfg.finetune.base_buffer_frames and not resume_state:

@@ -15,8 +15,11 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m pip install -q --disable-pip-version-check -c constraints.txt -e '.[dev]'
 	touch $(STAMP)
 
-# The main job (quick profile, embedded MLflow store under mlruns/).
+# The main job (quick profile, embedded MLflow store under mlruns/), after its α = 0 control (the same fine-tune on the
+# task alone, by the paper's form), so that its summary line sets the two side by side; CONTROL=0 skips the control.
+CONTROL ?= 1
 run: $(STAMP)
+	test "$(CONTROL)" = 0 || $(PY) -m styleshot.run $(RUN_ARGS) finetune/method=paper reward.alpha=0
 	$(PY) -m styleshot.run $(RUN_ARGS)
 
 # Debian's chromium and chromium-driver for the MLflow UI test (apt-get as root, sudo otherwise).

@@ -1,6 +1,7 @@
 # styleshot: the defaults list. `experiment=NAME` comes last so a recipe overrides the base.
 defaults:
   - config_schema
+  - finetune/method: paper   # how the fine-tune is steered: paper | anchored | adversarial (env=hopper: anchored; before env, which sets it)
   - env: hopper
   - algo: sac
   - style: mix_0011
@@ -9,7 +10,6 @@ defaults:
   - profile: quick
   - tracking: mlflow
   - baseline: null     # stage=baseline's policy: baseline=bc
-  - finetune/method: paper   # how the fine-tune is steered: paper (the paper's reward) | anchored
   - _self_
   - optional env_algo: ${env}_${algo}   # settings of one algo on one env (env_algo/overcooked_ppo.yaml)
   - optional experiment: null

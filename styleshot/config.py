@@ -339,7 +339,8 @@ class FinetuneConfig:
     init: str = "base"
     # How the fine-tune is steered to the style (a config group, `finetune/method=NAME`): `paper` (the paper's
     # reward alone), `anchored` (the target's pairs in the actor's loss too) or `adversarial` (an online D's reward);
-    # each option has its schema above.
+    # each option has its schema above. conf/config.yaml's default is paper; conf/env/hopper.yaml makes it anchored
+    # there (what measured best); only stage=finetune runs it.
     method: Any = MISSING
     probe: ProbeConfig = field(default_factory=ProbeConfig)
 

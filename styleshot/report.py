@@ -8,6 +8,7 @@ vary, the seed excluded, through `aggregate`: mean ± sample std over seeds, n, 
 from __future__ import annotations
 
 import argparse
+import ast
 import os
 import sys
 from pathlib import Path
@@ -299,6 +300,99 @@ def baseline_table(frame: pd.DataFrame) -> str:
             + markdown(gain_header, gains) + "\n")
 
 
+CONTROL = "α = 0 control"  # a paper fine-tune at reward.alpha 0: the task alone
+
+
+def method_labels(done: pd.DataFrame) -> pd.Series:
+    """Each fine-tune's method as the method table names it: its `finetune.method.name` (paper where the run
+    predates the group), the paper's at reward.alpha 0 is the α = 0 control, another method at α 0 is marked so."""
+    method = done.get("params.finetune.method.name", pd.Series("paper", index=done.index)).replace("–", "paper")
+    alpha = pd.to_numeric(done.get("params.reward.alpha", pd.Series(None, index=done.index)), errors="coerce")
+    zero = alpha.eq(0)
+    return method.mask(zero & method.eq("paper"), CONTROL).mask(zero & method.ne("paper"), method + " (α = 0)")
+
+
+def with_method_metrics(done: pd.DataFrame) -> pd.DataFrame:
+    """`done` with its target, method and per-run figures of the method table: the return ÷ the base's and whether
+    the target styles are the top of the mean ẑ (`m/top`: 1 or 0), in both views (`eval`, `eval/deterministic`)."""
+    done = done.assign(target=target_labels(done), method=method_labels(done))
+    extra = {}
+    for view, name in (("eval", "sampled"), ("eval/deterministic", "mode")):
+        base = view.replace("eval", "eval/base", 1)
+        base_return = done.get(f"metrics.{base}/return", pd.Series(float("nan"), index=done.index)).astype(float)
+        own = done.get(f"metrics.{view}/return", pd.Series(float("nan"), index=done.index)).astype(float)
+        extra[f"metrics.m/return_ratio_{name}"] = own / base_return.replace(0, float("nan"))
+        tops = []
+        for _, row in done.iterrows():
+            styles = ast.literal_eval(str(row["params.env.styles"])) if row["params.env.styles"] != "–" else []
+            target = [float(row.get(f"metrics.target/{s}", float("nan"))) for s in styles]
+            z = [float(row.get(f"metrics.{view}/style_vector_{s}", float("nan"))) for s in styles]
+            wanted = {s for s, v in zip(styles, target) if v > max(target) * 0.5} if styles else set()
+            ranked = sorted(range(len(styles)), key=lambda i: -z[i] if z[i] == z[i] else float("inf"))
+            tops.append(float({styles[i] for i in ranked[:len(wanted)]} == wanted) if wanted else float("nan"))
+        extra[f"metrics.m/top_{name}"] = tops
+    return done.assign(**extra)
+
+
+def methods_table(frame: pd.DataFrame) -> str:
+    """Issue 39's comparison, where the fine-tunes hold more than one method (or the α = 0 control): per target
+    and method, the return ÷ the base's, cos, the share of runs with the target on top of the mean ẑ (both views);
+    then each method's paired gains over the α = 0 control and over the paper's form (paired on seed, Student-t).
+    Empty with one method."""
+    done = finished_finetunes(frame)
+    done = done[done["tags.styleshot.stage"].eq("finetune")]
+    if done.empty or method_labels(done).nunique() < 2:
+        return ""
+    done = with_method_metrics(done)
+    views = ("sampled", "mode")
+    metrics = [*(f"m/return_ratio_{v}" for v in views), "eval/style_cos", "eval/deterministic/style_cos",
+               *(f"m/top_{v}" for v in views)]
+    rows, gains = [], []
+    for target in done["target"].drop_duplicates():
+        mine = done[done["target"].eq(target)]
+        per = {}
+        for method in mine["method"].drop_duplicates():
+            runs = mine[mine["method"].eq(method)]
+            per[method] = runs.set_index("params.seed")
+            row = aggregate(runs, [], metrics).iloc[0]
+            rows.append([target, method, row["n"], *(cell(row, m) for m in metrics)])
+        for method in [m for m in per if m != CONTROL]:
+            for rival in [r for r in (CONTROL, "paper") if r in per and r != method]:
+                pair = per[method].join(per[rival], how="inner", rsuffix=" rival")
+                line = [target, f"{method} − {rival}"]
+                for m in ("eval/style_cos", "eval/deterministic/style_cos", "m/return_ratio_sampled", "m/return_ratio_mode"):
+                    mean, low, high, n = paired_t_interval(pair[f"metrics.{m}"].astype(float), pair[f"metrics.{m} rival"].astype(float))
+                    line.append(f"{mean:+.3f} [{low:+.3f}, {high:+.3f}] (n={n})" if n > 1 else
+                                (f"{mean:+.3f} [–, –] (n={n})" if n else "–"))
+                gains.append(line)
+    header = ["target", "method", "n", "return ÷ base", "return ÷ base (mode)", "cos", "cos (mode)", "on top",
+              "on top (mode)"]
+    gain_header = ["target", "paired difference", "cos [95% t-CI]", "cos, mode [95% t-CI]", "return ÷ base [95% t-CI]",
+                   "return ÷ base, mode [95% t-CI]"]
+    return ("### The fine-tune methods (finetune/method) beside the α = 0 control (the grader; \"on top\": the share "
+            "of runs whose target styles are the top of the mean ẑ)\n\n" + markdown(header, rows)
+            + ("\n\nEach method's gains, paired on seed:\n\n" + markdown(gain_header, gains) if gains else "") + "\n")
+
+
+def log_methods_scatter(client, parent, frame: pd.DataFrame, out: str | None) -> Path | None:
+    """The trade-off a user chooses on: cos against the return ÷ the base's, one point per fine-tune and method
+    (sampled actions), beside `--out` (its stem + `_methods.png`) and logged as `report/methods.png`; None with one
+    method."""
+    from styleshot.media.plots import method_scatter_png
+
+    done = finished_finetunes(frame)
+    done = done[done["tags.styleshot.stage"].eq("finetune")]
+    if done.empty or method_labels(done).nunique() < 2:
+        return None
+    done = with_method_metrics(done)
+    points = {method: (runs["metrics.m/return_ratio_sampled"].tolist(), runs["metrics.eval/style_cos"].astype(float).tolist())
+              for method, runs in done.groupby("method", sort=False)}
+    path = method_scatter_png(points, report_folder(out) / (f"{Path(out).stem}_methods.png" if out else "methods.png"),
+                              f"{len(done)} fine-tunes: style against task", "return ÷ the base's (sampled)", "cos(ẑ, target)")
+    log_figure(client, parent, path, "methods.png")
+    return path
+
+
 def multitask_rows(frame: pd.DataFrame) -> pd.DataFrame:
     """Per target with fine-tunes and multi-task grades: each method's seed-mean cos (sampled and mode) and MSE,
     and the number of seeds paired; one row per target, in first-seen order (empty without both methods)."""
@@ -554,12 +648,15 @@ def main(argv: list[str] | None = None) -> int:
         text += "\n" + finetune_table(frame)
     if stages & {"finetune", "baseline"} and (behaviour := behaviour_table(frame)):
         text += "\n" + behaviour
+    if stages == {"finetune"} and (methods := methods_table(frame)):
+        text += "\n" + methods
     if stages == {"finetune"}:
         if frame.reindex(columns=["metrics.train/style_reward_last_fifth"]).notna().any().any():
             text += "\n" + style_reward_table(frame)
         if frame["params.env.name"].eq("overcooked").any():
             text += "\n" + team_tables(frame)
         figures = [path] if (path := log_report_figure(client, parents[0], frame, args.out)) else []
+        figures += [path] if (path := log_methods_scatter(client, parents[0], frame, args.out)) else []
     print(text)
     for figure in figures:
         print(f"wrote {figure} (also logged to run {parents[0].info.run_id} as report/{figure.name.rpartition('_')[2]})")

@@ -18,14 +18,16 @@ SMOKE = ["profile=smoke"]
 
 
 def compose_cfg(overrides: list[str] | None = None, probes: bool = False, hydra: bool = False):
-    """The composed config for `overrides` (no Hydra job: outputs go to the cwd); `probes`: with the studies'
-    config tree on the search path, as `--config-dir experiments/probes/conf` puts it; `hydra`: with `hydra.*`."""
+    """The composed config for `overrides` (no Hydra job: outputs go to the cwd) at the paper's fine-tune method
+    unless they name one (`finetune/method=NAME`; the CLI tests and tests/test_methods.py run env=hopper's default,
+    anchored); `probes`: with the studies' config tree on the search path, as `--config-dir experiments/probes/conf`
+    puts it; `hydra`: with `hydra.*`."""
     from styleshot.config import register_configs
 
     register_configs()
     search = [f"hydra.searchpath=[file://{PROBES}]"] if probes else []
     with initialize_config_dir(str(CONF), version_base="1.3"):
-        return compose("config", overrides=search + list(overrides or []), return_hydra_config=hydra)
+        return compose("config", overrides=[*search, "finetune/method=paper", *(overrides or [])], return_hydra_config=hydra)
 
 
 def store_overrides(tmp_path: Path) -> list[str]:

@@ -104,25 +104,25 @@ ONE_SENTENCE = [
     (["finetune.num_envs=0"], "finetune.num_envs must be a whole number of envs above 0, got 0."),
     (["finetune.method=anchored"], "finetune.method is a config group: choose it with finetune/method=NAME (paper, "
      "anchored or adversarial), its settings with finetune.method.KEY=VALUE; got finetune.method=anchored."),
-    (["finetune/method=adversarial", "env=overcooked", "algo=ppo"], "finetune/method=adversarial pays SAC's sampled "
+    (["stage=finetune", "finetune/method=adversarial", "env=overcooked", "algo=ppo"], "finetune/method=adversarial pays SAC's sampled "
      "minibatches on env=hopper; a finetune.algo=ppo fine-tune on env=overcooked cannot run it yet: use finetune/method=paper."),
-    (["finetune/method=adversarial", "algo.n_steps=3"], "finetune/method=adversarial pays each sampled step by its own "
+    (["stage=finetune", "finetune/method=adversarial", "algo.n_steps=3"], "finetune/method=adversarial pays each sampled step by its own "
      "window's features: it needs the one-step TD target"),
     (["finetune/method=adversarial", "finetune.method.replay_windows=0"], "finetune.method.replay_windows must be a whole "
      "number, 1 or more, got 0."),
-    (["finetune/method=adversarial", "finetune.probe.task_constraint=true"], "finetune/method=adversarial fine-tunes the "
+    (["stage=finetune", "finetune/method=adversarial", "finetune.probe.task_constraint=true"], "finetune/method=adversarial fine-tunes the "
      "base policy on its own inputs with its own floor"),
-    (["finetune/method=anchored", "finetune.algo=ppo"], "finetune/method=anchored puts the target's pairs into SAC's actor "
-     "loss; a finetune.algo=ppo fine-tune cannot run it: use finetune/method=paper."),
-    (["env=overcooked", "algo=ppo", "finetune/method=anchored"], "a finetune.algo=ppo fine-tune cannot run it"),
+    (["stage=finetune", "finetune/method=anchored", "algo=ppo"], "finetune/method=anchored (env=hopper's default) puts the "
+     "target's pairs into SAC's actor loss; a finetune.algo=ppo fine-tune cannot run it: use finetune/method=paper."),
+    (["stage=finetune", "env=overcooked", "algo=ppo", "finetune/method=anchored"], "a finetune.algo=ppo fine-tune cannot run it"),
     (["finetune/method=anchored", "finetune.method.task_floor=1.5"], "finetune.method.task_floor is a share of the base's "
      "return, from 0 to 1, got 1.5."),
     (["finetune/method=anchored", "finetune.method.bc_weight=0"], "finetune.method.bc_weight must be a number above 0, got 0.0."),
     (["finetune/method=anchored", "finetune.method.batch_size=0"], "finetune.method.batch_size must be a whole number, 1 or more, got 0."),
-    (["finetune/method=anchored", "reward.observe_style=true"], "finetune/method=anchored fine-tunes the base policy on its "
+    (["stage=finetune", "finetune/method=anchored", "reward.observe_style=true"], "finetune/method=anchored fine-tunes the base policy on its "
      "own inputs with its own floor: it needs finetune.init=base"),
-    (["stage=baseline", "baseline=bc", "style=smooth", "finetune/method=anchored"],
-     "stage=baseline builds baseline=bc as it is: set finetune/method=paper."),
+    (["stage=finetune", "finetune.algo=ppo"], "finetune/method=anchored (env=hopper's default) puts the target's pairs "
+     "into SAC's actor loss; a finetune.algo=ppo fine-tune cannot run it: use finetune/method=paper."),
 ]
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 import torch
@@ -244,18 +246,25 @@ def test_the_cli_prints_the_sentence_and_exits_2(tmp_path):
 
 def test_a_fine_tune_sweep_reports_the_gain_over_original_rl_beside_the_paper(chain):
     tmp = chain[0]
-    sweep = run_cli(["profile=smoke", "style=mix_0011", "finetune.total_frames=60", "-m", "seed=42,56"], cwd=tmp)
+    job = ["profile=smoke", "style=mix_0011", "finetune.total_frames=60"]
+    control = run_cli([*job, "seed=42", "finetune/method=paper", "reward.alpha=0"], cwd=tmp)  # seed 42's α = 0 control
+    assert control.returncode == 0, control.stderr[-2000:]
+    sweep = run_cli([*job, "-m", "seed=42,56"], cwd=tmp)
     assert sweep.returncode == 0, sweep.stderr[-2000:]
     # Each job ends with the summary: base and fine-tune side by side, and the verdict on the target.
     tables = [part.split("\n\n")[0] for part in sweep.stdout.split("finetune: ")[1:]]
     assert len(tables) == 2
-    for table in tables:
+    for seed, table in zip((42, 56), tables):
         lines = table.splitlines()
         assert lines[1].split() == ["return", "smooth", "energy", "posture", "speed", "cos", "top2", "accuracy"]
         assert [l[:24].strip() for l in lines[2:7]] == ["base (sampled)", "fine-tune (sampled)", "base (mode)",
                                                           "fine-tune (mode)", "target"]
         assert lines[6].split()[1:] == ["0.000", "0.000", "0.500", "0.500"]
-        assert lines[7].startswith("Target posture + speed are the top 2 styles of the mean ẑ (sampled): fine-tune: ")
+        verdict = re.fullmatch(r"Target posture \+ speed \(sampled / mode\): the top 2 (yes|no) / (yes|no); return "
+                               r"(\d+\.\d\d) / (\d+\.\d\d) × the base's; abs_angle \S+ / \S+ ×, x_vel \S+ / \S+ × "
+                               r"\(its way: (yes|no) / (yes|no)\)(\.|; α = 0 control: .*\.)", lines[7])
+        assert verdict is not None, lines[7]  # the default method (anchored); seed 42's α = 0 control beside it
+        assert ("; α = 0 control: the top 2 " in lines[7]) == (seed == 42), lines[7]
         assert lines[8].split() == ["behaviour", "action_change", "energy", "abs_angle", "x_vel"]
         assert [l[:24].strip() for l in lines[9:15]] == ["base (sampled)", "fine-tune (sampled)", "÷ base", "base (mode)",
                                                            "fine-tune (mode)", "÷ base"]

@@ -113,3 +113,63 @@ def test_a_batch_is_scored_after_its_windows_train_the_discriminator_and_its_fea
     assert batch["next", FEATURES_KEY][full].squeeze(-1).tolist() == [1.5, 2.5, 3.5, 4.5, 5.5, 6.5, 7.5]
     assert any(not torch.equal(a, b) for a, b in zip(before, reward.discriminator.parameters()))
     assert (batch["next", "style_reward"][~full] == 0).all() and reward.replay_len == 7
+
+
+def test_hoppers_default_method_is_anchored_and_the_papers_recipes_and_other_envs_keep_the_paper():
+    assert compose([]).finetune.method.name == "anchored"
+    assert compose(["style=demo"]).finetune.method.name == "anchored"
+    for overrides in (["finetune/method=paper"], ["+lever=paper"], ["experiment=table2_mixes"], ["env=overcooked", "algo=ppo"],
+                      ["env=point"]):
+        assert compose(overrides).finetune.method.name == "paper", overrides
+    assert compose(["experiment=table5_single_styles", "finetune/method=anchored"]).finetune.method.name == "anchored"
+
+
+def test_the_control_of_a_fine_tune_is_the_job_that_finetune_method_paper_reward_alpha_0_composes():
+    from styleshot.stages.finetune import control_cfg, job_key
+
+    for overrides in ([], ["style=smooth", "seed=56", "finetune/method=adversarial"]):
+        mine = compose(overrides)
+        assert job_key(control_cfg(mine)) == job_key(compose([*overrides, "finetune/method=paper", "reward.alpha=0"]))
+        assert job_key(control_cfg(mine)) != job_key(mine)
+
+
+def test_the_verdict_reads_both_views_the_kept_return_and_the_target_statistics_way():
+    """posture + speed on top in the sampled view only; 0.95 / 0.80 of the base's return; abs_angle down (posture's
+    way) in both views, x_vel up in the sampled view only; the control's numbers after it."""
+    from styleshot.stages.finetune import verdict
+
+    styles = ["smooth", "energy", "posture", "speed"]
+    statistics = {"smooth": "action_change", "energy": "energy", "posture": "abs_angle", "speed": "x_vel"}
+    final = {"eval/return": 950.0, "eval/base/return": 1000.0, "eval/deterministic/return": 800.0,
+             "eval/base/deterministic/return": 1000.0, "eval/stats/abs_angle_ratio": 0.6, "eval/deterministic/stats/abs_angle_ratio": 0.7,
+             "eval/stats/x_vel_ratio": 1.2, "eval/deterministic/stats/x_vel_ratio": 0.9}
+    final |= {f"eval/style_vector_{s}": v for s, v in zip(styles, (0.1, 0.1, 0.4, 0.4))}
+    final |= {f"eval/deterministic/style_vector_{s}": v for s, v in zip(styles, (0.5, 0.1, 0.3, 0.1))}
+    control = {k: v for k, v in final.items() if "style_vector" not in k} | {f"{view}/style_vector_{s}": 0.25
+                                                                              for view in ("eval", "eval/deterministic") for s in styles}
+    control["eval/style_vector_smooth"] = control["eval/deterministic/style_vector_energy"] = 0.4
+    line = verdict(final, ["posture", "speed"], styles, statistics, control)
+    assert line == ("Target posture + speed (sampled / mode): the top 2 yes / no; return 0.95 / 0.80 × the base's; "
+                    "abs_angle 0.60 / 0.70 ×, x_vel 1.20 / 0.90 × (its way: yes / no); α = 0 control: the top 2 no / no; "
+                    "return 0.95 / 0.80 × the base's; abs_angle 0.60 / 0.70 ×, x_vel 1.20 / 0.90 × (its way: yes / no).")
+    assert verdict({"eval/return": 5.0, "eval/base/return": 0.0}, ["selfish"], ["selfish", "other"], {}) == \
+        "Target selfish (sampled / mode): the top style no / no; return nan / nan × the base's."
+
+
+def test_only_stage_finetune_runs_a_method_so_hoppers_default_never_refuses_another_stage():
+    """At Hopper's default (anchored) a baseline, a PPO base and GAIL's own fine-tune (the paper's form) pass; a
+    Hopper PPO fine-tune is refused with the sentence naming finetune/method=paper; bad settings fail at any stage."""
+    from styleshot import StyleshotError
+    from styleshot.stages.finetune import paper_form
+    from styleshot.validation import validate
+
+    for overrides in (["stage=baseline", "baseline=gail", "style=smooth"], ["stage=baseline", "baseline=bc", "style=smooth"],
+                      ["stage=pretrain", "algo=ppo"], ["stage=experts"]):
+        cfg = compose(overrides)
+        assert cfg.finetune.method.name == "anchored"
+        validate(cfg)
+    assert paper_form(compose(["stage=baseline", "baseline=gail", "style=smooth"])).finetune.method.name == "paper"
+    with pytest.raises(StyleshotError, match=r"^finetune/method=anchored \(env=hopper's default\) puts .* use finetune/method=paper\.$"):
+        validate(compose(["finetune.algo=ppo", "finetune.base_buffer_frames=0"]))
+    with pytest.raises(StyleshotError, match="finetune.method.task_floor is a share of the base's return"):
+        validate(compose(["stage=pretrain", "finetune.method.task_floor=2"]))

@@ -350,3 +350,45 @@ def test_a_store_that_cannot_be_opened_or_an_out_that_cannot_be_written_is_one_s
     assert report.main([f"tracking.uri=sqlite:///{tmp_path}/mlruns/mlflow.db", *args]) == 2
     lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith(message.format(blocker=blocker)), lines
+
+
+def test_the_methods_table_sets_each_method_beside_the_control_paired_on_seed_and_draws_the_trade_off(tmp_path):
+    """Two seeds of the α = 0 control, the paper's form and the anchored method toward smooth: one row per method
+    (return ÷ base, cos, the share with smooth on top, in both views), each method's paired gains over the control
+    and the paper's form as Student-t intervals (n = 2), and the cos-against-return scatter logged to the sweep."""
+    from mlflow.tracking import MlflowClient
+
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    client = MlflowClient(tracking_uri=uri)
+    exp = client.create_experiment("t", artifact_location=str(tmp_path / "artifacts"))
+    parent = client.create_run(exp, tags={"styleshot.sweep": "true"})
+    styles = ["smooth", "energy", "posture", "speed"]
+    runs = {("paper", "0.0"): ([0.20, 0.30], [1000.0, 1010.0], [0.1, 0.9]),  # (cos, return, ẑ smooth) per seed
+            ("paper", "0.4"): ([0.25, 0.30], [990.0, 1000.0], [0.1, 0.2]),
+            ("anchored", "0.4"): ([0.90, 0.99], [950.0, 900.0], [0.9, 0.8])}
+    for (method, alpha), (cos, returns, smooth) in runs.items():
+        for k, seed in enumerate(["42", "56"]):
+            vector = {f"{view}/style_vector_{s}": (smooth[k] if s == "smooth" else 0.5) for s in styles
+                      for view in ("eval", "eval/deterministic")}
+            log_runs(client, exp, parent, {"env.name": "hopper", "env.styles": str(styles), "seed": seed,
+                                           "style.name": "smooth", "finetune.method.name": method, "reward.alpha": alpha},
+                     {"eval/return": returns[k], "eval/base/return": 1000.0, "eval/deterministic/return": returns[k] / 2,
+                      "eval/base/deterministic/return": 1000.0, "eval/style_cos": cos[k], "eval/deterministic/style_cos": cos[k],
+                      "eval/base/style_cos": 0.2, **{f"target/{s}": float(s == "smooth") for s in styles}, **vector})
+    client.set_terminated(parent.info.run_id)
+    out = tmp_path / "methods.md"
+    assert report.main([f"tracking.uri={uri}", f"sweep={parent.info.run_id}", "--out", str(out)]) == 0
+    section = out.read_text().split("### The fine-tune methods")[1].split("###")[0]
+    lines = [cells(line) for line in section.splitlines() if line.startswith("| smooth")]
+    rows = {line[1]: line for line in lines if "−" not in line[1]}
+    assert list(rows) == ["α = 0 control", "paper", "anchored"]
+    assert rows["anchored"][2:9] == ["2", "0.925 ± 0.035", "0.4625 ± 0.018", "0.945 ± 0.064", "0.945 ± 0.064", "1 ± 0", "1 ± 0"]
+    assert rows["α = 0 control"][7:9] == ["0.5 ± 0.71", "0.5 ± 0.71"]  # smooth on top at one seed of two
+    gains = {line[1]: line for line in lines if "−" in line[1]}
+    assert list(gains) == ["paper − α = 0 control", "anchored − α = 0 control", "anchored − paper"]
+    diffs = np.subtract([0.90, 0.99], [0.20, 0.30])
+    low, high = scipy_stats.t.interval(0.95, 1, loc=diffs.mean(), scale=scipy_stats.sem(diffs))
+    assert gains["anchored − α = 0 control"][2] == f"{diffs.mean():+.3f} [{low:+.3f}, {high:+.3f}] (n=2)"
+    assert gains["anchored − paper"][4].startswith("-0.070 [")  # (0.95 − 0.99 + 0.90 − 1.00) / 2
+    assert (tmp_path / "methods_methods.png").stat().st_size > 5_000
+    assert "report/methods.png" in [f.path for f in client.list_artifacts(parent.info.run_id, "report")]

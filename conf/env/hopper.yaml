@@ -1,6 +1,7 @@
 # MuJoCo Hopper-v5 (gymnasium). `styles` orders the dimensions of every style vector.
 defaults:
   - /schema/env/hopper@_here_
+  - override /finetune/method@_global_.finetune.method: anchored   # what measures best here (RESULTS.md, Personalisation methods)
   - _self_
 
 name: hopper

@@ -94,6 +94,20 @@ def return_bars_png(rows: list[dict], path: Path, title: str, ylabel: str = "ave
     return save_figure(fig, path)
 
 
+def method_scatter_png(points: dict[str, tuple[list[float], list[float]]], path: Path, title: str, xlabel: str,
+                       ylabel: str) -> Path:
+    """One point per run, a colour per method ({method: (x values, y values)}), the task's 0.9 floor dotted."""
+    fig, ax = plt.subplots(figsize=(5.2, 4.4))
+    for method, (x, y) in points.items():
+        ax.scatter(x, y, s=22, alpha=0.8, label=method)
+    ax.axvline(0.9, color="grey", lw=1, ls=":", label="0.9 × the base's return")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    return save_figure(fig, path)
+
+
 def scatter_png(x: list[float], y: list[float], path: Path, title: str, xlabel: str, ylabel: str) -> Path:
     """Fig. 6: one point per target (x: the rival's value, y: the fine-tune's), with the diagonal y = x."""
     fig, ax = plt.subplots(figsize=(4.6, 4.4))

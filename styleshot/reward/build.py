@@ -166,29 +166,36 @@ def make_anchor(cfg, sources, action_spec, base: BaseReference) -> TargetAnchor:
 
 
 def check_method(cfg) -> None:
-    """finetune.method: a group option (paper, anchored or adversarial), and what our methods need: SAC (adversarial:
-    on Hopper, at TD(0)), the base policy's own inputs, their own floor rather than the probe's, settings in range."""
+    """finetune.method: a group option (paper, anchored or adversarial) with its settings in range, and, where it runs
+    (stage=finetune; other stages, stage=baseline included, run no method), what our methods need: SAC (adversarial: on
+    Hopper, at TD(0)), the base policy's own inputs, their own floor rather than the probe's."""
     method = cfg.finetune.method
     if not hasattr(method, "name"):
         raise StyleshotError(f"finetune.method is a config group: choose it with finetune/method=NAME (paper, anchored or "
                              f"adversarial), its settings with finetune.method.KEY=VALUE; got finetune.method={method}.")
     if method.name == "paper":
         return
+    check_method_settings(method)
+    if cfg.stage != "finetune":
+        return
     if method.name == "anchored" and cfg.finetune.algo != "sac":
-        raise StyleshotError(f"finetune/method=anchored puts the target's pairs into SAC's actor loss; a finetune.algo="
-                             f"{cfg.finetune.algo} fine-tune cannot run it: use finetune/method=paper.")
+        default = " (env=hopper's default)" if cfg.env.name == "hopper" else ""
+        raise StyleshotError(f"finetune/method=anchored{default} puts the target's pairs into SAC's actor loss; a "
+                             f"finetune.algo={cfg.finetune.algo} fine-tune cannot run it: use finetune/method=paper.")
     if method.name == "adversarial" and (cfg.finetune.algo != "sac" or cfg.env.name != "hopper"):
         raise StyleshotError(f"finetune/method=adversarial pays SAC's sampled minibatches on env=hopper; a finetune.algo="
                              f"{cfg.finetune.algo} fine-tune on env={cfg.env.name} cannot run it yet: use finetune/method=paper.")
     if observes(cfg) or cfg.finetune.init != "base" or cfg.finetune.probe.credit or cfg.finetune.probe.task_constraint:
         raise StyleshotError(f"finetune/method={method.name} fine-tunes the base policy on its own inputs with its own floor: it "
                              "needs finetune.init=base, no reward.observe_style or finetune.probe.observe_features or observe_action, "
-                             "and finetune.probe.credit=0, finetune.probe.task_constraint=false.")
+                             "and finetune.probe.credit=0, finetune.probe.task_constraint=false (or finetune/method=paper).")
     if method.name == "adversarial" and ((cfg.finetune.probe.n_steps or cfg.algo.n_steps) != 1 or cfg.finetune.probe.score_window):
         raise StyleshotError("finetune/method=adversarial pays each sampled step by its own window's features: it needs the "
                              "one-step TD target (algo.n_steps=1, finetune.probe.n_steps=null) and finetune.probe.score_window=null.")
-    if cfg.stage == "baseline":
-        raise StyleshotError(f"stage=baseline builds baseline={cfg.baseline.name} as it is: set finetune/method=paper.")
+
+
+def check_method_settings(method) -> None:
+    """An anchored or adversarial method's settings in range: a floor from 0 to 1, weights and rates above 0, counts."""
     if not 0 <= method.task_floor <= 1:
         raise StyleshotError(f"finetune.method.task_floor is a share of the base's return, from 0 to 1, got {method.task_floor}.")
     positive = ("bc_weight", "q_scale") if method.name == "anchored" else ("alpha", "lr")

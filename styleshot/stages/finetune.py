@@ -169,7 +169,10 @@ def killed_state(cfg, stage: str, key: str) -> dict | None:
 def run(cfg, expert_pairs=None, stage: str = "finetune") -> dict:
     """The `stage=finetune` job (the default): fine-tune the base policy toward the style target.
     `expert_pairs` (observations, actions) put GAIL's reward in the style reward's place (`baseline=gail`), the
-    run logged as `stage`; everything else, the grading included, is the fine-tune's."""
+    run logged as `stage`, by the paper's form (only stage=finetune runs a finetune/method); everything else, the
+    grading included, is the fine-tune's."""
+    if stage != "finetune":
+        cfg = paper_form(cfg)
     ft = finetune_cfg(cfg)
     resume_state = load_train_state(cfg.resume, ft.algo.name, styled=True) if cfg.resume else None  # before any build
     key = job_key(cfg)
@@ -199,6 +202,10 @@ def run(cfg, expert_pairs=None, stage: str = "finetune") -> dict:
         action_spec = eval_env.action_spec_unbatched
         if cfg.finetune.method.name == "anchored":  # the target's pairs in the actor's loss
             sources, anchor_info = anchor_sources(cfg, target)
+            if cfg.style.kind != "demo":  # no demonstration: the experts' pairs stand in, in proportion to the target
+                shares = ", ".join(f"{k.removeprefix('anchor/share_')} {v:.2f}" for k, v in anchor_info.items() if "share_" in k)
+                say(f"finetune/method=anchored: style={cfg.style.name} has no demonstration; its pairs are the experts' "
+                    f"train episodes, drawn {shares}")
             style.anchor = make_anchor(cfg, sources, action_spec, base_reference)
             run.log_metrics(anchor_info, step=0)
         replay = {}
@@ -233,9 +240,38 @@ def run(cfg, expert_pairs=None, stage: str = "finetune") -> dict:
         run.log_artifact(result["checkpoint"])
         run.log_artifact(result["policy"])
         log_plots(run, final, target, cfg)
+    control = control_metrics(cfg) if stage == "finetune" else None
     print(f"{stage}: {result['frames']} frames toward {np.round(target, 3).tolist()}\n"
-          + summary_table(final, target, list(cfg.env.styles), cfg.baseline.name if stage == "baseline" else "fine-tune"))
+          + summary_table(final, target, list(cfg.env.styles), cfg.baseline.name if stage == "baseline" else "fine-tune",
+                          statistics=dict(cfg.env.get("statistics") or {}), control=control))
     return {**result, "final": final, "target": target}
+
+
+def paper_form(cfg):
+    """`cfg` with the paper's method (what `finetune/method=paper` composes): a baseline's job, a control's."""
+    from styleshot.config import PaperMethodConfig, group_option
+
+    out = copy.deepcopy(cfg)
+    with open_dict(out):
+        out.finetune.method = group_option("finetune/method", "paper", PaperMethodConfig)
+    return out
+
+
+def control_cfg(cfg):
+    """This fine-tune's α = 0 control: the same job with the paper's method and the style weight at 0 (what
+    `finetune/method=paper reward.alpha=0` on the same command line composes)."""
+    control = paper_form(cfg)
+    control.reward.alpha = 0.0
+    return control
+
+
+def control_metrics(cfg) -> dict | None:
+    """The final metrics of this job's α = 0 control (`control_cfg`) where the store holds a finished one, else
+    None (this job is a control itself, or none was run)."""
+    if not cfg.tracking.enabled or cfg.reward.alpha == 0:
+        return None
+    control = cache.find_finished(tracking.open_client(cfg.tracking), cfg.tracking, cfg.env.name, job_key(control_cfg(cfg)))
+    return dict(control.data.metrics) if control is not None else None
 
 
 def target_styles(target: np.ndarray, styles: list[str]) -> list[str]:
@@ -243,9 +279,10 @@ def target_styles(target: np.ndarray, styles: list[str]) -> list[str]:
     return [s for s, v in zip(styles, target) if v > target.max() * 0.5]
 
 
-def summary_table(final: dict, target: np.ndarray, styles: list[str], name: str = "fine-tune") -> str:
-    """Base and fine-tune side by side under the grader (sampled actions, and the mode), and whether
-    the target's styles became the top of the fine-tune's mean ẑ."""
+def summary_table(final: dict, target: np.ndarray, styles: list[str], name: str = "fine-tune",
+                  statistics: dict | None = None, control: dict | None = None) -> str:
+    """Base and fine-tune side by side under the grader (sampled actions, and the mode), and the verdict in one
+    line (`verdict`; `control`: the α = 0 control's final metrics, where the store holds one)."""
     wanted = target_styles(target, styles)
     acc = "top1_accuracy" if len(wanted) == 1 else "top2_accuracy"
     header = f"{'':24}{'return':>9}" + "".join(f"{s:>9}" for s in styles) + f"{'cos':>8}{acc.replace('_', ' '):>15}"
@@ -256,15 +293,58 @@ def summary_table(final: dict, target: np.ndarray, styles: list[str], name: str 
         lines.append(f"{label:24}{get('return'):9.1f}" + "".join(f"{get(f'style_vector_{s}'):9.3f}" for s in styles)
                      + f"{get('style_cos'):8.3f}{get(acc):15.2f}")
     lines.append(f"{'target':24}{'':9}" + "".join(f"{v:9.3f}" for v in target / target.sum()))
-    verdicts = []
-    for label, prefix in ((name, "eval"), ("base", "eval/base")):
-        z = [final.get(f"{prefix}/style_vector_{s}", float("nan")) for s in styles]
-        top = {styles[i] for i in np.argsort(z)[::-1][:len(wanted)]}
-        verdicts.append(f"{label}: {'yes' if top == set(wanted) else 'no'}")
-    what = "the top style" if len(wanted) == 1 else f"the top {len(wanted)} styles"
-    lines.append(f"Target {' + '.join(wanted)} {'is' if len(wanted) == 1 else 'are'} {what} of the mean ẑ "
-                 f"(sampled): {', '.join(verdicts)}.")
+    lines.append(verdict(final, wanted, styles, statistics or {}, control))
     return "\n".join(lines + statistics_table(final, name))
+
+
+VIEWS = ("eval", "eval/deterministic")  # sampled actions, the mode
+
+
+def ratio(value: float | None, base: float | None) -> float:
+    """value / base, NaN where either is missing or the base is 0."""
+    return value / base if value is not None and base else float("nan")
+
+
+def on_top(final: dict, prefix: str, wanted: list[str], styles: list[str]) -> bool:
+    """Whether `wanted` are the top len(wanted) styles of `prefix`'s mean ẑ."""
+    z = [final.get(f"{prefix}/style_vector_{s}", float("nan")) for s in styles]
+    return {styles[i] for i in np.argsort(z)[::-1][:len(wanted)]} == set(wanted)
+
+
+def moved(final: dict, wanted: list[str], styles: list[str], statistics: dict) -> str:
+    """The target styles' behaviour statistics over the base's in both views, and whether each moved its
+    style's way (`styleshot.envs.hopper.LOWER_IS_MORE`); '' without statistics (Overcooked)."""
+    from styleshot.envs.hopper import LOWER_IS_MORE
+
+    parts, ways = [], []
+    for style in wanted:
+        stat = statistics.get(style)
+        ratios = [final.get(f"{view}/stats/{stat}_ratio", float("nan")) for view in VIEWS]
+        if stat is None or all(np.isnan(ratios)):
+            continue
+        parts.append(f"{stat} {ratios[0]:.2f} / {ratios[1]:.2f} ×")
+        ways.append([(r < 1.0) if LOWER_IS_MORE[stat] else (r > 1.0) for r in ratios])
+    if not parts:
+        return ""
+    both = ["yes" if all(w[i] for w in ways) else "no" for i in range(2)]
+    return f"; {', '.join(parts)} (its way: {both[0]} / {both[1]})"
+
+
+def verdict(final: dict, wanted: list[str], styles: list[str], statistics: dict, control: dict | None = None) -> str:
+    """One line: is the target on top of the mean ẑ in both views, what share of the base's return is kept, how
+    the target styles' statistics moved; the same for the α = 0 control where `control` holds its metrics."""
+    what = "the top style" if len(wanted) == 1 else f"the top {len(wanted)}"
+
+    def line(metrics: dict) -> str:
+        top = " / ".join("yes" if on_top(metrics, view, wanted, styles) else "no" for view in VIEWS)
+        kept = [ratio(metrics.get(f"{view}/return"), metrics.get(view.replace("eval", "eval/base", 1) + "/return"))
+                for view in VIEWS]
+        return f"{what} {top}; return {kept[0]:.2f} / {kept[1]:.2f} × the base's" + moved(metrics, wanted, styles, statistics)
+
+    text = f"Target {' + '.join(wanted)} (sampled / mode): {line(final)}"
+    if control is not None:
+        text += f"; α = 0 control: {line(control)}"
+    return text + "."
 
 
 def statistics_table(final: dict, name: str) -> list[str]:

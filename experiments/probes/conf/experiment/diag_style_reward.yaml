@@ -5,6 +5,8 @@
 # "Does the style reward climb?" (train/style_reward, first fifth -> last fifth, beside return and cos).
 #   python -m styleshot.run --config-dir experiments/probes/conf experiment=diag_style_reward -m [profile=quick hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1]
 #   python -m styleshot.report
+defaults:
+  - override /finetune/method: paper   # the paper's reward under study (each lever names its own too)
 stage: finetune
 hydra:
   sweeper:

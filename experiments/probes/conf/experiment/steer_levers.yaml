@@ -7,6 +7,8 @@
 # over its control (control, or low_entropy_control for the entropy lever).
 #   python -m styleshot.run --config-dir experiments/probes/conf experiment=steer_levers -m [profile=quick hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1]
 #   python -m styleshot.report
+defaults:
+  - override /finetune/method: paper   # the paper's reward under study (each lever names its own too)
 stage: finetune
 hydra:
   sweeper:

@@ -312,9 +312,14 @@ def method_labels(done: pd.DataFrame) -> pd.Series:
     return method.mask(zero & method.eq("paper"), CONTROL).mask(zero & method.ne("paper"), method + " (α = 0)")
 
 
-def with_method_metrics(done: pd.DataFrame) -> pd.DataFrame:
-    """`done` with its target, method and per-run figures of the method table: the return ÷ the base's and whether
-    the target styles are the top of the mean ẑ (`m/top`: 1 or 0), in both views (`eval`, `eval/deterministic`)."""
+def method_frame(frame: pd.DataFrame) -> pd.DataFrame | None:
+    """The finished fine-tunes with their target, method and per-run figures of the method table: the return ÷ the
+    base's and whether the target styles are the top of the mean ẑ (`m/top`: 1 or 0), in both views (`eval`,
+    `eval/deterministic`); None unless they hold more than one method (the α = 0 control counts as one)."""
+    done = finished_finetunes(frame)
+    done = done[done["tags.styleshot.stage"].eq("finetune")]
+    if done.empty or method_labels(done).nunique() < 2:
+        return None
     done = done.assign(target=target_labels(done), method=method_labels(done))
     extra = {}
     for view, name in (("eval", "sampled"), ("eval/deterministic", "mode")):
@@ -322,16 +327,21 @@ def with_method_metrics(done: pd.DataFrame) -> pd.DataFrame:
         base_return = done.get(f"metrics.{base}/return", pd.Series(float("nan"), index=done.index)).astype(float)
         own = done.get(f"metrics.{view}/return", pd.Series(float("nan"), index=done.index)).astype(float)
         extra[f"metrics.m/return_ratio_{name}"] = own / base_return.replace(0, float("nan"))
-        tops = []
-        for _, row in done.iterrows():
-            styles = ast.literal_eval(str(row["params.env.styles"])) if row["params.env.styles"] != "–" else []
-            target = [float(row.get(f"metrics.target/{s}", float("nan"))) for s in styles]
-            z = [float(row.get(f"metrics.{view}/style_vector_{s}", float("nan"))) for s in styles]
-            wanted = {s for s, v in zip(styles, target) if v > max(target) * 0.5} if styles else set()
-            ranked = sorted(range(len(styles)), key=lambda i: -z[i] if z[i] == z[i] else float("inf"))
-            tops.append(float({styles[i] for i in ranked[:len(wanted)]} == wanted) if wanted else float("nan"))
-        extra[f"metrics.m/top_{name}"] = tops
+        extra[f"metrics.m/top_{name}"] = [target_on_top(row, view) for _, row in done.iterrows()]
     return done.assign(**extra)
+
+
+def target_on_top(row, view: str) -> float:
+    """1.0 where the run's target styles (its `target/*` entries above half the largest) are the top of its mean ẑ
+    in `view`, else 0.0; NaN without the env's styles."""
+    styles = ast.literal_eval(str(row["params.env.styles"])) if row["params.env.styles"] != "–" else []
+    if not styles:
+        return float("nan")
+    target = [float(row.get(f"metrics.target/{s}", float("nan"))) for s in styles]
+    z = [float(row.get(f"metrics.{view}/style_vector_{s}", float("nan"))) for s in styles]
+    wanted = {s for s, v in zip(styles, target) if v > max(target) * 0.5}
+    ranked = sorted(range(len(styles)), key=lambda i: -z[i] if z[i] == z[i] else float("inf"))
+    return float({styles[i] for i in ranked[:len(wanted)]} == wanted)
 
 
 def methods_table(frame: pd.DataFrame) -> str:
@@ -339,11 +349,9 @@ def methods_table(frame: pd.DataFrame) -> str:
     and method, the return ÷ the base's, cos, the share of runs with the target on top of the mean ẑ (both views);
     then each method's paired gains over the α = 0 control and over the paper's form (paired on seed, Student-t).
     Empty with one method."""
-    done = finished_finetunes(frame)
-    done = done[done["tags.styleshot.stage"].eq("finetune")]
-    if done.empty or method_labels(done).nunique() < 2:
+    done = method_frame(frame)
+    if done is None:
         return ""
-    done = with_method_metrics(done)
     views = ("sampled", "mode")
     metrics = [*(f"m/return_ratio_{v}" for v in views), "eval/style_cos", "eval/deterministic/style_cos",
                *(f"m/top_{v}" for v in views)]
@@ -380,11 +388,9 @@ def log_methods_scatter(client, parent, frame: pd.DataFrame, out: str | None) ->
     method."""
     from styleshot.media.plots import method_scatter_png
 
-    done = finished_finetunes(frame)
-    done = done[done["tags.styleshot.stage"].eq("finetune")]
-    if done.empty or method_labels(done).nunique() < 2:
+    done = method_frame(frame)
+    if done is None:
         return None
-    done = with_method_metrics(done)
     points = {method: (runs["metrics.m/return_ratio_sampled"].tolist(), runs["metrics.eval/style_cos"].astype(float).tolist())
               for method, runs in done.groupby("method", sort=False)}
     path = method_scatter_png(points, report_folder(out) / (f"{Path(out).stem}_methods.png" if out else "methods.png"),

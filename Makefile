@@ -5,7 +5,7 @@ STAMP  := $(VENV)/.installed-stamp
 # threads=2: the main job runs alone, so both cores go to torch (sweeps keep threads=1).
 RUN_ARGS ?= env=hopper style=mix_0011 profile=quick threads=2
 
-.PHONY: install ui-deps run test test-ui test-slow test-slurm test-faults bench clean
+.PHONY: install ui-deps run test test-long test-ui test-slow test-slurm test-faults bench clean
 
 install: $(STAMP)
 
@@ -35,6 +35,10 @@ test: $(STAMP) ui-deps
 # The MLflow server and browser check alone (screenshot: test-artifacts/mlflow-ui.png).
 test-ui: $(STAMP) ui-deps
 	$(PY) -m pytest -q tests/test_server_ui.py
+
+# The end-to-end runs of a minute or more (marked `long`), on the same two workers.
+test-long: $(STAMP) ui-deps
+	$(PY) -m pytest -q -n $(TEST_JOBS) --dist loadgroup -m long --durations=15
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow

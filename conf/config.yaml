@@ -48,7 +48,7 @@ finetune:
     n_steps: null            # SAC: the fine-tune's n-step TD target; null keeps algo.n_steps
     noise_correlation: 0.0   # SAC: the exploration noise's AR(1) correlation from one step to the next; 0: white
     target_entropy: null   # SAC: null keeps algo.loss.target_entropy; lower lets sampled actions be calmer
-    keep_best: false       # SAC: keep the best periodic evaluation's weights: the highest cos(ẑ, target) under the reward's
+    keep_best: false       # SAC or PPO: keep the best periodic evaluation's weights: the highest cos(ẑ, target) under the reward's
     task_floor: 0.9        #   discriminator among those keeping task_floor × the base's return (sampled and mode), on their own episodes
     task_constraint: false # the style weight / (1 + λ), λ a Lagrange multiplier for "each training episode's return >= task_floor × the base's mode return"
     constraint_lr: 1.0     #   λ += constraint_lr × the episode's shortfall as a share of the base's return (negative above the floor), 0 <= λ

@@ -82,6 +82,34 @@ def in_tmp(tmp_path, monkeypatch):
     return tmp_path
 
 
+def check_kept_weights(client, run, cfg, result, floor: float) -> int:
+    """A keep_best fine-tune's choice, checked against its logged selection scores: every periodic evaluation and the
+    last weights were scored (`select/*`), the kept frames are those the rule picks among them and the starting weights
+    (the highest cos of the sampled view among the weights that keep `floor` x the base's return in both views), and
+    the saved policy, graded on the selection episodes again, reproduces the kept scores. Returns the kept frames."""
+    from styleshot.grading import grade, load_policy
+    from styleshot.stages import discriminator
+    from styleshot.stages.finetune import SELECTION_SEED_OFFSET
+
+    series = lambda key: {m.step: m.value for m in client.get_metric_history(run.info.run_id, key)}  # noqa: E731
+    cos, sampled, mode = (series(f"select/{k}") for k in ("reward_disc/style_cos", "return", "deterministic/return"))
+    assert sorted(sampled) == sorted(mode) == sorted(cos) and max(cos) == result["frames"]
+    m = run.data.metrics
+    base_sampled, base_mode = m["select/base/return"], m["select/base/deterministic/return"]
+    share = {s: min(sampled[s] / max(base_sampled, 1e-8), mode[s] / max(base_mode, 1e-8)) for s in cos}
+    assert m["select/last_return_share"] == pytest.approx(share[max(cos)])
+    assert min(cos) == 0 and (sampled[0], mode[0]) == pytest.approx((base_sampled, base_mode))  # the start: the base's own
+    keeps = [s for s in cos if share[s] >= floor]  # the starting weights keep it
+    expected = max(keeps, key=lambda s: (cos[s], -s))
+    assert m["select/kept_frames"] == expected
+    actor = load_policy(result["policy"], cfg, result["actor"].spec["action"] if cfg.env.name != "overcooked" else None)
+    again = grade(actor, cfg, {"reward_disc": discriminator.ensure(cfg)}, result["target"], cfg.seed + SELECTION_SEED_OFFSET,
+                  "select")
+    assert again["select/reward_disc/style_cos"] == pytest.approx(cos[expected], abs=1e-6)
+    assert again["select/return"] == pytest.approx(sampled[expected], rel=1e-6, abs=1e-9)
+    return expected
+
+
 def runs_by_stage(client, before: str | None = None) -> dict:
     """The store's runs by their `styleshot.stage` tag (only those started before ms-time `before`)."""
     out = {}

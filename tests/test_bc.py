@@ -27,6 +27,7 @@ def in_store(tmp, overrides):
         return cfg, dispatch(cfg)
 
 
+@pytest.mark.long
 def test_bc_loss_falls_and_the_clone_acts_like_the_held_out_expert(chain):
     """On the smoke chain's smooth expert: BCLoss (the NLL) falls, and on the val split's trajectories, which
     it never saw, the clone's mode moves toward the expert's actions and toward the expert policy's own mode."""
@@ -73,6 +74,7 @@ def test_actions_on_the_bounds_are_moved_inside_them():
     assert (moved.abs() < 1).all() and moved[0, 2] == 0.5
 
 
+@pytest.mark.long
 def test_stage_baseline_clones_a_style_and_grades_it_like_a_fine_tune(chain):
     tmp = chain[0]
     cfg, result = in_store(tmp, ["style=smooth"])
@@ -98,6 +100,7 @@ def test_stage_baseline_clones_a_style_and_grades_it_like_a_fine_tune(chain):
     assert graded["eval/style_cos"] == pytest.approx(m["eval/style_cos"])
 
 
+@pytest.mark.long
 def test_one_shot_bc_clones_the_one_demonstration_recorded_from_an_expert(chain, tmp_path):
     tmp = chain[0]
     demo = tmp_path / "smooth.h5"
@@ -122,6 +125,7 @@ def test_one_shot_bc_clones_the_one_demonstration_recorded_from_an_expert(chain,
     assert not (tmp_path / "x.h5").exists()
 
 
+@pytest.mark.long
 def test_the_fig4_recipe_runs_both_methods_and_reports_the_paired_gains(chain):
     """`experiment=fig4_baselines -m` at smoke, cut to one style and two seeds: a fine-tune and a clone per
     seed, and the report's Fig. 4 table with Original RL, BC and the fine-tune and their paired gains."""
@@ -135,6 +139,7 @@ def test_the_fig4_recipe_runs_both_methods_and_reports_the_paired_gains(chain):
     assert (tmp / "fig4_returns.png").stat().st_size > 5_000 and (tmp / "fig4_cos.png").stat().st_size > 5_000
 
 
+@pytest.mark.long
 def test_the_gail_discriminator_scores_expert_pairs_above_the_bases_after_a_smoke_fit(chain):
     """GAILLoss's D, fitted as the fine-tune's warm-up fits it (expert train pairs against the base's own
     transitions), pays the expert's held-out pairs more than fresh base pairs it never saw."""
@@ -159,6 +164,7 @@ def test_the_gail_discriminator_scores_expert_pairs_above_the_bases_after_a_smok
     assert expert_p > base_p + 0.2, (expert_p, base_p)
 
 
+@pytest.mark.long
 def test_stage_baseline_gail_fine_tunes_on_alpha_times_d_and_is_graded_like_a_fine_tune(chain):
     from torchrl.objectives import SACLoss
 

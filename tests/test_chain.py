@@ -148,6 +148,7 @@ def test_truncated_files_get_one_sentence_naming_them(chain, tmp_path):
         read_dataset(cut)
 
 
+@pytest.mark.long
 def test_another_discriminator_reuses_the_dataset_and_a_foreign_file_is_refused(chain, tmp_path):
     tmp, cfg, _ = chain
     client = client_for(tmp)
@@ -167,6 +168,7 @@ def test_another_discriminator_reuses_the_dataset_and_a_foreign_file_is_refused(
         discriminator.split_features(cfg, foreign)
 
 
+@pytest.mark.long
 def test_a_discriminator_sweep_reports_table1_beside_the_paper(chain):
     import statistics
 

@@ -178,6 +178,7 @@ def test_a_typo_in_a_key_is_hydras_schema_error(tmp_path):
     assert "Traceback" not in out.stderr
 
 
+@pytest.mark.long
 def test_resume_from_a_policy_another_stages_state_or_a_broken_file_is_one_sentence(tmp_path):
     import torch
 

@@ -223,6 +223,7 @@ def test_the_statistic_reward_sums_to_the_graded_statistic():
         assert torch.equal(td["next", "env_reward"], td["next", "reward"])
 
 
+@pytest.mark.long
 def test_constrained_experts_train_on_their_multiplier_and_have_keys_of_their_own(in_tmp):
     cfg = compose_cfg(["stage=experts", *SMOKE, "profile.expert_frames=200", "env.expert_constraint=true",
                        "env.action_regime=policy", *store_overrides(in_tmp)])

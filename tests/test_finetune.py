@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import SMOKE, client_for, compose_cfg, gif_frames, recording_rewards, run_cli, runs_by_stage, store_overrides
+from conftest import SMOKE, check_kept_weights, client_for, compose_cfg, gif_frames, recording_rewards, run_cli, runs_by_stage, store_overrides
 from styleshot import StyleshotError
 from styleshot.algos.checkpoint import load_checkpoint
 from styleshot.features import HOPPER_FEATURE_DIM
@@ -77,6 +77,7 @@ def test_the_sac_loss_consumes_env_plus_the_current_weight_times_style(mix_0011)
     assert len(set(expected)) > 5  # the weight moved while the loss trained
 
 
+@pytest.mark.long
 def test_env_weight_zero_trains_on_the_weighted_style_term_alone(chain):
     """reward.env_weight=0 (the diagnostic's style-alone form): every transition the SAC loss reads has
     reward = s_w(c) · style_reward exactly, whatever the env paid."""
@@ -137,6 +138,7 @@ def test_eval_is_graded_by_an_independent_discriminator_beside_the_reward_one(mi
     assert m["eval/stats/action_change"] > m["eval/deterministic/stats/action_change"]  # sampling noise moves the actions more
 
 
+@pytest.mark.long
 def test_a_demo_round_trip_infers_its_target_and_fine_tunes_toward_it(chain, tmp_path):
     tmp, cfg, _ = chain
     policy = experts.ensure(cfg, "energy")
@@ -172,6 +174,7 @@ def test_bad_demos_get_one_sentence_before_anything_runs(tmp_path, make_demo, me
         dispatch(cfg)
 
 
+@pytest.mark.long
 def test_a_shorter_scoring_window_and_a_normalised_style_term(chain):
     """finetune.probe.score_window=10 scores 10-step windows with a GB fitted on them (its first batch is scored
     where 40-step windows are not yet full) while the grade keeps 40; finetune.probe.normalize scales the style
@@ -195,6 +198,7 @@ def test_a_shorter_scoring_window_and_a_normalised_style_term(chain):
     assert 0 < result["final"]["eval/style_cos"] <= 1 and 0 < result["final"]["eval/reward_disc/style_cos"] <= 1
 
 
+@pytest.mark.long
 def test_the_fine_tune_keeps_its_own_target_entropy_not_the_bases(chain):
     """finetune.probe.target_entropy reaches the SAC loss: the warm start loads the base's networks and α,
     not the base's target entropy (a buffer of the loss, which it once overwrote)."""
@@ -223,7 +227,6 @@ def test_the_fine_tune_keeps_its_own_target_entropy_not_the_bases(chain):
     (["discriminator.window=20"], r"discriminator.window \(20\) must equal reward.window \(40\)"),
     (["style=vector", "style.vector=[0,0,0,0]"], "all zeros"),
     (["style=vector", "style.vector=[1,0]"], "has 2 entries but this env has 4 styles"),
-    (["finetune.probe.keep_best=true", "finetune.algo=ppo"], "finetune.probe.keep_best selects among SAC's periodic evaluations"),
     (["finetune.probe.task_floor=1.5"], "finetune.probe.task_floor is a share of the base's return, from 0 to 1, got 1.5"),
     (["finetune.probe.constraint_lr=0"], "finetune.probe.constraint_lr and finetune.probe.constraint_max must be above 0, got 0"),
     (["finetune.probe.constraint_episodes=0"], "finetune.probe.constraint_episodes must be a whole number of episodes, 1 or more, got 0"),
@@ -244,6 +247,7 @@ def test_the_cli_prints_the_sentence_and_exits_2(tmp_path):
     assert out.returncode == 2 and out.stderr.strip().splitlines()[-1] == "error: reward.window must be at least 2 steps, got 1."
 
 
+@pytest.mark.long
 def test_a_fine_tune_sweep_reports_the_gain_over_original_rl_beside_the_paper(chain):
     tmp = chain[0]
     job = ["profile=smoke", "style=mix_0011", "finetune.total_frames=60"]
@@ -303,6 +307,7 @@ def test_a_fine_tune_sweep_reports_the_gain_over_original_rl_beside_the_paper(ch
     assert row[header.index("x_vel ÷ base (mode)")].startswith(f"{sum(ratios) / 2:.4g} ± ")
 
 
+@pytest.mark.long
 def test_stage_evaluate_grades_a_checkpoint_like_the_fine_tune_does(mix_0011):
     tmp, _, result, run, _ = mix_0011
     evaluated = lambda: len(runs_by_stage(client_for(tmp)).get("evaluate", []))  # noqa: E731 - other tests share the store
@@ -322,6 +327,7 @@ def test_a_fine_tune_logs_its_reward_curves_and_style_vector_plots(mix_0011):
 
 @pytest.mark.parametrize("observed, extra", [("observe_style", 4), ("observe_features", 4 + HOPPER_FEATURE_DIM),
                                              ("observe_action", 4 + 3)])
+@pytest.mark.long
 def test_observe_style_feeds_the_running_z_hat_to_actor_and_critic_and_evaluates(chain, observed, extra):
     from styleshot.algos.checkpoint import actor_obs_key
     from styleshot.algos.registry import load_actor
@@ -350,6 +356,7 @@ def test_observe_style_feeds_the_running_z_hat_to_actor_and_critic_and_evaluates
     assert metrics["eval/return"] > 0 and 0 < metrics["eval/style_cos"] <= 1
 
 
+@pytest.mark.long
 def test_noise_correlation_collects_actions_that_change_less_and_logs_it(chain):
     """finetune.probe.noise_correlation: the same fine-tune (seed, base) collects with AR(1) noise, so its buffered
     actions change less from one step to the next (within an episode) than the white-noise run's."""
@@ -369,6 +376,7 @@ def test_noise_correlation_collects_actions_that_change_less_and_logs_it(chain):
     assert sorted(float(r.data.params["finetune.probe.noise_correlation"]) for r in runs) == [0.0, 0.95]
 
 
+@pytest.mark.long
 def test_under_mode_noise_a_fine_tune_collects_at_its_mode_plus_the_regimes_noise(chain):
     """env.action_regime=mode_noise: the same fine-tune (seed, base) collects at its mode plus fixed noise, so its
     buffered actions change far less from step to step than with the smoke base's own (wide) draws; the regime's
@@ -388,6 +396,7 @@ def test_under_mode_noise_a_fine_tune_collects_at_its_mode_plus_the_regimes_nois
     assert collects == {"policy", "mode_noise"}
 
 
+@pytest.mark.long
 def test_a_credited_fine_tune_logs_the_papers_score_and_the_credit_it_adds(chain):
     """finetune.probe.credit: each batch's style reward (what the loss reads) is the paper's score plus the credit term,
     both logged, and the credit is not zero."""
@@ -403,6 +412,7 @@ def test_a_credited_fine_tune_logs_the_papers_score_and_the_credit_it_adds(chain
     assert {"train/style_score_first_fifth", "train/style_score_last_fifth"} <= set(run.data.metrics)
 
 
+@pytest.mark.long
 @pytest.mark.parametrize("observe", [False, True])
 def test_a_ppo_fine_tune_mixes_at_collection_and_is_graded_the_same_way(chain, observe):
     tmp, sac_cfg, _ = chain
@@ -425,6 +435,7 @@ def test_a_ppo_fine_tune_mixes_at_collection_and_is_graded_the_same_way(chain, o
     assert {"eval/style_cos", "eval/base/style_cos", "eval/top2_accuracy"} <= set(run.data.metrics)
 
 
+@pytest.mark.long
 def test_a_fine_tune_repeats_exactly_with_its_seed(chain):
     tmp = chain[0]
     _, first = in_store(tmp, ["style=mix_0011", "finetune.total_frames=60", "seed=5"])
@@ -454,33 +465,35 @@ def test_a_candidate_with_no_whole_window_is_scored_by_its_return_and_logged_as_
                            "select/reward_disc/style_cos": 0.7}) == (True, 0.7)
 
 
+@pytest.mark.long
 def test_keep_best_keeps_the_weights_that_keep_the_task_floor_and_score_highest(chain):
     """finetune.probe.keep_best: every periodic evaluation (and the last weights) is scored on the selection
     episodes by the reward's discriminator; the kept weights are those the rule picks from the logged
     scores, and the saved policy, graded on the same episodes again, reproduces the kept scores."""
-    from styleshot.grading import grade, load_policy
-    from styleshot.stages.finetune import SELECTION_SEED_OFFSET
-
     tmp = chain[0]
     cfg, result = in_store(tmp, ["style=energy", "finetune.probe.keep_best=true", "finetune.probe.task_floor=0.5",
                                  "profile.eval_every_frames=100", "finetune.total_frames=400", "seed=3"])
     (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params.get("finetune.probe.keep_best") == "True"]
     client = client_for(tmp)
-    series = lambda key: {m.step: m.value for m in client.get_metric_history(run.info.run_id, key)}  # noqa: E731
-    cos, sampled, mode = (series(f"select/{k}") for k in ("reward_disc/style_cos", "return", "deterministic/return"))
-    assert sorted(cos) == [100, 200, 300, 400] and sorted(sampled) == sorted(mode) == sorted(cos)  # 3 periodic + the last
-    m = run.data.metrics
-    base_sampled, base_mode = m["select/base/return"], m["select/base/deterministic/return"]
-    share = {s: min(sampled[s] / base_sampled, mode[s] / base_mode) for s in cos}
-    assert m["select/last_return_share"] == pytest.approx(share[400])
-    keeps = [s for s in cos if share[s] >= 0.5]
-    expected = max(keeps, key=lambda s: (cos[s], -s)) if keeps else max(share, key=lambda s: (share[s], -s))
-    assert m["select/kept_frames"] == expected
-    disc = discriminator.ensure(cfg)
-    actor = load_policy(result["policy"], cfg, result["actor"].spec["action"])
-    again = grade(actor, cfg, {"reward_disc": disc}, result["target"], cfg.seed + SELECTION_SEED_OFFSET, "select")
-    assert again["select/reward_disc/style_cos"] == pytest.approx(cos[expected], abs=1e-6)
-    assert again["select/return"] == pytest.approx(sampled[expected], rel=1e-6)
+    assert sorted(m.step for m in client.get_metric_history(run.info.run_id, "select/return")) == [0, 100, 200, 300, 400]
+    check_kept_weights(client, run, cfg, result, floor=0.5)
+
+
+@pytest.mark.long
+def test_a_fine_tune_whose_weights_all_miss_the_floor_gives_the_base_back(chain):
+    """keep_best at a floor of the base's whole return in both views, with a learning rate that wrecks the policy
+    (1.0): no fine-tuned weights keep the floor, so the starting weights are kept (select/kept_frames 0) and the saved
+    policy is the base's actor."""
+    tmp = chain[0]
+    cfg, result = in_store(tmp, ["style=smooth", "finetune.probe.keep_best=true", "finetune.probe.task_floor=1.0",
+                                 "finetune.lr=1.0", "profile.eval_every_frames=100", "seed=5"])
+    client = client_for(tmp)
+    (run,) = [r for r in runs_by_stage(client)["finetune"] if r.data.params.get("finetune.probe.task_floor") == "1.0"
+              and r.data.params.get("finetune.probe.keep_best") == "True"]
+    assert check_kept_weights(client, run, cfg, result, floor=1.0) == 0 == result["final"]["select/kept_frames"]
+    policy = load_checkpoint(result["policy"], "sac")["actor"]
+    base = load_checkpoint(pretrain.ensure(cfg, "policy.pt"), "sac")["actor"]
+    assert policy.keys() == base.keys() and all(torch.equal(policy[k], base[k]) for k in base)
 
 
 def test_the_return_floor_multiplier_ascends_on_shortfalls_and_stays_in_its_bounds():
@@ -497,6 +510,7 @@ def test_the_return_floor_multiplier_ascends_on_shortfalls_and_stays_in_its_boun
     assert multiplier.value == 0.0 and multiplier.scale == 1.0
 
 
+@pytest.mark.long
 def test_a_task_constraint_divides_the_weight_the_loss_consumes_by_one_plus_its_multiplier(chain):
     """finetune.probe.task_constraint: the multiplier, logged per iteration after that batch's episodes, moves;
     every minibatch the loss reads is mixed with s_w(c) / (1 + λ_c); the reference is the base's mode
@@ -534,6 +548,7 @@ def history_of(tmp, run, key):
     return np.array([m.value for m in sorted(client_for(tmp).get_metric_history(run.info.run_id, key), key=lambda m: m.step)])
 
 
+@pytest.mark.long
 def test_base_buffer_frames_start_the_buffer_with_the_bases_transitions_relabeled(chain):
     """finetune.base_buffer_frames: the fine-tune's buffer starts with the base's last transitions, from
     the first episode start among them, their env rewards summed over the fine-tune's n steps, and the
@@ -566,6 +581,7 @@ def test_base_buffer_frames_start_the_buffer_with_the_bases_transitions_relabele
     assert run.data.metrics["base_buffer/frames"] == n
 
 
+@pytest.mark.long
 def test_the_replayed_transitions_can_keep_a_td0_target_while_fresh_frames_take_n_steps(chain):
     """finetune.probe.base_buffer_n_steps=1 with finetune.probe.n_steps=3: the base's replayed transitions are
     one-step (their actions are another policy's), the fine-tune's own collected frames three-step."""
@@ -627,6 +643,7 @@ def test_the_style_reward_rises_over_a_smoke_fine_tune(chain):
     assert last_fifth[1.0] > 1.3 * last_fifth[0.0]
 
 
+@pytest.mark.long
 def test_a_ppo_fine_tune_of_the_sac_base_starts_from_its_actor_and_fits_its_critic_first(chain, monkeypatch):
     """finetune.algo=ppo: PPO (GAE) from the SAC base's actor, ReLU layers and all, a fresh critic that
     the first critic_warmup_frames' batches train alone; graded like any fine-tune, and its policy.pt
@@ -682,6 +699,7 @@ def test_graded_runs_hold_a_rollout_gif_with_the_graders_style_bars(mix_0011, ch
         assert len({f.tobytes() for f in expert_frames}) > 1
 
 
+@pytest.mark.long
 def test_profile_video_false_logs_no_media(chain):
     tmp = chain[0]
     policy = experts.ensure(compose_cfg(["stage=finetune", *SMOKE, *store_overrides(tmp)]), "speed")
@@ -748,6 +766,7 @@ def test_an_anchored_fine_tune_fits_the_targets_held_out_pairs_better_than_the_p
     assert not any(k.startswith("train/anchor") for k in runs["paper"].data.metrics)
 
 
+@pytest.mark.long
 def test_an_adversarial_fine_tune_trains_its_discriminator_online_and_pays_every_minibatch_by_it(chain, monkeypatch):
     """finetune/method=adversarial: D learns the smooth expert's windows apart from the policy's (its mean score on the
     target's side well above the policy's), every SAC minibatch, the replayed base transitions' included, is paid by

@@ -154,6 +154,9 @@ def test_the_verdict_reads_both_views_the_kept_return_and_the_target_statistics_
                     "return 0.95 / 0.80 × the base's; abs_angle 0.60 / 0.70 ×, x_vel 1.20 / 0.90 × (its way: yes / no).")
     assert verdict({"eval/return": 5.0, "eval/base/return": 0.0}, ["selfish"], ["selfish", "other"], {}) == \
         "Target selfish (sampled / mode): the top style no / no; return nan / nan × the base's."
+    kept_base = verdict(final | {"select/kept_frames": 0.0}, ["posture", "speed"], styles, statistics)
+    assert "(the base's own weights, kept: no fine-tuned weights kept the floor" in kept_base
+    assert "base's own weights" not in verdict(final | {"select/kept_frames": 5000.0}, ["posture", "speed"], styles, statistics)
 
 
 def test_only_stage_finetune_runs_a_method_so_hoppers_default_never_refuses_another_stage():

@@ -42,6 +42,7 @@ def conditioned_rollout(cfg, reward_disc, draws, steps: int):
     return transform, td
 
 
+@pytest.mark.long
 def test_each_episode_names_its_own_target_and_is_paid_against_it(smoke_cfg):
     from styleshot.stages import discriminator
 
@@ -63,6 +64,7 @@ def test_each_episode_names_its_own_target_and_is_paid_against_it(smoke_cfg):
     assert full.any() and torch.allclose(style[full], expected[full], atol=1e-6) and (style[~full] == 0).all()
 
 
+@pytest.mark.long
 def test_the_multitask_policy_starts_as_the_base_for_any_target(smoke_cfg):
     from tensordict import TensorDict
     from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -91,6 +93,7 @@ def test_the_multitask_policy_starts_as_the_base_for_any_target(smoke_cfg):
             assert torch.allclose(actor(conditioned)["action"], base_action, atol=1e-6)
 
 
+@pytest.mark.long
 def test_stage_baseline_multitask_builds_once_and_grades_zero_shot_toward_each_target(smoke_cfg):
     tmp, _ = smoke_cfg
     results = {}
@@ -111,6 +114,7 @@ def test_stage_baseline_multitask_builds_once_and_grades_zero_shot_toward_each_t
     assert "top2_accuracy" in " ".join(graded[0].data.metrics) or "top2_accuracy" in " ".join(graded[1].data.metrics)
 
 
+@pytest.mark.long
 def test_a_smoke_fig6_unseen_with_two_vectors_gives_a_report_row_per_vector(chain):
     """`experiment=fig6_unseen -m style.index=0,1` at smoke: two random vectors, each fine-tuned and graded on the
     multi-task policy zero-shot (built once); the report's Table 2 / Fig. 6 section has a row per vector, the
@@ -129,6 +133,7 @@ def test_a_smoke_fig6_unseen_with_two_vectors_gives_a_report_row_per_vector(chai
     assert len(runs_by_stage(client_for(tmp))["multitask"]) == 1  # built once for both vectors
 
 
+@pytest.mark.long
 def test_a_fine_tune_from_the_multitask_policy_starts_as_it_with_z_at_the_target(smoke_cfg):
     """`finetune.init=multitask`: with no update (one batch, inside learning_starts) the fine-tune's actor is the
     multi-task policy's, reading [observation, the target]; and the multi-task policy is not the base."""

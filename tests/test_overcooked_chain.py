@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import CONF, SMOKE, client_for, compose_cfg, gif_frames, recording_rewards, runs_by_stage, store_overrides
+from conftest import CONF, SMOKE, check_kept_weights, client_for, compose_cfg, gif_frames, recording_rewards, runs_by_stage, store_overrides
 from styleshot.data import read_dataset
 from styleshot.envs.overcooked import FIELD, RECORD_FIELDS
 from styleshot.run import dispatch
@@ -266,6 +266,26 @@ def test_a_one_shot_demo_of_a_partner_style_infers_its_target(chain, tmp_path):
     width = (strip.shape[1] + 4) // 6  # six frames with a 4-pixel gap between them
     cells = [strip[:, k * width:k * width + width - 4] for k in range(6)]
     assert all(c.shape == cells[0].shape for c in cells) and len({c.tobytes() for c in cells}) > 1
+
+
+@pytest.mark.long
+def test_a_team_fine_tune_keeps_its_best_weights_as_sacs_does(chain):
+    """finetune.probe.keep_best on PPO (player 0's fine-tune): every periodic evaluation and the last weights are scored
+    on the selection games by the reward's discriminator, the kept weights are the rule's pick (a floor of 0: the
+    highest cos), and the saved team reproduces their scores; the checkpoint holds the choice for a resume."""
+    from styleshot.algos.checkpoint import load_checkpoint
+
+    tmp = chain[0]
+    cfg, result = in_chain(tmp, ["stage=finetune", *FINETUNE, "finetune.probe.keep_best=true", "finetune.probe.task_floor=0",
+                                 "profile.eval_every_frames=1000", "seed=3"])
+    client = client_for(tmp)
+    (run,) = [r for r in runs_by_stage(client)["finetune"] if r.data.params.get("finetune.probe.keep_best") == "True"]
+    assert sorted(m.step for m in client.get_metric_history(run.info.run_id, "select/return")) == [0, 1000, 2000, 3000, 4000]
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("STYLESHOT_CACHE", str(tmp / "cache"))
+        kept = check_kept_weights(client, run, cfg, result, floor=0.0)
+    assert kept < 4000  # measured at seed 3: an earlier evaluation wins, so the last weights were put back
+    assert load_checkpoint(result["checkpoint"], "ppo")["best"]["frames"] == kept
 
 
 def test_stage_evaluate_grades_a_team_checkpoint_like_the_fine_tune(team_finetune):

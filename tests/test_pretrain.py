@@ -72,6 +72,7 @@ def test_smoke_run_repeats_to_the_same_numbers(tmp_path, monkeypatch):
     assert c["metrics"]["train/loss_qvalue"] != a["metrics"]["train/loss_qvalue"]
 
 
+@pytest.mark.long
 @pytest.mark.parametrize("algo,half,full", [("sac", 200, 400), ("ppo", 512, 1024)])
 def test_resume_continues_the_same_run(algo, half, full, in_tmp):
     store = store_overrides(in_tmp)
@@ -240,6 +241,7 @@ def test_an_n_step_base_stores_n_step_transitions(in_tmp, monkeypatch):
     assert result["frames"] == cfg.algo.total_frames
 
 
+@pytest.mark.long
 def test_a_build_is_the_same_whatever_the_thread_count(tmp_path, monkeypatch):
     """A base trains at one thread whatever `threads` says, so a content key names one set of weights:
     `make run` (threads=2) and a sweep (threads=1) reuse the same base; the job's threads come back after."""
@@ -255,6 +257,7 @@ def test_a_build_is_the_same_whatever_the_thread_count(tmp_path, monkeypatch):
         assert torch.equal(v, two["actor"].state_dict()[k]), k
 
 
+@pytest.mark.long
 def test_the_base_is_the_best_of_its_candidates_on_fresh_episodes(in_tmp):
     """`algo.candidates=2`: two seeds' builds, each a pretrain run of its own (built side by side); the
     base is the one with the higher mode return on the choosing episodes, its policy that candidate's,

@@ -94,6 +94,7 @@ def test_the_style_checks_verdicts_take_each_experts_worse_view_and_the_bases_to
     assert verdict["experts_named"] and verdict["base_agrees"]
 
 
+@pytest.mark.long
 def test_stage_style_check_reads_every_expert_and_the_base_in_both_views_with_the_grader(chain):
     """`stage=style_check` on the chain: 5 policies x 2 views, each row the shares of its windows read as
     each style (summing to 1), logged with the two checks, beside each view's behaviour statistics."""

@@ -60,6 +60,7 @@ def sweep(server, tmp_path_factory):
     return exp, parent, children
 
 
+@pytest.mark.long
 def test_a_joblib_sweep_logs_to_a_real_server(server, sweep):
     exp, parent, children = sweep
     assert parent["info"]["status"] == "FINISHED"
@@ -80,6 +81,7 @@ def test_a_joblib_sweep_logs_to_a_real_server(server, sweep):
             assert len(response.read()) == sizes["policy.pt"]
 
 
+@pytest.mark.long
 def test_the_mlflow_ui_shows_the_sweep_in_a_real_browser(server, sweep):
     """Headless Chromium renders the experiment's run list: the parent's row, and, expanded, its children's."""
     assert os.path.exists(CHROMIUM) and os.path.exists(CHROMEDRIVER), \

@@ -51,10 +51,12 @@ def basic_sweep(tmp_path_factory):
     return tmp
 
 
+@pytest.mark.long
 def test_basic_launcher_sweep_nests_three_children(basic_sweep):
     check_sweep(basic_sweep, "basic")
 
 
+@pytest.mark.long
 def test_report_prints_mean_and_std_over_seeds(basic_sweep):
     out_md = basic_sweep / "results" / "seeds.md"
     out = run_cli(["sweep=last", "--out", str(out_md)], cwd=basic_sweep, module="styleshot.report")
@@ -73,6 +75,7 @@ def test_report_prints_mean_and_std_over_seeds(basic_sweep):
     assert bad.returncode == 2 and bad.stderr.strip() == "error: No run with id 'nope' in this store: pass sweep=last or a sweep's run id."
 
 
+@pytest.mark.long
 def test_joblib_launcher_runs_two_at_once(tmp_path):
     out = run_cli([*SWEEP, "hydra/launcher=joblib", "hydra.launcher.n_jobs=2"], cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-3000:]
@@ -89,6 +92,7 @@ def test_submitit_local_launcher_nests_the_same_way(tmp_path):
     check_sweep(tmp_path, "submitit_local")
 
 
+@pytest.mark.long
 def test_a_failing_job_leaves_its_parent_ended(tmp_path):
     # weight_decay=-1 makes Adam raise inside the job, after its run has started.
     out = run_cli(["stage=pretrain", "profile=smoke", "-m", "+algo.optim.optimizer.weight_decay=0,-1"], cwd=tmp_path)

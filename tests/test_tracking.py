@@ -213,6 +213,7 @@ def _resumed_once(tmp_path, stderr: str, client=None) -> None:
     assert final["frames"] == final["buffer_len"] == KILLED_FRAMES and final["run_id"] == run.info.run_id
 
 
+@pytest.mark.long
 def test_a_base_build_killed_by_sigkill_is_resumed_by_the_same_command(tmp_path):
     """SIGKILL (no handler runs) mid-training leaves the run RUNNING; the same command again finds its
     lease dead (this host, its pid gone), closes it and resumes it from its last checkpoint."""
@@ -228,6 +229,7 @@ def test_a_base_build_killed_by_sigkill_is_resumed_by_the_same_command(tmp_path)
     _resumed_once(tmp_path, out.stderr)
 
 
+@pytest.mark.long
 def test_ctrl_c_ends_the_base_killed_and_the_same_command_resumes_it(tmp_path):
     import signal
 
@@ -240,6 +242,7 @@ def test_ctrl_c_ends_the_base_killed_and_the_same_command_resumes_it(tmp_path):
     _resumed_once(tmp_path, out.stderr)
 
 
+@pytest.mark.long
 def test_a_tracking_server_gone_for_unreachable_s_fails_the_job_in_one_sentence_and_the_rerun_resumes_it(tmp_path):
     """A real `mlflow server` stopped mid-build: the job waits tracking.unreachable_s, then exits 2 with one
     sentence and no traceback (its run cannot be ended: it stays RUNNING). With the server back, the same command
@@ -270,6 +273,7 @@ KILLED_FINETUNE = ["profile=smoke", "style=mix_0011", "profile.finetune.sac.tota
                    "finetune.probe.normalize=true"]  # 50 batches of 20 frames, checkpointed every 2
 
 
+@pytest.mark.long
 def test_a_fine_tune_killed_by_sigkill_is_resumed_by_the_same_command_into_one_run(chain):
     """SIGKILL mid-fine-tune (on the chain's store): the same command finds the job's run by its key (its lease
     dead), resumes it from its last checkpoint, with the style reward's running scale, and ends it FINISHED: one
@@ -423,6 +427,7 @@ def test_a_leased_build_beats_its_heartbeat_while_it_runs(tmp_path):
     assert float(client.get_run(run.run_id).data.tags[tracking.HEARTBEAT_TAG]) < ended + 1.5
 
 
+@pytest.mark.long
 def test_two_builders_that_share_only_the_store_build_each_prerequisite_once(tmp_path):
     """Two machines: two `stage=collect` jobs at once on one store, each with its own lock folder (so
     the file lock cannot keep them apart). The leases do: one builds the base, each expert and the
@@ -449,6 +454,7 @@ def test_two_builders_that_share_only_the_store_build_each_prerequisite_once(tmp
     assert "waiting for it" in said or "claimed it first" in said  # the two did meet
 
 
+@pytest.mark.long
 def test_sigterm_ends_the_job_and_its_sweep_killed_not_running(tmp_path):
     """`kill` (SIGTERM) mid-training, in a sweep: the child and the parent end KILLED; the sweep's
     second job never starts."""
@@ -464,6 +470,7 @@ def test_sigterm_ends_the_job_and_its_sweep_killed_not_running(tmp_path):
     assert [c.info.status for c in children] == ["KILLED"]
 
 
+@pytest.mark.long
 def test_sigterm_to_a_joblib_sweep_ends_its_parent_and_its_workers_children_killed(tmp_path):
     """`kill` of a joblib sweep's launching process while both workers train: the workers are killed with
     it (no handler of theirs runs), and the parent closes their children KILLED before it ends KILLED
@@ -483,6 +490,7 @@ def test_sigterm_to_a_joblib_sweep_ends_its_parent_and_its_workers_children_kill
     assert sorted(c.info.status for c in children) == ["KILLED", "KILLED"], stderr[-2000:]
 
 
+@pytest.mark.long
 def test_a_sweep_rerun_after_sigterm_resumes_its_job_under_the_new_parent(tmp_path):
     """SIGTERM to a one-job sweep mid-build: the job's run and the parent end KILLED. The same sweep command again
     resumes that run from its checkpoint; it now belongs to the sweep that finished it (the new parent ends

@@ -243,5 +243,32 @@ def finish_training(cfg, actor, eval_env, tracker, frames: int, metrics: dict, o
             "checkpoint": out_dir / "checkpoint.pt", "policy": policy_path}
 
 
+class KeptWeights:
+    """keep_best: the loss state of the best-scoring evaluation so far, with its score (larger is better: a number,
+    or a selector's tuple) and frames; `state` is what a checkpoint stores (a resumed run goes on comparing)."""
+
+    def __init__(self, state: dict | None = None):
+        self.state = dict(state or {})
+        if "return" in self.state:  # a checkpoint written before selectors: its score was the return
+            self.state["score"] = self.state.pop("return")
+
+    def consider(self, score, frames: int, loss) -> None:
+        """Keep `loss`'s current state if `score` is the best yet."""
+        if not self.state or score > self.state["score"]:
+            self.state = {"score": score, "frames": frames,
+                          "loss": {k: v.detach().clone() for k, v in loss.state_dict().items()}}
+
+    def select(self, selector, actor, frames: int, loss) -> dict:
+        """A style fine-tune's candidate: `actor` scored by `selector` (a `TaskFloorSelector`), kept if best; its scores."""
+        evaluation = selector.evaluate(actor)
+        self.consider(selector.score(evaluation), frames, loss)
+        return evaluation
+
+    def restore(self, loss) -> int:
+        """Load the kept state into `loss`; the frames it was kept at."""
+        loss.load_state_dict(self.state["loss"])
+        return self.state["frames"]
+
+
 def progress_bar(total: int, initial: int, enabled: bool, desc: str):
     return tqdm(total=total, initial=initial, disable=not enabled, desc=desc, unit="frame", dynamic_ncols=True)

@@ -15,7 +15,7 @@ from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 
 from styleshot import StyleshotError
 from styleshot.algos.checkpoint import atomic_torch_save, policy_state, rng_state, saved_policy, set_rng_state
-from styleshot.algos.common import (episode_metrics, eval_episodes, evaluate_policy, finish_training, load_actor_weights,
+from styleshot.algos.common import (KeptWeights, episode_metrics, eval_episodes, evaluate_policy, finish_training, load_actor_weights,
                                     load_init_state, make_tanh_gaussian_actor, progress_bar)
 from styleshot.envs import max_episode_steps
 from styleshot.interrupts import interrupts_held
@@ -132,6 +132,9 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
     `resume_state` continues a checkpoint; `init_state` warm-starts actor and critic from one (from a
     SAC base's checkpoint the actor alone: the critic starts fresh, and the batches of the first
     `algo.critic_warmup_frames` frames train it alone, so the actor first follows a fitted value).
+
+    A style fine-tune with a `style.selector` (finetune.probe.keep_best) keeps its best periodic weights, the
+    last weights included, as SAC's does: the return floor of an on-policy fine-tune.
     """
     algo = cfg.algo
     # A style fine-tune grades its own rollouts afterwards (eval/*); the loop's evaluations are its
@@ -148,6 +151,8 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
         obs_key = (team, "observation")
         set_shaping_factor(eval_env, 0.0)  # eval/return is the team's delivery reward alone
     frames, batches = 0, 0
+    selector = style.selector if style is not None else None  # keep_best: the best weights over a return floor
+    kept = KeptWeights(resume_state.get("best") if resume_state is not None else None)
     if init_state is not None and init_state["algo"] != "ppo":
         load_actor_weights(loss, init_state)
     elif init_state is not None:
@@ -161,6 +166,8 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
         set_rng_state(resume_state)
         if style is not None and resume_state.get("style") is not None:
             style.load_state_dict(resume_state["style"])
+    if selector is not None and resume_state is None:  # the starting weights are a candidate: none better, they are kept
+        tracker.log_metrics(kept.select(selector, actor, frames, loss), step=frames)
     obs_dim = env.observation_spec[obs_key].shape[-1]
     act_dim = actor.spec["action"].shape[-1] if team is None else env.full_action_spec[team, "action"].space.n
     ckpt_path = out_dir / "checkpoint.pt"
@@ -172,7 +179,7 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
             "kind": "train_state", "algo": "ppo", "styled": style is not None, "frames": frames, "batches": batches,
             "loss": loss.state_dict(), "optim": optim.state_dict(), **rng_state(),
             "style": style.state_dict() if style is not None else None,
-            "run_id": tracker.run_id, "policy": policy_state(actor, algo, obs_dim, act_dim),
+            "run_id": tracker.run_id, "policy": policy_state(actor, algo, obs_dim, act_dim), "best": kept.state,
         }, ckpt_path)
 
     eval_every = cfg.profile.eval_every_frames
@@ -231,6 +238,8 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
             if next_eval is not None and frames >= next_eval and frames < algo.total_frames:
                 metrics.update(evaluate_policy(actor, eval_env, eval_episodes(cfg), max_episode_steps(cfg.env),
                                                eval_prefix, team))
+                if selector is not None:
+                    metrics.update(kept.select(selector, actor, frames, loss))
                 next_eval += eval_every
             tracker.log_metrics(metrics, step=frames)
             bar.update(batch.numel())
@@ -239,6 +248,11 @@ def train_ppo(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
                 tracker.log_checkpoint(ckpt_path)  # a resumable run: the state to resume from, then its metrics
         bar.close()
         collector.shutdown()
+    if selector is not None:  # the last weights are the final candidate
+        last = kept.select(selector, actor, frames, loss)
+        choice = last | selector.kept_metrics(last, kept.restore(loss))
+        tracker.log_metrics(choice, step=frames)
+        metrics = metrics | choice
     save_checkpoint()
     return finish_training(cfg, actor, eval_env, tracker, frames, metrics, out_dir, obs_dim, act_dim, eval_prefix, team,
                            evaluate=style is None)

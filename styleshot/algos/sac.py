@@ -17,7 +17,7 @@ from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 from torchrl.objectives import ValueEstimators
 
 from styleshot.algos.checkpoint import actor_obs_key, atomic_torch_save, policy_state, rng_state, set_rng_state
-from styleshot.algos.common import (action_sampler, episode_metrics, evaluate_policy, finish_training,
+from styleshot.algos.common import (KeptWeights, action_sampler, episode_metrics, evaluate_policy, finish_training,
                                     load_init_state, make_tanh_gaussian_actor, progress_bar, regime_noise)
 from styleshot.envs import max_episode_steps
 from styleshot.interrupts import interrupts_held
@@ -189,7 +189,6 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
     selector = style.selector if style is not None else None
     anchor = style.anchor if style is not None else None  # finetune/method=anchored: the target's pairs in the actor's loss
     keep_best = bool(algo.keep_best) if style is None else selector is not None
-    best: dict = {}  # with keep_best: the best evaluation's score, frames and loss state
     if init_state is not None:
         load_init_state(loss, init_state, env, obs_key)
     if resume_state is not None:
@@ -198,14 +197,14 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
         if resume_state["buffer"]:
             buffer.extend(TensorDict(resume_state["buffer"], batch_size=[resume_state["buffer_len"]]))
         frames, batches = resume_state["frames"], resume_state["batches"]
-        best.update(resume_state.get("best") or {})
-        if "return" in best:  # a checkpoint written before selectors: its score was the return
-            best["score"] = best.pop("return")
         set_rng_state(resume_state)
         if style is not None and resume_state.get("style") is not None:
             style.load_state_dict(resume_state["style"])
     elif init_buffer is not None:
         buffer.extend(init_buffer.select(*keys))
+    kept = KeptWeights(resume_state.get("best") if resume_state is not None else None)  # with keep_best
+    if selector is not None and resume_state is None:  # the starting weights are a candidate: none better, they are kept
+        tracker.log_metrics(kept.select(selector, actor, frames, loss), step=frames)
 
     obs_dim = env.observation_spec[obs_key].shape[-1]
     act_dim = actor.spec["action"].shape[-1]
@@ -220,7 +219,7 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
             "loss": loss.state_dict(), "optim": optim.state_dict(), **rng_state(),
             "style": style.state_dict() if style is not None else None,
             "buffer": data.to_dict() if data is not None else {}, "buffer_len": len(buffer),
-            "run_id": tracker.run_id, "policy": policy_state(actor, algo, obs_dim, act_dim), "best": best,
+            "run_id": tracker.run_id, "policy": policy_state(actor, algo, obs_dim, act_dim), "best": kept.state,
         }, ckpt_path)
 
     def evaluate() -> dict:
@@ -230,24 +229,22 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
 
     def consider(evaluation: dict) -> None:
         """Keep the current weights if this evaluation scores best yet (its mean return; a selector's score)."""
-        score = evaluation[f"{eval_prefix}/return"] if selector is None else selector.score(evaluation)
-        if keep_best and (not best or score > best["score"]):
-            best.update({"score": score, "frames": frames,
-                         "loss": {k: v.detach().clone() for k, v in loss.state_dict().items()}})
+        if keep_best:
+            kept.consider(evaluation[f"{eval_prefix}/return"] if selector is None else selector.score(evaluation), frames, loss)
 
-    def restore_best() -> None:
+    def restore_best() -> dict:
         """The last weights are the final candidate; load the best weights for the fresh final evaluation
-        (and the checkpoint a warm start reads), and log which they were."""
+        (and the checkpoint a warm start reads); log which they were, and return that."""
         last = evaluate()
         consider(last)
-        loss.load_state_dict(best["loss"])
+        kept_frames = kept.restore(loss)
         if selector is not None:
-            tracker.log_metrics({k: v for k, v in last.items() if k.startswith("select/")}
-                                | selector.kept_metrics(last, best["frames"]), step=frames)
-            return
-        tracker.log_metrics({f"{eval_prefix}/last_return": last[f"{eval_prefix}/return"],
-                             f"{eval_prefix}/kept_frames": best["frames"],
-                             f"{eval_prefix}/kept_selection_return": best["score"]}, step=frames)
+            choice = {k: v for k, v in last.items() if k.startswith("select/")} | selector.kept_metrics(last, kept_frames)
+        else:
+            choice = {f"{eval_prefix}/last_return": last[f"{eval_prefix}/return"], f"{eval_prefix}/kept_frames": kept_frames,
+                      f"{eval_prefix}/kept_selection_return": kept.state["score"]}
+        tracker.log_metrics(choice, step=frames)
+        return choice
 
     learning_starts, actor_starts = update_starts(algo)
     remaining = algo.total_frames - frames
@@ -302,7 +299,7 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
         bar.close()
         collector.shutdown()
     if keep_best:
-        restore_best()
+        metrics = metrics | restore_best()
     save_checkpoint()
     return finish_training(cfg, actor, eval_env, tracker, frames, metrics, out_dir, obs_dim, act_dim, eval_prefix,
                            evaluate=style is None)

@@ -46,7 +46,7 @@ class StyleTraining:
                  selector=None, observer=None, anchor=None):
         self.transform, self.schedule, self.env_weight = transform, schedule, float(env_weight)
         self.anchor = anchor  # finetune/method=anchored: a `styleshot.algos.anchor.TargetAnchor` SAC's actor loss reads
-        self.selector = selector  # finetune.probe.keep_best: a `styleshot.grading.TaskFloorSelector` (SAC keeps its best weights)
+        self.selector = selector  # finetune.probe.keep_best: a `styleshot.grading.TaskFloorSelector` (SAC and PPO keep their best weights)
         self.observer = observer  # the maker of the transform a graded episode's actor reads ẑ from (None: it reads none)
         self.normalize = normalize  # finetune.probe.normalize: the style term in units of the env reward's running scale
         self._env_abs_sum, self._env_frames = 0.0, 0

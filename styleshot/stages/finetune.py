@@ -9,7 +9,7 @@ reward discriminator's view beside it as `eval/reward_disc/*`, and the base poli
 same way as the Original-RL control (`eval/base/*`). Graded rollouts sample their actions
 (`eval/*`), as the experts' dataset was collected, so the graders see the behaviour distribution
 they were fitted on; the policy's mode is graded beside them (`eval/deterministic/*`).
-With `finetune.probe.keep_best` a SAC fine-tune keeps its best periodic weights (`TaskFloorSelector`: the
+With `finetune.probe.keep_best` a fine-tune (SAC or PPO) keeps its best periodic weights (`TaskFloorSelector`: the
 reward's discriminator on episodes of their own, under a floor on the base's return), not its last.
 With `finetune.base_buffer_frames` its replay buffer starts with the base's last transitions,
 relabeled with the style reward (`base_replay`), not empty.
@@ -228,6 +228,8 @@ def run(cfg, expert_pairs=None, stage: str = "finetune") -> dict:
         base_actor = load_policy(base_ckpt, cfg, action_spec)
         final |= grade(base_actor, cfg, graders, target, seed, "eval/base")
         final |= statistic_ratios(final)
+        if "select/kept_frames" in result["metrics"]:  # keep_best: which weights were kept (0: the base's)
+            final["select/kept_frames"] = result["metrics"]["select/kept_frames"]
         log_rollout_video(run, result["actor"], cfg, eval_disc, seed, observer)
         converged = convergence_round([v for _, v in run.metric_history("train/total_reward")])
         if converged is not None:
@@ -342,6 +344,8 @@ def verdict(final: dict, wanted: list[str], styles: list[str], statistics: dict,
         return f"{what} {top}; return {kept[0]:.2f} / {kept[1]:.2f} × the base's" + moved(metrics, wanted, styles, statistics)
 
     text = f"Target {' + '.join(wanted)} (sampled / mode): {line(final)}"
+    if final.get("select/kept_frames") == 0:
+        text += " (the base's own weights, kept: no fine-tuned weights kept the floor and read closer to the target)"
     if control is not None:
         text += f"; α = 0 control: {line(control)}"
     return text + "."

@@ -108,7 +108,7 @@ def check_base_buffer(cfg) -> None:
 
 
 def check_finetune(cfg) -> None:
-    """What `finetune_cfg` applies to a SAC fine-tune: its n-step target, the kept weights, the collection noise's
+    """What `finetune_cfg` applies to a SAC fine-tune: its n-step target, the collection noise's
     correlation and the replayed base transitions (`check_base_buffer`)."""
     steps = {"finetune.probe.n_steps": cfg.finetune.probe.n_steps, "finetune.probe.base_buffer_n_steps": cfg.finetune.probe.base_buffer_n_steps}
     if cfg.algo.name == "sac":
@@ -116,9 +116,6 @@ def check_finetune(cfg) -> None:
     if cfg.finetune.algo != "sac" and cfg.finetune.probe.n_steps is not None:
         raise StyleshotError(f"finetune.probe.n_steps is SAC's n-step TD target; a finetune.algo={cfg.finetune.algo} "
                              "fine-tune has its own value estimator (GAE).")
-    if cfg.finetune.probe.keep_best and cfg.finetune.algo != "sac":
-        raise StyleshotError(f"finetune.probe.keep_best selects among SAC's periodic evaluations; a finetune.algo="
-                             f"{cfg.finetune.algo} fine-tune keeps its last weights: set finetune.probe.keep_best=false.")
     if not 0 <= cfg.finetune.probe.noise_correlation < 1:
         raise StyleshotError(f"finetune.probe.noise_correlation is the exploration noise's correlation from one step to the next, "
                              f"from 0 (white) up to but not including 1, got {cfg.finetune.probe.noise_correlation}.")

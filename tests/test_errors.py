@@ -126,12 +126,19 @@ ONE_SENTENCE = [
 ]
 
 
+def cli_cases(rows: list, ids: list, default: int) -> list:
+    """`rows` as parametrize cases: the first `default` run in `make test`, the rest (each a fresh CLI process of
+    ~10 s, down the same path) are marked `long` and run in `make test-long`."""
+    return [pytest.param(*row, id=name, marks=() if i < default else pytest.mark.long)
+            for i, (row, name) in enumerate(zip(rows, ids))]
+
+
 def assert_no_running_runs(tmp_path):
     if (tmp_path / "mlruns" / "mlflow.db").exists():
         assert all(r.info.status != "RUNNING" for r in all_runs(client_for(tmp_path)))
 
 
-@pytest.mark.parametrize("args,message", ONE_SENTENCE, ids=[a[-1] for a, _ in ONE_SENTENCE])
+@pytest.mark.parametrize("args,message", cli_cases(ONE_SENTENCE, [a[-1] for a, _ in ONE_SENTENCE], default=12))
 def test_bad_input_is_one_sentence(args, message, tmp_path):
     out = run_cli([*BASE, *args], cwd=tmp_path)
     lines = [line for line in out.stderr.splitlines() if line.strip()]
@@ -142,13 +149,16 @@ def test_bad_input_is_one_sentence(args, message, tmp_path):
     assert_no_running_runs(tmp_path)
 
 
-@pytest.mark.parametrize("args,group,valid", [
+GROUP_OPTIONS = [
     (["env=nope"], "env", ["hopper", "overcooked"]),
+    (["-m", "algo=sac,nope"], "algo", ["ppo", "sac"]),
     (["algo=nope"], "algo", ["ppo", "sac"]),
     (["style=nope"], "style", ["cooperative", "demo", "mix_0011", "vector"]),
     (["finetune/method=nope"], "finetune/method", ["adversarial", "anchored", "paper"]),
-    (["-m", "algo=sac,nope"], "algo", ["ppo", "sac"]),
-])
+]
+
+
+@pytest.mark.parametrize("args,group,valid", cli_cases(GROUP_OPTIONS, [" ".join(a) for a, _, _ in GROUP_OPTIONS], default=2))
 def test_unknown_group_option_is_named_with_the_valid_ones(args, group, valid, tmp_path):
     """Hydra's own message: the missing option, then the group's options (and no schema among them)."""
     out = run_cli([*BASE, *args], cwd=tmp_path)
@@ -163,9 +173,10 @@ def test_unknown_group_option_is_named_with_the_valid_ones(args, group, valid, t
         assert not (tmp_path / "mlruns").exists()
 
 
-@pytest.mark.parametrize("override,valid", [("reward.kind=cosine", "[cos2, distance]"),
-                                             ("stage=pretrian", "[pretrain, experts, collect"),
-                                             ("env.action_regime=noisy", "[policy, mode_noise]")])
+@pytest.mark.parametrize("override,valid", cli_cases([("reward.kind=cosine", "[cos2, distance]"),
+                                                       ("stage=pretrian", "[pretrain, experts, collect"),
+                                                       ("env.action_regime=noisy", "[policy, mode_noise]")],
+                                                      ["reward.kind", "stage", "env.action_regime"], default=1))
 def test_a_choice_outside_its_enum_is_rejected_at_compose_time(override, valid, tmp_path):
     out = run_cli([*BASE, override], cwd=tmp_path)
     assert out.returncode == 1 and f"expected one of {valid}" in out.stderr and "Traceback" not in out.stderr

@@ -473,7 +473,8 @@ def test_keep_best_keeps_the_weights_that_keep_the_task_floor_and_score_highest(
     tmp = chain[0]
     cfg, result = in_store(tmp, ["style=energy", "finetune.probe.keep_best=true", "finetune.probe.task_floor=0.5",
                                  "profile.eval_every_frames=100", "finetune.total_frames=400", "seed=3"])
-    (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params.get("finetune.probe.keep_best") == "True"]
+    (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params.get("finetune.probe.keep_best") == "True"
+              and r.data.params.get("finetune.probe.task_floor") == "0.5"]
     client = client_for(tmp)
     assert sorted(m.step for m in client.get_metric_history(run.info.run_id, "select/return")) == [0, 100, 200, 300, 400]
     check_kept_weights(client, run, cfg, result, floor=0.5)

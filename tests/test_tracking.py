@@ -55,7 +55,12 @@ def build_folders() -> set:
     return set(Path(tempfile.gettempdir()).glob("styleshot-pretrain-*"))
 
 
-def test_second_identical_request_reuses_the_first_run(in_tmp):
+def test_second_identical_request_reuses_the_first_run(in_tmp, monkeypatch):
+    import tempfile
+
+    private = in_tmp / "tmp"  # this test's builds alone: the other pytest-xdist worker builds in /tmp meanwhile
+    private.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(private))
     cfg = compose_cfg(["seed=5", *SMOKE, *store_overrides(in_tmp)])
     before = build_folders()
     first = pretrain.ensure(cfg)
@@ -75,7 +80,7 @@ def test_second_identical_request_reuses_the_first_run(in_tmp):
     # One local copy per artifact, in the store's downloads/ folder; the build's own folder is gone.
     assert first == second == in_tmp / "mlruns" / "downloads" / run.info.run_id / "policy.pt"
     assert sorted(p.name for p in first.parent.iterdir()) == ["policy.pt"]
-    assert build_folders() == before
+    assert build_folders() == before == set()
 
 
 def test_parallel_requests_build_once(in_tmp):

@@ -31,9 +31,10 @@ def mix_0011(chain):
     tmp = chain[0]
     from torchrl.objectives import SACLoss
 
+    before = {r.info.run_id for r in runs_by_stage(client_for(tmp)).get("finetune", [])}  # a sweep's mix_0011 runs
     with recording_rewards(SACLoss) as consumed:
         cfg, result = in_store(tmp, ["style=mix_0011"])
-    (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.data.params.get("style.name") == "mix_0011"]
+    (run,) = [r for r in runs_by_stage(client_for(tmp))["finetune"] if r.info.run_id not in before]
     return tmp, cfg, result, run, consumed
 
 
@@ -266,7 +267,8 @@ def test_a_fine_tune_sweep_reports_the_gain_over_original_rl_beside_the_paper(ch
         assert lines[6].split()[1:] == ["0.000", "0.000", "0.500", "0.500"]
         verdict = re.fullmatch(r"Target posture \+ speed \(sampled / mode\): the top 2 (yes|no) / (yes|no); return "
                                r"(\d+\.\d\d) / (\d+\.\d\d) × the base's; abs_angle \S+ / \S+ ×, x_vel \S+ / \S+ × "
-                               r"\(its way: (yes|no) / (yes|no)\)(\.|; α = 0 control: .*\.)", lines[7])
+                               r"\(its way: (yes|no) / (yes|no)\)( \(the base's own weights, kept: [^)]*\))?"
+                               r"(\.|; α = 0 control: .*\.)", lines[7])
         assert verdict is not None, lines[7]  # the default method (anchored); seed 42's α = 0 control beside it
         assert ("; α = 0 control: the top 2 " in lines[7]) == (seed == 42), lines[7]
         assert lines[8].split() == ["behaviour", "action_change", "energy", "abs_angle", "x_vel"]
@@ -491,7 +493,7 @@ def test_a_fine_tune_whose_weights_all_miss_the_floor_gives_the_base_back(chain)
     client = client_for(tmp)
     (run,) = [r for r in runs_by_stage(client)["finetune"] if r.data.params.get("finetune.probe.task_floor") == "1.0"
               and r.data.params.get("finetune.probe.keep_best") == "True"]
-    assert check_kept_weights(client, run, cfg, result, floor=1.0) == 0 == result["final"]["select/kept_frames"]
+    assert check_kept_weights(client, run, cfg, result, floor=1.0) == 0 == result["metrics"]["select/kept_frames"]
     policy = load_checkpoint(result["policy"], "sac")["actor"]
     base = load_checkpoint(pretrain.ensure(cfg, "policy.pt"), "sac")["actor"]
     assert policy.keys() == base.keys() and all(torch.equal(policy[k], base[k]) for k in base)

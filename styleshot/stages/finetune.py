@@ -228,8 +228,6 @@ def run(cfg, expert_pairs=None, stage: str = "finetune") -> dict:
         base_actor = load_policy(base_ckpt, cfg, action_spec)
         final |= grade(base_actor, cfg, graders, target, seed, "eval/base")
         final |= statistic_ratios(final)
-        if "select/kept_frames" in result["metrics"]:  # keep_best: which weights were kept (0: the base's)
-            final["select/kept_frames"] = result["metrics"]["select/kept_frames"]
         log_rollout_video(run, result["actor"], cfg, eval_disc, seed, observer)
         converged = convergence_round([v for _, v in run.metric_history("train/total_reward")])
         if converged is not None:
@@ -243,8 +241,9 @@ def run(cfg, expert_pairs=None, stage: str = "finetune") -> dict:
         run.log_artifact(result["policy"])
         log_plots(run, final, target, cfg)
     control = control_metrics(cfg) if stage == "finetune" else None
+    kept = {k: v for k, v in result["metrics"].items() if k == "select/kept_frames"}  # keep_best's choice (0: the base's)
     print(f"{stage}: {result['frames']} frames toward {np.round(target, 3).tolist()}\n"
-          + summary_table(final, target, list(cfg.env.styles), cfg.baseline.name if stage == "baseline" else "fine-tune",
+          + summary_table(final | kept, target, list(cfg.env.styles), cfg.baseline.name if stage == "baseline" else "fine-tune",
                           statistics=dict(cfg.env.get("statistics") or {}), control=control))
     return {**result, "final": final, "target": target}
 

@@ -37,6 +37,7 @@ finetune:
   learning_starts: ${profile.finetune.learning_starts}  # SAC: frames the base policy collects before the first update
   critic_warmup_frames: ${profile.finetune.critic_warmup_frames}  # SAC: then the critics alone learn the new reward's Q (PPO on a SAC base: its fresh critic)
   lr: null               # null keeps algo.optim's learning rates; a number sets them all (Table 4 sweeps it)
+  start_kl: 0.0          # SAC: β · |RL term| · KL(π_start ‖ π) in the actor's loss, so the gait stays near the base's (0: none)
   base_buffer_frames: 0  # SAC: the fine-tune's buffer starts with the base's last N transitions, relabeled with the style reward (0: empty)
   # The steering study's levers (issue 17; experiments/probes/conf/lever/ sets them), at the paper's form.
   probe:
@@ -48,6 +49,7 @@ finetune:
     n_steps: null            # SAC: the fine-tune's n-step TD target; null keeps algo.n_steps
     noise_correlation: 0.0   # SAC: the exploration noise's AR(1) correlation from one step to the next; 0: white
     target_entropy: null   # SAC: null keeps algo.loss.target_entropy; lower lets sampled actions be calmer
+    actor_lr: null         # SAC: the actor's rate alone (the critics and α keep finetune.lr); null: finetune.lr
     keep_best: false       # SAC or PPO: keep the best periodic evaluation's weights: the highest cos(ẑ, target) under the reward's
     task_floor: 0.9        #   discriminator among those keeping task_floor × the base's return (sampled and mode), on their own episodes
     task_constraint: false # the style weight / (1 + λ), λ a Lagrange multiplier for "each training episode's return >= task_floor × the base's mode return"

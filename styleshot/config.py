@@ -252,6 +252,7 @@ class ProbeConfig:
     credit: float = 0.0
     # The fine-tune's SAC.
     target_entropy: Optional[float] = None  # the fine-tune's target entropy; None keeps algo.loss's
+    actor_lr: Optional[float] = None  # the fine-tune's actor rate alone (the critics and α keep finetune.lr); None: lr
     n_steps: Optional[int] = None  # the fine-tune's n-step TD target; None keeps algo.n_steps
     base_buffer_n_steps: Optional[int] = None  # the replayed base transitions' n-step target; None: the fine-tune's own
     # The correlation ρ of the collection's exploration noise from one step to the next, an AR(1)
@@ -325,6 +326,8 @@ class FinetuneConfig:
     # Envs (Overcooked: games) the fine-tune's collector steps at once; env.num_envs sizes the base's training.
     num_envs: int = 1
     lr: Optional[float] = None
+    # SAC: β of the KL to the starting actor in the actor's loss, × the RL term's size (styleshot.algos.trust); 0: none
+    start_kl: float = 0.0
     learning_starts: int = 0  # SAC: frames collected with the base policy before the first update
     critic_warmup_frames: int = 0  # SAC: then this many frames' updates train the critics only
     # The fine-tune's algorithm (conf: the base's, ${algo.name}). `ppo` on a SAC base (Hopper): PPO from

@@ -180,8 +180,9 @@ def grade_view(actor, cfg, graders: dict, target, seed: int, prefix: str, explor
 class TaskFloorSelector:
     """`finetune.probe.keep_best`: which of a fine-tune's periodic weights to keep (SAC or PPO). Each is graded on
     episodes of its own (seed `seed`, the same for every candidate; never the final grade's) by the
-    reward's discriminator, never the grader. The starting weights (the base's) are a candidate too. The kept weights keep `floor` × the base's return in both views (sampled actions and
-    the mode) and, among those, have the highest cos(ẑ, target) of the sampled view: so a fine-tune whose
+    reward's discriminator, never the grader. The starting weights (the base's) are a candidate too. The kept
+    weights keep `floor` × the base's return in both views (sampled actions and the mode) and, among those, have
+    the highest cos(ẑ, target) of the sampled view: so a fine-tune whose
     weights all fall below the floor, or none of which reads closer to the target than the base, gives the
     base back (`select/kept_frames` 0)."""
 

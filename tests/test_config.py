@@ -48,7 +48,7 @@ def test_every_lever_is_the_papers_form_with_its_own_settings(lever):
     cfg = compose_cfg([f"+lever={lever}"], probes=probe)
     paper = {"alpha": 0.4, "env_weight": 1.0, "normalize": False, "score_window": None,
              "observe_style": False, "observe_features": False, "observe_action": False, "target_entropy": None, "n_steps": None,
-             "algo": "sac", "keep_best": False, "task_constraint": False, "base_buffer_frames": 0,
+             "algo": "sac", "keep_best": False, "task_constraint": False, "base_buffer_frames": 0, "start_kl": 0.0,
              "base_buffer_n_steps": None, "noise_correlation": 0.0, "credit": 0.0}
     nodes = (cfg.reward, cfg.finetune, cfg.finetune.probe)  # the paper's settings, the fine-tune's, the probes'
     settings = {k: next(node[k] for node in nodes if k in node) for k in paper}
@@ -209,6 +209,8 @@ def test_sac_trains_each_network_at_its_own_learning_rate():
     assert abs(loss.log_alpha.exp().item() - 0.2) < 1e-6 and not loss.log_alpha.requires_grad
     ft = finetune_cfg(compose_cfg(["profile=smoke", "finetune.lr=5e-5"]))
     assert (ft.algo.optim.actor_lr, ft.algo.optim.critic_lr, ft.algo.optim.alpha_lr) == (5e-5, 5e-5, 5e-5)
+    ft = finetune_cfg(compose_cfg(["profile=smoke", "finetune.lr=5e-5", "finetune.probe.actor_lr=1e-6"]))  # the actor's own rate
+    assert (ft.algo.optim.actor_lr, ft.algo.optim.critic_lr, ft.algo.optim.alpha_lr) == (1e-6, 5e-5, 5e-5)
 
 
 def test_the_fine_tune_sets_its_own_n_step_target_and_the_base_keeps_td0():

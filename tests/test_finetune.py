@@ -233,6 +233,10 @@ def test_the_fine_tune_keeps_its_own_target_entropy_not_the_bases(chain):
     (["finetune.probe.constraint_episodes=0"], "finetune.probe.constraint_episodes must be a whole number of episodes, 1 or more, got 0"),
     (["env=overcooked", "algo=ppo", "finetune.probe.task_constraint=true"], "finetune.probe.task_constraint reads one agent's episode return"),
     (["finetune.base_buffer_frames=-1"], "finetune.base_buffer_frames must be a whole number of frames, 0 or more"),
+    (["finetune.probe.actor_lr=0"], r"finetune.probe.actor_lr is a SAC fine-tune's actor learning rate, a number above 0; got 0.0 "),
+    (["finetune.probe.actor_lr=1e-5", "finetune.algo=ppo", "finetune.base_buffer_frames=0"], r"got 1e-05 for a finetune.algo=ppo fine-tune"),
+    (["finetune.start_kl=-1"], r"finetune.start_kl is the weight of a SAC fine-tune's KL to its starting actor, 0 or more; got -1.0 "),
+    (["finetune.start_kl=1", "finetune.algo=ppo", "finetune.base_buffer_frames=0"], r"got 1.0 for a finetune.algo=ppo fine-tune \(PPO's clip"),
     (["finetune.base_buffer_frames=100", "finetune.algo=ppo"], "finetune.base_buffer_frames replays a SAC base's replay buffer"),
     (["finetune.probe.noise_correlation=0.9", "env.action_regime=mode_noise"], "finetune.probe.noise_correlation correlates "
      "the policy's own draws, and env.action_regime=mode_noise collects at the mode plus fixed noise"),

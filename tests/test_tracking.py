@@ -275,7 +275,7 @@ def test_a_tracking_server_gone_for_unreachable_s_fails_the_job_in_one_sentence_
 
 
 KILLED_FINETUNE = ["profile=smoke", "style=mix_0011", "profile.finetune.sac.total_frames=1000", "seed=4",
-                   "finetune.probe.normalize=true"]  # 50 batches of 20 frames, checkpointed every 2
+                   "finetune.probe.normalize=true", "finetune.start_kl=1.0"]  # 50 batches of 20 frames, checkpointed every 2
 
 
 @pytest.mark.long
@@ -306,6 +306,8 @@ def test_a_fine_tune_killed_by_sigkill_is_resumed_by_the_same_command_into_one_r
     assert [m.step for m in client.get_metric_history(run.info.run_id, "target/smooth")] == [0]
     scales = [m.value for m in client.get_metric_history(run.info.run_id, "train/style_scale")]
     assert all(b != a for a, b in zip(scales, scales[1:]))  # the running scale goes on, never restarts at a batch's own
+    kl = [m.step for m in client.get_metric_history(run.info.run_id, "train/start_kl")]  # the KL's start came back too
+    assert kl == list(range(100, 1001, 20))
 
 
 def test_a_lease_is_alive_while_its_heartbeat_is_recent_and_on_this_host_its_process_lives():

@@ -15,8 +15,8 @@ from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 
 from styleshot import StyleshotError
 from styleshot.algos.checkpoint import atomic_torch_save, policy_state, rng_state, saved_policy, set_rng_state
-from styleshot.algos.common import (KeptWeights, episode_metrics, eval_episodes, evaluate_policy, finish_training, load_actor_weights,
-                                    load_init_state, make_tanh_gaussian_actor, progress_bar)
+from styleshot.algos.common import (KeptWeights, episode_metrics, eval_episodes, evaluate_policy, finish_training,
+                                    load_actor_weights, load_init_state, make_tanh_gaussian_actor, progress_bar)
 from styleshot.envs import max_episode_steps
 from styleshot.interrupts import interrupts_held
 

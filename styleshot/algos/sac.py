@@ -19,6 +19,7 @@ from torchrl.objectives import ValueEstimators
 from styleshot.algos.checkpoint import actor_obs_key, atomic_torch_save, policy_state, rng_state, set_rng_state
 from styleshot.algos.common import (KeptWeights, action_sampler, episode_metrics, evaluate_policy, finish_training,
                                     load_init_state, make_tanh_gaussian_actor, progress_bar, regime_noise)
+from styleshot.algos.trust import StartTrustRegion
 from styleshot.envs import max_episode_steps
 from styleshot.interrupts import interrupts_held
 
@@ -119,17 +120,21 @@ def make_sac(algo_cfg, env, obs_key: str = "observation"):
 
 
 def sac_update(loss, optim, target_updater, sample, max_grad_norm=None, critic_only: bool = False,
-               anchor=None) -> TensorDict:
+               anchor=None, trust=None) -> TensorDict:
     """One gradient step on actor, critics and temperature (one summed backward; SACLoss detaches);
     `critic_only`: the critics alone (the actor and α get no gradient, so Adam leaves them). `anchor` (a
     `styleshot.algos.anchor.TargetAnchor`, finetune/method=anchored): the actor's loss is its RL term scaled
-    plus the target's BC term. Ctrl-C and SIGTERM wait for the step's end (`interrupts_held`)."""
+    plus the target's BC term. `trust` (a `styleshot.algos.trust.StartTrustRegion`, finetune.start_kl): plus the
+    KL to the starting actor. Ctrl-C and SIGTERM wait for the step's end (`interrupts_held`)."""
     with interrupts_held():
         loss_td = loss(sample)
-        actor_loss = loss_td["loss_actor"]
+        actor_loss = rl_term = loss_td["loss_actor"]
         if anchor is not None and not critic_only:
             scale, bc = anchor.actor_terms(loss)
-            actor_loss = scale * actor_loss + bc
+            rl_term = scale * rl_term
+            actor_loss = rl_term + bc
+        if trust is not None and not critic_only:
+            actor_loss = actor_loss + trust.actor_term(loss, sample, rl_term)
         total = loss_td["loss_qvalue"] if critic_only else actor_loss + loss_td["loss_qvalue"] + loss_td["loss_alpha"]
         optim.zero_grad(set_to_none=True)
         total.backward()
@@ -191,6 +196,8 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
     keep_best = bool(algo.keep_best) if style is None else selector is not None
     if init_state is not None:
         load_init_state(loss, init_state, env, obs_key)
+    start_kl = cfg.finetune.get("start_kl", 0.0) if style is not None else 0.0
+    trust = StartTrustRegion(actor, start_kl) if start_kl else None  # finetune.start_kl: near the starting actor
     if resume_state is not None:
         loss.load_state_dict(resume_state["loss"])
         optim.load_state_dict(resume_state["optim"])
@@ -200,6 +207,8 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
         set_rng_state(resume_state)
         if style is not None and resume_state.get("style") is not None:
             style.load_state_dict(resume_state["style"])
+        if trust is not None:
+            trust.load_state_dict(resume_state["trust"])
     elif init_buffer is not None:
         buffer.extend(init_buffer.select(*keys))
     kept = KeptWeights(resume_state.get("best") if resume_state is not None else None)  # with keep_best
@@ -220,6 +229,7 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
             "style": style.state_dict() if style is not None else None,
             "buffer": data.to_dict() if data is not None else {}, "buffer_len": len(buffer),
             "run_id": tracker.run_id, "policy": policy_state(actor, algo, obs_dim, act_dim), "best": kept.state,
+            "trust": trust.state_dict() if trust is not None else None,
         }, ckpt_path)
 
     def evaluate() -> dict:
@@ -275,9 +285,11 @@ def train_sac(cfg, env, eval_env, tracker, out_dir: Path, resume_state: dict | N
                         nxt = sample["next"]
                         nxt["reward"] = style.mix(nxt["env_reward"], nxt["style_reward"], weight)
                     losses.append(sac_update(loss, optim, target_updater, sample, algo.max_grad_norm,
-                                             critic_only=critic_only, anchor=anchor))
+                                             critic_only=critic_only, anchor=anchor, trust=trust))
                 if anchor is not None:
                     metrics.update(anchor.metrics())
+                if trust is not None:
+                    metrics.update(trust.metrics())
                 if losses:
                     mean = torch.stack(losses).mean()
                     metrics.update({f"train/{k}": mean[k].item() for k in ("loss_actor", "loss_qvalue", "loss_alpha")})

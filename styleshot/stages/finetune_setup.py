@@ -79,6 +79,8 @@ def finetune_cfg(cfg):
                                      "collector": ft.algo.collector, "correlation": cfg.finetune.probe.noise_correlation}
         if cfg.finetune.lr is not None:
             set_learning_rates(ft.algo.optim, cfg.finetune.lr)
+        if cfg.finetune.probe.actor_lr is not None:  # checked: a SAC fine-tune
+            ft.algo.optim.actor_lr = cfg.finetune.probe.actor_lr
     return ft
 
 
@@ -126,6 +128,14 @@ def check_finetune(cfg) -> None:
         raise StyleshotError("finetune.probe.noise_correlation correlates the policy's own draws, and env.action_regime="
                              "mode_noise collects at the mode plus fixed noise: set one of them back (0, or policy).")
     check_base_buffer(cfg)
+    actor_lr = cfg.finetune.probe.get("actor_lr")
+    if actor_lr is not None and (cfg.finetune.algo != "sac" or not actor_lr > 0):
+        raise StyleshotError(f"finetune.probe.actor_lr is a SAC fine-tune's actor learning rate, a number above 0; got "
+                             f"{actor_lr} for a finetune.algo={cfg.finetune.algo} fine-tune (null: finetune.lr).")
+    start_kl = cfg.finetune.get("start_kl", 0.0)
+    if start_kl < 0 or (start_kl and cfg.finetune.algo != "sac"):
+        raise StyleshotError(f"finetune.start_kl is the weight of a SAC fine-tune's KL to its starting actor, 0 or more; "
+                             f"got {start_kl} for a finetune.algo={cfg.finetune.algo} fine-tune (PPO's clip is its own trust region: 0).")
     for name, n in steps.items():
         if n is not None and n < 1:
             raise StyleshotError(f"{name} must be a whole number of steps, 1 or more (1: TD(0)), got {n}.")

@@ -42,7 +42,8 @@ def content_key(cfg) -> str:
     sub = {"reward": {k: cfg.reward[k] for k in ("alpha", "window", "env_weight")},
            "schedule": OmegaConf.to_container(cfg.schedule, resolve=True),
            "finetune": {k: cfg.finetune[k] for k in ("frames_per_batch", "lr", "learning_starts", "critic_warmup_frames",
-                                                     "base_buffer_frames", "schedule_scale")},
+                                                     "base_buffer_frames", "schedule_scale")}
+                        | ({"start_kl": cfg.finetune.start_kl} if cfg.finetune.get("start_kl") else {}),
            "multitask": {k: cfg.baseline[k] for k in ("total_frames", "named_share")}, "seed": cfg.pipeline.seed}
     upstream = [pretrain.content_key(cfg, cfg.pipeline.seed), discriminator.content_key(cfg, cfg.pipeline.seed)]
     return cache.content_key("multitask", sub, upstream, cfg.env.name, cfg.profile.name)

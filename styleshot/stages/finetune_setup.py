@@ -134,8 +134,9 @@ def check_finetune(cfg) -> None:
                              f"{actor_lr} for a finetune.algo={cfg.finetune.algo} fine-tune (null: finetune.lr).")
     start_kl = cfg.finetune.get("start_kl", 0.0)
     if start_kl < 0 or (start_kl and cfg.finetune.algo != "sac"):
-        raise StyleshotError(f"finetune.start_kl is the weight of a SAC fine-tune's KL to its starting actor, 0 or more; "
-                             f"got {start_kl} for a finetune.algo={cfg.finetune.algo} fine-tune (PPO's clip is its own trust region: 0).")
+        raise StyleshotError(f"finetune.start_kl is the weight of a SAC fine-tune's KL to its starting actor, 0 or "
+                             f"more; got {start_kl} for a finetune.algo={cfg.finetune.algo} fine-tune (PPO's clip is its "
+                             "own trust region: 0).")
     for name, n in steps.items():
         if n is not None and n < 1:
             raise StyleshotError(f"{name} must be a whole number of steps, 1 or more (1: TD(0)), got {n}.")
